@@ -1,0 +1,17 @@
+//! The GPU layer: the only code that touches ash. Everything above speaks in
+//! `Context`, `Buffer`, `Pipeline`, `Recorder` passes and barriers.
+mod buffer;
+mod context;
+mod error;
+mod pipeline;
+mod profiler;
+mod recorder;
+mod reflect;
+
+pub use buffer::{Binding, Buffer};
+pub use context::{Context, ContextOptions, DeviceInfo};
+pub use error::{GpuError, Result};
+pub use pipeline::{check_layout, kernel, reflect, Kernel, Pipeline, ShaderStruct, Specialization, KERNELS};
+pub use reflect::{reflect_spirv, BufferBinding, Reflected};
+pub use profiler::{json_string, Profile, ScopeStats};
+pub use recorder::{split_groups, Grid, Recorder, ScopeTime};

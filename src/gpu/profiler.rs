@@ -1,0 +1,104 @@
+//! Aggregates the per-scope GPU times of many frames into a table and JSON.
+use super::recorder::ScopeTime;
+
+#[derive(Clone, Debug, Default)]
+pub struct ScopeStats {
+    pub name: String,
+    pub depth: u32,
+    pub samples_ns: Vec<f64>,
+}
+
+impl ScopeStats {
+    pub fn mean_ns(&self) -> f64 {
+        self.samples_ns.iter().sum::<f64>() / self.samples_ns.len().max(1) as f64
+    }
+    pub fn min_ns(&self) -> f64 {
+        self.samples_ns.iter().copied().fold(f64::INFINITY, f64::min)
+    }
+    pub fn max_ns(&self) -> f64 {
+        self.samples_ns.iter().copied().fold(0.0, f64::max)
+    }
+}
+
+/// Scopes in first-seen order; the same name at the same depth is one row.
+#[derive(Clone, Debug, Default)]
+pub struct Profile {
+    pub scopes: Vec<ScopeStats>,
+    pub frames: usize,
+}
+
+impl Profile {
+    pub fn add_frame(&mut self, times: &[ScopeTime]) {
+        self.frames += 1;
+        for t in times {
+            match self.scopes.iter_mut().find(|s| s.name == t.name && s.depth == t.depth) {
+                Some(s) => s.samples_ns.push(t.ns),
+                None => self.scopes.push(ScopeStats {
+                    name: t.name.clone(),
+                    depth: t.depth,
+                    samples_ns: vec![t.ns],
+                }),
+            }
+        }
+    }
+
+    /// Sum of the mean times of top-level scopes.
+    fn top_level_mean_ns(&self) -> f64 {
+        self.scopes.iter().filter(|s| s.depth == 0).map(|s| s.mean_ns()).sum()
+    }
+
+    pub fn table(&self) -> String {
+        let total = self.top_level_mean_ns().max(1e-9);
+        let mut out = format!(
+            "{:<28} {:>7} {:>11} {:>11} {:>11} {:>7}\n",
+            "pass", "calls", "mean ms", "min ms", "max ms", "share"
+        );
+        for s in &self.scopes {
+            let name = format!("{}{}", "  ".repeat(s.depth as usize), s.name);
+            out += &format!(
+                "{:<28} {:>7} {:>11.4} {:>11.4} {:>11.4} {:>6.1}%\n",
+                name,
+                s.samples_ns.len(),
+                s.mean_ns() / 1e6,
+                s.min_ns() / 1e6,
+                s.max_ns() / 1e6,
+                100.0 * s.mean_ns() / total
+            );
+        }
+        out
+    }
+
+    pub fn to_json(&self) -> String {
+        let rows: Vec<String> = self
+            .scopes
+            .iter()
+            .map(|s| {
+                format!(
+                    "{{\"name\":{},\"depth\":{},\"calls\":{},\"mean_ms\":{},\"min_ms\":{},\"max_ms\":{}}}",
+                    json_string(&s.name),
+                    s.depth,
+                    s.samples_ns.len(),
+                    s.mean_ns() / 1e6,
+                    s.min_ns() / 1e6,
+                    s.max_ns() / 1e6
+                )
+            })
+            .collect();
+        format!("{{\"frames\":{},\"scopes\":[{}]}}", self.frames, rows.join(","))
+    }
+}
+
+pub fn json_string(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out += "\\\"",
+            '\\' => out += "\\\\",
+            c if (c as u32) < 0x20 => out += &format!("\\u{:04x}", c as u32),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}

@@ -1,0 +1,374 @@
+//! Command recording: one `Recorder` is one frame in flight, with its own
+//! command buffer, fence and timestamp query pool. Passes are recorded with
+//! `run`, separated by explicit `barrier`s, and the host waits once, in `submit`.
+use super::buffer::{Binding, Buffer};
+use super::context::{Context, Shared};
+use super::error::{GpuError, Result, VkContext};
+use super::pipeline::{Pipeline, ShaderStruct};
+use ash::vk;
+use bytemuck::Pod;
+use std::sync::Arc;
+
+/// Timestamp queries per frame: two per scope.
+const MAX_QUERIES: u32 = 1024;
+
+/// How many workgroups a pass gets.
+pub enum Grid<'a> {
+    /// A 1D count, split over x and y when it exceeds the per-dimension limit.
+    Groups(u64),
+    /// Arguments written by an earlier pass: three u32 at element `index`.
+    Indirect(&'a Buffer<u32>, u32),
+}
+
+/// GPU time of one named scope of a submitted frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScopeTime {
+    pub name: String,
+    pub depth: u32,
+    pub ns: f64,
+}
+
+/// Splits a group count over x and y (mirrors `split_groups` in common.glsl).
+pub fn split_groups(groups: u64, max: u32) -> Result<(u32, u32)> {
+    if groups == 0 {
+        return Ok((0, 1));
+    }
+    let max64 = max as u64;
+    let y = groups.div_ceil(max64);
+    if y > max64 {
+        return Err(GpuError::DispatchTooLarge { groups, max });
+    }
+    Ok((groups.div_ceil(y) as u32, y as u32))
+}
+
+pub struct Recorder {
+    shared: Arc<Shared>,
+    pool: vk::CommandPool,
+    cmd: vk::CommandBuffer,
+    fence: vk::Fence,
+    queries: vk::QueryPool,
+    next_query: u32,
+    open: Vec<(String, u32)>,
+    closed: Vec<(String, u32, u32)>,
+    dropped_scopes: u32,
+    in_flight: bool,
+}
+
+impl Recorder {
+    pub fn new(ctx: &Context) -> Result<Self> {
+        let shared = ctx.shared.clone();
+        let device = &shared.device;
+        let pool = unsafe {
+            device.create_command_pool(
+                &vk::CommandPoolCreateInfo::default()
+                    .queue_family_index(shared.queue_family)
+                    .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER),
+                None,
+            )
+        }
+        .doing(|| "creating a command pool".into())?;
+        let mut rec = Self {
+            shared: shared.clone(),
+            pool,
+            cmd: vk::CommandBuffer::null(),
+            fence: vk::Fence::null(),
+            queries: vk::QueryPool::null(),
+            next_query: 0,
+            open: Vec::new(),
+            closed: Vec::new(),
+            dropped_scopes: 0,
+            in_flight: false,
+        };
+        rec.cmd = unsafe {
+            device.allocate_command_buffers(
+                &vk::CommandBufferAllocateInfo::default()
+                    .command_pool(pool)
+                    .level(vk::CommandBufferLevel::PRIMARY)
+                    .command_buffer_count(1),
+            )
+        }
+        .doing(|| "allocating a command buffer".into())?[0];
+        rec.fence = unsafe { device.create_fence(&vk::FenceCreateInfo::default(), None) }
+            .doing(|| "creating a fence".into())?;
+        rec.queries = unsafe {
+            device.create_query_pool(
+                &vk::QueryPoolCreateInfo::default()
+                    .query_type(vk::QueryType::TIMESTAMP)
+                    .query_count(MAX_QUERIES),
+                None,
+            )
+        }
+        .doing(|| "creating a timestamp query pool".into())?;
+        rec.begin()?;
+        Ok(rec)
+    }
+
+    fn device(&self) -> &ash::Device {
+        &self.shared.device
+    }
+
+    fn begin(&mut self) -> Result<()> {
+        unsafe {
+            self.device()
+                .begin_command_buffer(
+                    self.cmd,
+                    &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+                )
+                .doing(|| "beginning a command buffer".into())?;
+            self.device().cmd_reset_query_pool(self.cmd, self.queries, 0, MAX_QUERIES);
+        }
+        self.next_query = 0;
+        self.open.clear();
+        self.closed.clear();
+        self.dropped_scopes = 0;
+        Ok(())
+    }
+
+    /// Binds `pipeline` with `buffers` at bindings 0..n, pushes `push`, dispatches.
+    pub fn run<P: ShaderStruct>(
+        &mut self,
+        pipeline: &Pipeline<P>,
+        buffers: &[Binding],
+        push: &P,
+        grid: Grid,
+    ) -> Result<()> {
+        if buffers.len() as u32 != pipeline.bindings {
+            return Err(GpuError::Reflection {
+                kernel: pipeline.name.into(),
+                problem: format!("{} buffers bound, the kernel declares {}", buffers.len(), pipeline.bindings),
+            });
+        }
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
+            .iter()
+            .map(|b| [vk::DescriptorBufferInfo::default().buffer(b.buffer).offset(0).range(b.bytes)])
+            .collect();
+        let writes: Vec<_> = infos
+            .iter()
+            .enumerate()
+            .map(|(i, info)| {
+                vk::WriteDescriptorSet::default()
+                    .dst_binding(i as u32)
+                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                    .buffer_info(info)
+            })
+            .collect();
+        let max = self.shared.info.max_workgroup_count[0].min(self.shared.info.max_workgroup_count[1]);
+        unsafe {
+            let d = self.device();
+            d.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
+            if !writes.is_empty() {
+                self.shared.push_descriptor.cmd_push_descriptor_set(
+                    self.cmd,
+                    vk::PipelineBindPoint::COMPUTE,
+                    pipeline.layout,
+                    0,
+                    &writes,
+                );
+            }
+            if std::mem::size_of::<P>() > 0 {
+                d.cmd_push_constants(
+                    self.cmd,
+                    pipeline.layout,
+                    vk::ShaderStageFlags::COMPUTE,
+                    0,
+                    bytemuck::bytes_of(push),
+                );
+            }
+            match grid {
+                Grid::Groups(groups) => {
+                    let (x, y) = split_groups(groups, max)?;
+                    if x > 0 {
+                        d.cmd_dispatch(self.cmd, x, y, 1);
+                    }
+                }
+                Grid::Indirect(args, index) => {
+                    if (index as usize + 3) > args.len() {
+                        return Err(GpuError::BufferSize {
+                            name: args.name().into(),
+                            problem: format!("indirect arguments at {index} past its {} elements", args.len()),
+                        });
+                    }
+                    d.cmd_dispatch_indirect(self.cmd, args.raw(), 4 * index as u64);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Makes every earlier compute or transfer write visible to every later
+    /// compute read/write, indirect-argument read and transfer.
+    pub fn barrier(&mut self) {
+        let barrier = [vk::MemoryBarrier2::default()
+            .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::ALL_TRANSFER)
+            .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_WRITE | vk::AccessFlags2::TRANSFER_WRITE)
+            .dst_stage_mask(
+                vk::PipelineStageFlags2::COMPUTE_SHADER
+                    | vk::PipelineStageFlags2::DRAW_INDIRECT
+                    | vk::PipelineStageFlags2::ALL_TRANSFER,
+            )
+            .dst_access_mask(
+                vk::AccessFlags2::SHADER_STORAGE_READ
+                    | vk::AccessFlags2::SHADER_STORAGE_WRITE
+                    | vk::AccessFlags2::INDIRECT_COMMAND_READ
+                    | vk::AccessFlags2::TRANSFER_READ
+                    | vk::AccessFlags2::TRANSFER_WRITE,
+            )];
+        let info = vk::DependencyInfo::default().memory_barriers(&barrier);
+        unsafe { self.device().cmd_pipeline_barrier2(self.cmd, &info) };
+    }
+
+    /// Sets every u32 of `buffer` to `value`.
+    pub fn fill<T: Pod>(&mut self, buffer: &Buffer<T>, value: u32) {
+        unsafe { self.device().cmd_fill_buffer(self.cmd, buffer.raw(), 0, vk::WHOLE_SIZE, value) };
+    }
+
+    /// Sets element `index` of a u32 buffer to `value` (e.g. a count for a GPU-count pass).
+    pub fn fill_one(&mut self, buffer: &Buffer<u32>, index: usize, value: u32) {
+        assert!(index < buffer.len(), "fill_one: index {index} past {}", buffer.name());
+        unsafe { self.device().cmd_fill_buffer(self.cmd, buffer.raw(), 4 * index as u64, 4, value) };
+    }
+
+    /// Copies the first `count` elements of `src` into `dst`.
+    pub fn copy<T: Pod>(&mut self, src: &Buffer<T>, dst: &Buffer<T>, count: usize) {
+        assert!(
+            count <= src.len() && count <= dst.len(),
+            "copy of {count} elements between {} ({}) and {} ({})",
+            src.name(),
+            src.len(),
+            dst.name(),
+            dst.len()
+        );
+        if count == 0 {
+            return;
+        }
+        let region = [vk::BufferCopy::default().size((count * std::mem::size_of::<T>()) as u64)];
+        unsafe { self.device().cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &region) };
+    }
+
+    fn timestamp(&mut self) -> Option<u32> {
+        if self.next_query >= MAX_QUERIES {
+            return None;
+        }
+        let q = self.next_query;
+        self.next_query += 1;
+        // Written once every earlier command has finished its compute and
+        // transfer work: scope times then add up to the frame time.
+        unsafe {
+            self.device()
+                .cmd_write_timestamp2(self.cmd, vk::PipelineStageFlags2::ALL_COMMANDS, self.queries, q)
+        };
+        Some(q)
+    }
+
+    /// Opens a named GPU-time scope; scopes nest.
+    pub fn begin_scope(&mut self, name: &str) {
+        match self.timestamp() {
+            Some(q) => self.open.push((name.to_string(), q)),
+            None => {
+                self.dropped_scopes += 1;
+                self.open.push((name.to_string(), u32::MAX));
+            }
+        }
+    }
+
+    pub fn end_scope(&mut self) {
+        let (name, start) = self.open.pop().expect("end_scope without begin_scope");
+        if start == u32::MAX {
+            return;
+        }
+        match self.timestamp() {
+            Some(end) => self.closed.push((name, start, end)),
+            None => self.dropped_scopes += 1,
+        }
+    }
+
+    /// Submits, waits on the fence (with the context's timeout), returns the
+    /// scope timings and leaves the recorder ready for the next frame.
+    pub fn submit(&mut self) -> Result<Vec<ScopeTime>> {
+        assert!(self.open.is_empty(), "submit with open scope {:?}", self.open.last());
+        let device = self.shared.device.clone();
+        unsafe { device.end_command_buffer(self.cmd) }.doing(|| "ending a command buffer".into())?;
+        let cmds = [vk::CommandBufferSubmitInfo::default().command_buffer(self.cmd)];
+        let submit = [vk::SubmitInfo2::default().command_buffer_infos(&cmds)];
+        {
+            let queue = self.shared.queue.lock().unwrap();
+            unsafe { device.queue_submit2(*queue, &submit, self.fence) }.doing(|| "submitting work".into())?;
+        }
+        self.in_flight = true;
+        let timeout = self.shared.timeout;
+        match unsafe { device.wait_for_fences(&[self.fence], true, timeout.as_nanos() as u64) } {
+            Ok(()) => {}
+            Err(vk::Result::TIMEOUT) => return Err(GpuError::Timeout(timeout)),
+            Err(result) => {
+                return Err(GpuError::Vulkan {
+                    what: "waiting for submitted work".into(),
+                    result,
+                })
+            }
+        }
+        self.in_flight = false;
+        self.shared.check_validation()?;
+        let times = self.read_scopes()?;
+        unsafe {
+            device.reset_fences(&[self.fence]).doing(|| "resetting a fence".into())?;
+            device
+                .reset_command_buffer(self.cmd, vk::CommandBufferResetFlags::empty())
+                .doing(|| "resetting a command buffer".into())?;
+        }
+        self.begin()?;
+        Ok(times)
+    }
+
+    fn read_scopes(&self) -> Result<Vec<ScopeTime>> {
+        if self.next_query == 0 {
+            return Ok(Vec::new());
+        }
+        let mut ticks = vec![0u64; self.next_query as usize];
+        unsafe {
+            self.device().get_query_pool_results(
+                self.queries,
+                0,
+                &mut ticks,
+                vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
+            )
+        }
+        .doing(|| "reading timestamps".into())?;
+        let bits = self.shared.info.timestamp_valid_bits;
+        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
+        let period = self.shared.info.timestamp_period_ns;
+        // Depth = how many scopes enclose this one, from the query intervals.
+        let mut out: Vec<ScopeTime> = Vec::with_capacity(self.closed.len());
+        let mut sorted: Vec<_> = self.closed.iter().collect();
+        sorted.sort_by_key(|(_, start, _)| *start);
+        for (name, start, end) in sorted {
+            let depth = self
+                .closed
+                .iter()
+                .filter(|(_, s, e)| s < start && e > end)
+                .count() as u32;
+            let t0 = ticks[*start as usize] & mask;
+            let t1 = ticks[*end as usize] & mask;
+            out.push(ScopeTime {
+                name: name.clone(),
+                depth,
+                ns: t1.wrapping_sub(t0) as f64 * period,
+            });
+        }
+        Ok(out)
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        unsafe {
+            let d = &self.shared.device;
+            // A recorder dropped mid-flight (an error path) must not free live resources.
+            if self.in_flight {
+                let _ = d.wait_for_fences(&[self.fence], true, self.shared.timeout.as_nanos() as u64);
+            }
+            d.destroy_query_pool(self.queries, None);
+            d.destroy_fence(self.fence, None);
+            d.destroy_command_pool(self.pool, None);
+        }
+    }
+}

@@ -1,0 +1,219 @@
+//! Reads what pipeline creation needs straight from the SPIR-V words: storage
+//! buffer bindings, the push-constant block's members and the declared
+//! specialization-constant ids.
+//!
+//! Written here rather than taken from the spirv-reflect crate: its 0.2.3
+//! release cannot parse SPIR-V 1.4+ interfaces, aborts under Rust's debug UB
+//! checks, and rejects current glslang's optimised modules ("Invalid ID
+//! Reference"). The subset a compute kernel needs is small.
+use std::collections::HashMap;
+
+const MAGIC: u32 = 0x0723_0203;
+mod op {
+    pub const NAME: u32 = 5;
+    pub const MEMBER_NAME: u32 = 6;
+    pub const TYPE_BOOL: u32 = 20;
+    pub const TYPE_INT: u32 = 21;
+    pub const TYPE_FLOAT: u32 = 22;
+    pub const TYPE_VECTOR: u32 = 23;
+    pub const TYPE_MATRIX: u32 = 24;
+    pub const TYPE_ARRAY: u32 = 28;
+    pub const TYPE_RUNTIME_ARRAY: u32 = 29;
+    pub const TYPE_STRUCT: u32 = 30;
+    pub const TYPE_POINTER: u32 = 32;
+    pub const CONSTANT: u32 = 43;
+    pub const VARIABLE: u32 = 59;
+    pub const DECORATE: u32 = 71;
+    pub const MEMBER_DECORATE: u32 = 72;
+}
+mod decoration {
+    pub const SPEC_ID: u32 = 1;
+    pub const BLOCK: u32 = 2;
+    pub const BUFFER_BLOCK: u32 = 3;
+    pub const ARRAY_STRIDE: u32 = 6;
+    pub const BINDING: u32 = 33;
+    pub const DESCRIPTOR_SET: u32 = 34;
+    pub const OFFSET: u32 = 35;
+}
+mod storage {
+    pub const UNIFORM: u32 = 2;
+    pub const PUSH_CONSTANT: u32 = 9;
+    pub const STORAGE_BUFFER: u32 = 12;
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct BufferBinding {
+    pub set: u32,
+    pub binding: u32,
+    /// The GLSL block name, e.g. "Keys".
+    pub block: String,
+}
+
+/// Layout facts of one compute kernel.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Reflected {
+    pub buffers: Vec<BufferBinding>,
+    pub push_size: u32,
+    /// Push-constant members as (name, offset, size).
+    pub push_fields: Vec<(String, u32, u32)>,
+    pub spec_ids: Vec<u32>,
+}
+
+#[derive(Clone, Debug)]
+enum Type {
+    Scalar(u32),
+    Vector(u32, u32),
+    Matrix(u32, u32),
+    Array(u32, u32),
+    RuntimeArray,
+    Struct(Vec<u32>),
+    Pointer(u32),
+}
+
+fn string_at(words: &[u32]) -> String {
+    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).take_while(|&b| b != 0).collect();
+    String::from_utf8_lossy(&bytes).into_owned()
+}
+
+pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
+    if words.len() < 5 || words[0] != MAGIC {
+        return Err("not a SPIR-V module (bad magic number)".into());
+    }
+    let mut names: HashMap<u32, String> = HashMap::new();
+    let mut member_names: HashMap<(u32, u32), String> = HashMap::new();
+    let mut decorations: HashMap<(u32, u32), u32> = HashMap::new();
+    let mut member_offsets: HashMap<(u32, u32), u32> = HashMap::new();
+    let mut types: HashMap<u32, Type> = HashMap::new();
+    let mut constants: HashMap<u32, u32> = HashMap::new();
+    let mut variables: Vec<(u32, u32, u32)> = Vec::new(); // (pointer type, id, storage class)
+
+    let mut at = 5;
+    while at < words.len() {
+        let count = (words[at] >> 16) as usize;
+        let opcode = words[at] & 0xffff;
+        if count == 0 || at + count > words.len() {
+            return Err(format!("truncated instruction at word {at}"));
+        }
+        let w = &words[at + 1..at + count];
+        match opcode {
+            op::NAME if !w.is_empty() => {
+                names.insert(w[0], string_at(&w[1..]));
+            }
+            op::MEMBER_NAME if w.len() >= 2 => {
+                member_names.insert((w[0], w[1]), string_at(&w[2..]));
+            }
+            op::DECORATE if w.len() >= 2 => {
+                decorations.insert((w[0], w[1]), w.get(2).copied().unwrap_or(0));
+            }
+            op::MEMBER_DECORATE if w.len() >= 4 && w[2] == decoration::OFFSET => {
+                member_offsets.insert((w[0], w[1]), w[3]);
+            }
+            op::TYPE_BOOL if !w.is_empty() => {
+                types.insert(w[0], Type::Scalar(4));
+            }
+            op::TYPE_INT | op::TYPE_FLOAT if w.len() >= 2 => {
+                types.insert(w[0], Type::Scalar(w[1] / 8));
+            }
+            op::TYPE_VECTOR if w.len() >= 3 => {
+                types.insert(w[0], Type::Vector(w[1], w[2]));
+            }
+            op::TYPE_MATRIX if w.len() >= 3 => {
+                types.insert(w[0], Type::Matrix(w[1], w[2]));
+            }
+            op::TYPE_ARRAY if w.len() >= 3 => {
+                types.insert(w[0], Type::Array(w[1], w[2]));
+            }
+            op::TYPE_RUNTIME_ARRAY if !w.is_empty() => {
+                types.insert(w[0], Type::RuntimeArray);
+            }
+            op::TYPE_STRUCT if !w.is_empty() => {
+                types.insert(w[0], Type::Struct(w[1..].to_vec()));
+            }
+            op::TYPE_POINTER if w.len() >= 3 => {
+                types.insert(w[0], Type::Pointer(w[2]));
+            }
+            op::CONSTANT if w.len() >= 3 => {
+                constants.insert(w[1], w[2]);
+            }
+            op::VARIABLE if w.len() >= 3 => variables.push((w[0], w[1], w[2])),
+            _ => {}
+        }
+        at += count;
+    }
+
+    let size_of = |id: u32| -> Result<u32, String> {
+        fn go(
+            id: u32,
+            types: &HashMap<u32, Type>,
+            constants: &HashMap<u32, u32>,
+            decorations: &HashMap<(u32, u32), u32>,
+            offsets: &HashMap<(u32, u32), u32>,
+        ) -> Result<u32, String> {
+            let recurse = |t| go(t, types, constants, decorations, offsets);
+            match types.get(&id).ok_or_else(|| format!("unknown type id {id}"))? {
+                Type::Scalar(bytes) => Ok(*bytes),
+                Type::Vector(c, n) | Type::Matrix(c, n) => Ok(recurse(*c)? * n),
+                Type::Array(elem, len) => {
+                    let len = constants.get(len).ok_or("array length is not a constant")?;
+                    let stride = match decorations.get(&(id, decoration::ARRAY_STRIDE)) {
+                        Some(s) => *s,
+                        None => recurse(*elem)?,
+                    };
+                    Ok(stride * len)
+                }
+                Type::RuntimeArray => Ok(0),
+                Type::Struct(members) => {
+                    let mut end = 0;
+                    for (i, m) in members.iter().enumerate() {
+                        let offset = offsets.get(&(id, i as u32)).copied().unwrap_or(0);
+                        end = end.max(offset + recurse(*m)?);
+                    }
+                    Ok(end)
+                }
+                Type::Pointer(_) => Ok(8),
+            }
+        }
+        go(id, &types, &constants, &decorations, &member_offsets)
+    };
+
+    let mut out = Reflected::default();
+    for (pointer, id, class) in variables {
+        let Some(Type::Pointer(pointee)) = types.get(&pointer).cloned() else {
+            continue;
+        };
+        let block_name = names.get(&pointee).cloned().unwrap_or_default();
+        let is_storage = class == storage::STORAGE_BUFFER
+            || (class == storage::UNIFORM && decorations.contains_key(&(pointee, decoration::BUFFER_BLOCK)));
+        if is_storage {
+            out.buffers.push(BufferBinding {
+                set: decorations.get(&(id, decoration::DESCRIPTOR_SET)).copied().unwrap_or(0),
+                binding: decorations.get(&(id, decoration::BINDING)).copied().unwrap_or(0),
+                block: block_name,
+            });
+        } else if class == storage::UNIFORM && decorations.contains_key(&(pointee, decoration::BLOCK)) {
+            return Err(format!("uniform block {block_name}: kernels use storage buffers only"));
+        } else if class == storage::PUSH_CONSTANT {
+            let Some(Type::Struct(members)) = types.get(&pointee).cloned() else {
+                return Err("push constant variable is not a struct".into());
+            };
+            out.push_size = size_of(pointee)?;
+            for (i, m) in members.iter().enumerate() {
+                let key = (pointee, i as u32);
+                out.push_fields.push((
+                    member_names.get(&key).cloned().unwrap_or_default(),
+                    member_offsets.get(&key).copied().unwrap_or(0),
+                    size_of(*m)?,
+                ));
+            }
+        }
+    }
+    out.buffers.sort_by_key(|b| (b.set, b.binding));
+    out.spec_ids = decorations
+        .iter()
+        .filter(|((_, d), _)| *d == decoration::SPEC_ID)
+        .map(|(_, v)| *v)
+        .collect();
+    out.spec_ids.sort_unstable();
+    out.spec_ids.dedup();
+    Ok(out)
+}

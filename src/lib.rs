@@ -1,0 +1,10 @@
+//! st2dgs-vk: Space-time 2D Gaussian Splatting on raw Vulkan.
+//!
+//! Layers, bottom up: `gpu` (the only code that touches ash), `prims` (scan,
+//! radix sort, compaction on the GPU), and the CPU `reference` oracles the GPU
+//! kernels are tested against.
+pub mod gpu;
+pub mod prims;
+pub mod reference;
+pub mod rng;
+pub mod selftest;

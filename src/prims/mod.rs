@@ -1,0 +1,79 @@
+//! GPU primitives every later pass builds on: exclusive prefix sum over u32,
+//! stable LSD radix sort of u32 keys with u32 values, and stream compaction.
+//! Each takes its element count either from the host or from a GPU buffer
+//! written by an earlier pass, so they chain without a host round trip.
+mod compact;
+mod scan;
+mod sort;
+
+pub use compact::Compact;
+pub use scan::{Scan, ScanConfig};
+pub use sort::{RadixSort, SortConfig};
+
+use crate::gpu::{self, Buffer, GpuError, Recorder};
+
+/// Where a primitive finds its element count.
+#[derive(Clone, Copy)]
+pub enum Count<'a> {
+    Host(u32),
+    /// Element `index` of a u32 buffer, written by an earlier pass. Values
+    /// past the primitive's capacity are clamped to it on the GPU.
+    Gpu(&'a Buffer<u32>, usize),
+}
+
+crate::shader_struct! {
+    /// Push constants of glsl/prims/dispatch_args.comp.
+    pub struct DispatchArgsPush {
+        pub count_index: u32,
+        pub max_count: u32,
+        pub per_group: u32,
+        pub multiplier: u32,
+        pub at: u32,
+    }
+}
+
+/// Makes `count` readable by a kernel: host counts are written into `slot`.
+/// Returns the buffer and index to read; checks host counts against `capacity`.
+fn count_source<'a>(
+    rec: &mut Recorder,
+    count: Count<'a>,
+    slot: &'a Buffer<u32>,
+    capacity: usize,
+    what: &str,
+) -> gpu::Result<(&'a Buffer<u32>, u32)> {
+    match count {
+        Count::Host(n) => {
+            if n as usize > capacity {
+                return Err(GpuError::BufferSize {
+                    name: what.into(),
+                    problem: format!("{n} elements exceed the capacity of {capacity}"),
+                });
+            }
+            rec.fill_one(slot, 0, n);
+            rec.barrier();
+            Ok((slot, 0))
+        }
+        Count::Gpu(buffer, index) => {
+            if index >= buffer.len() {
+                return Err(GpuError::BufferSize {
+                    name: buffer.name().into(),
+                    problem: format!("count index {index} past its {} elements", buffer.len()),
+                });
+            }
+            Ok((buffer, index as u32))
+        }
+    }
+}
+
+/// Fails unless every buffer holds at least `capacity` elements.
+fn check_capacity<T: bytemuck::Pod>(what: &str, capacity: usize, buffers: &[&Buffer<T>]) -> gpu::Result<()> {
+    for b in buffers {
+        if b.len() < capacity {
+            return Err(GpuError::BufferSize {
+                name: b.name().into(),
+                problem: format!("{what} needs {capacity} elements, the buffer has {}", b.len()),
+            });
+        }
+    }
+    Ok(())
+}

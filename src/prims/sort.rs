@@ -1,0 +1,153 @@
+//! Stable LSD radix sort of u32 keys with u32 values, 4 bits per pass, only
+//! the requested key bits. Each pass: digit histogram per block (digit-major),
+//! one exclusive scan of all histograms, stable scatter. Reduce-then-scan
+//! throughout: no decoupled look-back, which needs forward progress between
+//! workgroups that lavapipe does not give.
+use super::{check_capacity, count_source, Count, DispatchArgsPush, Scan, ScanConfig};
+use crate::gpu::{Buffer, Context, GpuError, Grid, Pipeline, Recorder, Result, Specialization};
+
+const RADIX_BITS: u32 = 4;
+const RADIX: usize = 16;
+/// Mirrors RADIX_MAX_WORKGROUP in glsl/include/radix.glsl.
+const MAX_WORKGROUP: u32 = 256;
+/// Meta layout, mirrored by glsl/include/radix.glsl.
+const META_HIST_LEN: usize = 3;
+
+#[derive(Clone, Copy, Debug)]
+pub struct SortConfig {
+    pub workgroup_size: u32,
+    /// Chunks of `workgroup_size` elements per workgroup and pass.
+    pub items_per_invocation: u32,
+    pub scan: ScanConfig,
+}
+
+impl Default for SortConfig {
+    fn default() -> Self {
+        Self {
+            workgroup_size: 256,
+            items_per_invocation: 16,
+            scan: ScanConfig::default(),
+        }
+    }
+}
+
+crate::shader_struct! {
+    pub struct RadixPush { pub shift: u32, pub digit_mask: u32 }
+}
+
+pub struct RadixSort {
+    args: Pipeline<DispatchArgsPush>,
+    histogram: Pipeline<RadixPush>,
+    scatter: Pipeline<RadixPush>,
+    scan: Scan,
+    meta: Buffer<u32>,
+    host_count: Buffer<u32>,
+    hist: Buffer<u32>,
+    alt_keys: Buffer<u32>,
+    alt_values: Buffer<u32>,
+    capacity: usize,
+    block: usize,
+}
+
+impl RadixSort {
+    pub fn new(ctx: &Context, capacity: usize, config: SortConfig) -> Result<Self> {
+        assert!(
+            config.workgroup_size <= MAX_WORKGROUP && config.workgroup_size >= RADIX as u32,
+            "radix sort workgroups hold {RADIX}..={MAX_WORKGROUP} invocations"
+        );
+        let spec = Specialization::workgroup(config.workgroup_size).with(1, config.items_per_invocation);
+        let block = (config.workgroup_size * config.items_per_invocation) as usize;
+        let hist_len = RADIX * capacity.div_ceil(block).max(1);
+        Ok(Self {
+            args: Pipeline::new(ctx, "prims/dispatch_args", &Specialization::workgroup(1))?,
+            histogram: Pipeline::new(ctx, "prims/radix_histogram", &spec)?,
+            scatter: Pipeline::new(ctx, "prims/radix_scatter", &spec)?,
+            scan: Scan::new(ctx, hist_len, config.scan)?,
+            meta: Buffer::new(ctx, "sort meta", 5)?,
+            host_count: Buffer::new(ctx, "sort count", 1)?,
+            hist: Buffer::new(ctx, "sort histograms", hist_len)?,
+            alt_keys: Buffer::new(ctx, "sort keys (ping-pong)", capacity)?,
+            alt_values: Buffer::new(ctx, "sort values (ping-pong)", capacity)?,
+            capacity,
+            block,
+        })
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Records an in-place stable sort of the first `count` (key, value) pairs
+    /// by the low `key_bits` bits of the key. Leaves a barrier after the last pass.
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        keys: &Buffer<u32>,
+        values: &Buffer<u32>,
+        count: Count,
+        key_bits: u32,
+    ) -> Result<()> {
+        if key_bits > 32 {
+            return Err(GpuError::BufferSize {
+                name: keys.name().into(),
+                problem: format!("sorting by {key_bits} key bits (at most 32)"),
+            });
+        }
+        check_capacity("radix sort", self.capacity, &[keys, values])?;
+        if key_bits == 0 {
+            return Ok(());
+        }
+        let (count_buffer, count_index) = count_source(rec, count, &self.host_count, self.capacity, "radix sort")?;
+        rec.run(
+            &self.args,
+            &[count_buffer.binding(), self.meta.binding()],
+            &DispatchArgsPush {
+                count_index,
+                max_count: self.capacity as u32,
+                per_group: self.block as u32,
+                multiplier: RADIX as u32,
+                at: 0,
+            },
+            Grid::Groups(1),
+        )?;
+        rec.barrier();
+        let passes = key_bits.div_ceil(RADIX_BITS);
+        let mut src = (keys, values);
+        let mut dst = (&self.alt_keys, &self.alt_values);
+        for pass in 0..passes {
+            let shift = pass * RADIX_BITS;
+            let push = RadixPush {
+                shift,
+                digit_mask: (1u32 << (key_bits - shift).min(RADIX_BITS)) - 1,
+            };
+            let grid = || Grid::Indirect(&self.meta, 0);
+            rec.run(
+                &self.histogram,
+                &[src.0.binding(), self.hist.binding(), self.meta.binding()],
+                &push,
+                grid(),
+            )?;
+            rec.barrier();
+            self.scan.record(rec, &self.hist, &self.hist, Count::Gpu(&self.meta, META_HIST_LEN))?;
+            let bindings = [
+                src.0.binding(),
+                src.1.binding(),
+                dst.0.binding(),
+                dst.1.binding(),
+                self.hist.binding(),
+                self.meta.binding(),
+            ];
+            rec.run(&self.scatter, &bindings, &push, grid())?;
+            rec.barrier();
+            std::mem::swap(&mut src, &mut dst);
+        }
+        if passes % 2 == 1 {
+            // The result sits in the ping-pong buffers; the count is only on
+            // the GPU, so the whole capacity is copied back.
+            rec.copy(&self.alt_keys, keys, self.capacity);
+            rec.copy(&self.alt_values, values, self.capacity);
+            rec.barrier();
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,3 @@
+//! Plain CPU versions of the GPU kernels: short, obviously right, the oracles
+//! the GPU is tested against.
+pub mod prims;

@@ -1,0 +1,74 @@
+//! `st2dgs-vk selftest`: runs each GPU primitive on random data, compares it
+//! with the CPU reference and reports GPU time from timestamps.
+use crate::gpu::{Buffer, Context, Recorder, Result};
+use crate::prims::{Compact, Count, RadixSort, Scan, ScanConfig, SortConfig};
+use crate::reference;
+use crate::rng::Pcg32;
+
+pub struct CheckResult {
+    pub name: String,
+    pub elements: usize,
+    pub ok: bool,
+    pub gpu_ms: f64,
+}
+
+fn gpu_ms(times: &[crate::gpu::ScopeTime], name: &str) -> f64 {
+    times.iter().filter(|t| t.name == name).map(|t| t.ns).sum::<f64>() / 1e6
+}
+
+pub fn run(ctx: &Context, n: usize) -> Result<Vec<CheckResult>> {
+    let mut rng = Pcg32::new(7);
+    let mut results = Vec::new();
+    let mut rec = Recorder::new(ctx)?;
+
+    let input: Vec<u32> = (0..n).map(|_| rng.below(1000)).collect();
+    let scan = Scan::new(ctx, n, ScanConfig::default())?;
+    let data = Buffer::from_slice(ctx, "selftest scan input", &input)?;
+    let out = Buffer::<u32>::new(ctx, "selftest scan output", n)?;
+    rec.begin_scope("scan");
+    scan.record(&mut rec, &data, &out, Count::Host(n as u32))?;
+    rec.end_scope();
+    let times = rec.submit()?;
+    results.push(CheckResult {
+        name: "exclusive scan".into(),
+        elements: n,
+        ok: out.download()? == reference::prims::exclusive_scan(&input),
+        gpu_ms: gpu_ms(&times, "scan"),
+    });
+
+    let keys_host = rng.fill_u32(n);
+    let values_host: Vec<u32> = (0..n as u32).collect();
+    let sort = RadixSort::new(ctx, n, SortConfig::default())?;
+    let keys = Buffer::from_slice(ctx, "selftest keys", &keys_host)?;
+    let values = Buffer::from_slice(ctx, "selftest values", &values_host)?;
+    rec.begin_scope("sort");
+    sort.record(&mut rec, &keys, &values, Count::Host(n as u32), 32)?;
+    rec.end_scope();
+    let times = rec.submit()?;
+    let expected = reference::prims::sort_pairs(&keys_host, &values_host, 32);
+    results.push(CheckResult {
+        name: "radix sort (32-bit keys + values)".into(),
+        elements: n,
+        ok: (keys.download()?, values.download()?) == expected,
+        gpu_ms: gpu_ms(&times, "sort"),
+    });
+
+    let flags_host: Vec<u32> = (0..n).map(|_| (rng.below(3) == 0) as u32).collect();
+    let compact = Compact::new(ctx, n)?;
+    let flags = Buffer::from_slice(ctx, "selftest flags", &flags_host)?;
+    let packed = Buffer::<u32>::new(ctx, "selftest packed", n)?;
+    let kept = Buffer::<u32>::new(ctx, "selftest kept", 1)?;
+    rec.begin_scope("compact");
+    compact.record(&mut rec, &flags, &packed, &kept, Count::Host(n as u32))?;
+    rec.end_scope();
+    let times = rec.submit()?;
+    let expected = reference::prims::compact(&flags_host);
+    let kept_n = kept.download()?[0] as usize;
+    results.push(CheckResult {
+        name: "stream compaction".into(),
+        elements: n,
+        ok: kept_n == expected.len() && packed.download_prefix(kept_n)? == expected,
+        gpu_ms: gpu_ms(&times, "compact"),
+    });
+    Ok(results)
+}
