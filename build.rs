@@ -41,7 +41,10 @@ fn main() {
         let name = rel.with_extension("").to_string_lossy().replace('\\', "/");
         let source = std::fs::read_to_string(path).unwrap();
         let mut options = shaderc::CompileOptions::new().unwrap();
-        options.set_target_env(shaderc::TargetEnv::Vulkan, shaderc::EnvVersion::Vulkan1_2 as u32);
+        options.set_target_env(
+            shaderc::TargetEnv::Vulkan,
+            shaderc::EnvVersion::Vulkan1_2 as u32,
+        );
         // SPIR-V 1.3: spirv-reflect 0.2 cannot parse the 1.4+ entry-point interface lists.
         options.set_target_spirv(shaderc::SpirvVersion::V1_3);
         options.set_optimization_level(shaderc::OptimizationLevel::Performance);

@@ -4,6 +4,7 @@
 //! radix sort, compaction on the GPU), and the CPU `reference` oracles the GPU
 //! kernels are tested against.
 pub mod gpu;
+pub mod layouts;
 pub mod prims;
 pub mod reference;
 pub mod rng;

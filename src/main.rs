@@ -4,7 +4,11 @@ use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "st2dgs-vk", version, about = "Space-time 2D Gaussian Splatting on raw Vulkan")]
+#[command(
+    name = "st2dgs-vk",
+    version,
+    about = "Space-time 2D Gaussian Splatting on raw Vulkan"
+)]
 struct Cli {
     /// Vulkan device to use: an index from `st2dgs-vk info` or a name substring
     /// (default: discrete > integrated > CPU). Also ST2DGS_DEVICE.
@@ -41,12 +45,20 @@ fn open(cli: &Cli) -> Result<Context, String> {
 }
 
 fn print_device(info: &DeviceInfo) {
-    println!("device            {}: {} ({})", info.index, info.name, info.kind_name());
+    println!(
+        "device            {}: {} ({})",
+        info.index,
+        info.name,
+        info.kind_name()
+    );
     println!("driver            {}", info.driver);
     println!("Vulkan API        {}", info.api_version_string());
     println!("subgroup size     {}", info.subgroup_size);
     println!("shared memory     {} KiB", info.max_shared_memory / 1024);
-    println!("buffer range      {} MiB (maxStorageBufferRange)", info.max_storage_buffer_range >> 20);
+    println!(
+        "buffer range      {} MiB (maxStorageBufferRange)",
+        info.max_storage_buffer_range >> 20
+    );
     println!("max allocation    {} MiB", info.max_allocation_size >> 20);
     println!(
         "workgroups        {:?} per dimension, {} invocations each",
@@ -69,7 +81,11 @@ fn run(cli: Cli) -> Result<(), String> {
             println!("{} Vulkan device(s):", all.len());
             for d in &all {
                 let missing = d.missing();
-                let status = if missing.is_empty() { "usable".to_string() } else { format!("missing {}", missing.join(", ")) };
+                let status = if missing.is_empty() {
+                    "usable".to_string()
+                } else {
+                    format!("missing {}", missing.join(", "))
+                };
                 println!("  {}: {} ({}) - {status}", d.index, d.name, d.kind_name());
             }
             println!();
@@ -81,7 +97,10 @@ fn run(cli: Cli) -> Result<(), String> {
             let ctx = open(&cli)?;
             println!("device: {} ({})", ctx.info().name, ctx.info().driver);
             let results = st2dgs_vk::selftest::run(&ctx, elements).map_err(|e| e.to_string())?;
-            println!("{:<36} {:>10} {:>10} {:>12} {:>6}", "primitive", "elements", "GPU ms", "M elem/s", "check");
+            println!(
+                "{:<36} {:>10} {:>10} {:>12} {:>6}",
+                "primitive", "elements", "GPU ms", "M elem/s", "check"
+            );
             let mut failed = 0;
             for r in &results {
                 println!(
@@ -95,7 +114,9 @@ fn run(cli: Cli) -> Result<(), String> {
                 failed += (!r.ok) as usize;
             }
             if failed > 0 {
-                return Err(format!("{failed} primitive(s) disagree with the CPU reference"));
+                return Err(format!(
+                    "{failed} primitive(s) disagree with the CPU reference"
+                ));
             }
             Ok(())
         }

@@ -13,7 +13,12 @@ pub struct CheckResult {
 }
 
 fn gpu_ms(times: &[crate::gpu::ScopeTime], name: &str) -> f64 {
-    times.iter().filter(|t| t.name == name).map(|t| t.ns).sum::<f64>() / 1e6
+    times
+        .iter()
+        .filter(|t| t.name == name)
+        .map(|t| t.ns)
+        .sum::<f64>()
+        / 1e6
 }
 
 pub fn run(ctx: &Context, n: usize) -> Result<Vec<CheckResult>> {

@@ -40,7 +40,12 @@ impl<T: Pod> Buffer<T> {
         Ok(buffer)
     }
 
-    fn with_location(ctx: &Context, name: &str, len: usize, location: MemoryLocation) -> Result<Self> {
+    fn with_location(
+        ctx: &Context,
+        name: &str,
+        len: usize,
+        location: MemoryLocation,
+    ) -> Result<Self> {
         let shared = ctx.shared.clone();
         let info = &shared.info;
         // Vulkan forbids empty buffers; an empty one still gets one element.
@@ -73,7 +78,8 @@ impl<T: Pod> Buffer<T> {
                 | vk::BufferUsageFlags::TRANSFER_DST
                 | vk::BufferUsageFlags::INDIRECT_BUFFER,
         );
-        let raw = unsafe { device.create_buffer(&create, None) }.doing(|| format!("creating buffer {name}"))?;
+        let raw = unsafe { device.create_buffer(&create, None) }
+            .doing(|| format!("creating buffer {name}"))?;
         let requirements = unsafe { device.get_buffer_memory_requirements(raw) };
         let allocated = shared
             .allocator
@@ -150,7 +156,11 @@ impl<T: Pod> Buffer<T> {
         if data.len() > self.len {
             return Err(GpuError::BufferSize {
                 name: self.name.clone(),
-                problem: format!("upload of {} elements into {} elements", data.len(), self.len),
+                problem: format!(
+                    "upload of {} elements into {} elements",
+                    data.len(),
+                    self.len
+                ),
             });
         }
         if data.is_empty() {
@@ -160,8 +170,11 @@ impl<T: Pod> Buffer<T> {
             unsafe { std::ptr::copy_nonoverlapping(data.as_ptr(), ptr, data.len()) };
             return Ok(());
         }
-        let ctx = Context { shared: self.shared.clone() };
-        let staging = Self::with_location(&ctx, "staging upload", data.len(), MemoryLocation::CpuToGpu)?;
+        let ctx = Context {
+            shared: self.shared.clone(),
+        };
+        let staging =
+            Self::with_location(&ctx, "staging upload", data.len(), MemoryLocation::CpuToGpu)?;
         staging.upload(data)?;
         let mut rec = Recorder::new(&ctx)?;
         rec.copy(&staging, self, data.len());
@@ -184,8 +197,11 @@ impl<T: Pod> Buffer<T> {
             unsafe { std::ptr::copy_nonoverlapping(ptr as *const T, out.as_mut_ptr(), count) };
             return Ok(out);
         }
-        let ctx = Context { shared: self.shared.clone() };
-        let staging = Self::with_location(&ctx, "staging download", count, MemoryLocation::GpuToCpu)?;
+        let ctx = Context {
+            shared: self.shared.clone(),
+        };
+        let staging =
+            Self::with_location(&ctx, "staging download", count, MemoryLocation::GpuToCpu)?;
         let mut rec = Recorder::new(&ctx)?;
         rec.copy(self, &staging, count);
         rec.submit()?;

@@ -30,7 +30,9 @@ impl Default for ContextOptions {
 impl ContextOptions {
     pub fn from_env() -> Self {
         Self {
-            device: std::env::var("ST2DGS_DEVICE").ok().filter(|s| !s.is_empty()),
+            device: std::env::var("ST2DGS_DEVICE")
+                .ok()
+                .filter(|s| !s.is_empty()),
             validation: std::env::var("ST2DGS_VALIDATION").is_ok_and(|v| v == "1"),
             ..Self::default()
         }
@@ -217,8 +219,8 @@ impl Context {
             .queue_family_index(queue_family)
             .queue_priorities(&priorities)];
         let device_extensions = [PUSH_DESCRIPTOR.as_ptr(), ATOMIC_FLOAT.as_ptr()];
-        let mut atomic_float =
-            vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default().shader_buffer_float32_atomic_add(true);
+        let mut atomic_float = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default()
+            .shader_buffer_float32_atomic_add(true);
         let mut vk13 = vk::PhysicalDeviceVulkan13Features::default().synchronization2(true);
         let mut vk12 = vk::PhysicalDeviceVulkan12Features::default();
         let device_create = vk::DeviceCreateInfo::default()
@@ -278,10 +280,15 @@ impl Context {
     pub fn list_devices() -> Result<Vec<DeviceInfo>> {
         let entry = unsafe { ash::Entry::load() }.map_err(|e| GpuError::Loader(e.to_string()))?;
         let app = vk::ApplicationInfo::default().api_version(vk::API_VERSION_1_3);
-        let instance =
-            unsafe { entry.create_instance(&vk::InstanceCreateInfo::default().application_info(&app), None) }
-                .doing(|| "creating the Vulkan instance".into())?;
-        let result = enumerate(&instance).map(|all| all.into_iter().map(|(_, info, _)| info).collect());
+        let instance = unsafe {
+            entry.create_instance(
+                &vk::InstanceCreateInfo::default().application_info(&app),
+                None,
+            )
+        }
+        .doing(|| "creating the Vulkan instance".into())?;
+        let result =
+            enumerate(&instance).map(|all| all.into_iter().map(|(_, info, _)| info).collect());
         unsafe { instance.destroy_instance(None) };
         result
     }
@@ -304,7 +311,8 @@ impl Drop for Shared {
         unsafe {
             let _ = self.device.device_wait_idle();
             self.allocator.lock().unwrap().take();
-            self.device.destroy_pipeline_cache(self.pipeline_cache, None);
+            self.device
+                .destroy_pipeline_cache(self.pipeline_cache, None);
             self.device.destroy_device(None);
             if let Some((loader, messenger)) = &self.debug {
                 loader.destroy_debug_utils_messenger(*messenger, None);
@@ -315,7 +323,9 @@ impl Drop for Shared {
     }
 }
 
-fn enumerate(instance: &ash::Instance) -> Result<Vec<(vk::PhysicalDevice, DeviceInfo, Option<u32>)>> {
+fn enumerate(
+    instance: &ash::Instance,
+) -> Result<Vec<(vk::PhysicalDevice, DeviceInfo, Option<u32>)>> {
     let devices = unsafe { instance.enumerate_physical_devices() }
         .doing(|| "listing physical devices".into())?;
     Ok(devices
@@ -357,7 +367,8 @@ fn choose_device(
             Ok(index) => all.iter().find(|(_, i, _)| i.index == index),
             Err(_) => {
                 let needle = req.to_lowercase();
-                all.iter().find(|(_, i, _)| i.name.to_lowercase().contains(&needle))
+                all.iter()
+                    .find(|(_, i, _)| i.name.to_lowercase().contains(&needle))
             }
         };
         return match found {
@@ -380,7 +391,11 @@ fn choose_device(
     Err(GpuError::NoCapableDevice(reasons.join("\n")))
 }
 
-fn describe(instance: &ash::Instance, pd: vk::PhysicalDevice, index: usize) -> (DeviceInfo, Option<u32>) {
+fn describe(
+    instance: &ash::Instance,
+    pd: vk::PhysicalDevice,
+    index: usize,
+) -> (DeviceInfo, Option<u32>) {
     let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
     let mut driver = vk::PhysicalDeviceDriverProperties::default();
     let mut vk11 = vk::PhysicalDeviceVulkan11Properties::default();
@@ -396,11 +411,18 @@ fn describe(instance: &ash::Instance, pd: vk::PhysicalDevice, index: usize) -> (
         .unwrap_or_default();
     let driver_name = format!(
         "{} {}",
-        driver.driver_name_as_c_str().map(|s| s.to_string_lossy()).unwrap_or_default(),
-        driver.driver_info_as_c_str().map(|s| s.to_string_lossy()).unwrap_or_default()
+        driver
+            .driver_name_as_c_str()
+            .map(|s| s.to_string_lossy())
+            .unwrap_or_default(),
+        driver
+            .driver_info_as_c_str()
+            .map(|s| s.to_string_lossy())
+            .unwrap_or_default()
     );
 
-    let extensions = unsafe { instance.enumerate_device_extension_properties(pd) }.unwrap_or_default();
+    let extensions =
+        unsafe { instance.enumerate_device_extension_properties(pd) }.unwrap_or_default();
     let has_ext = |want: &CStr| {
         extensions
             .iter()
@@ -418,10 +440,14 @@ fn describe(instance: &ash::Instance, pd: vk::PhysicalDevice, index: usize) -> (
         .iter()
         .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
         .map(|i| i as u32);
-    let timestamp_bits = family.map(|f| families[f as usize].timestamp_valid_bits).unwrap_or(0);
+    let timestamp_bits = family
+        .map(|f| families[f as usize].timestamp_valid_bits)
+        .unwrap_or(0);
 
     let ops = subgroup.supported_operations;
-    let in_compute = subgroup.supported_stages.contains(vk::ShaderStageFlags::COMPUTE);
+    let in_compute = subgroup
+        .supported_stages
+        .contains(vk::ShaderStageFlags::COMPUTE);
     let features = vec![
         ("Vulkan 1.3", props.api_version >= vk::API_VERSION_1_3),
         ("compute queue", family.is_some()),
@@ -432,9 +458,18 @@ fn describe(instance: &ash::Instance, pd: vk::PhysicalDevice, index: usize) -> (
             has_ext(ATOMIC_FLOAT) && atomic_float.shader_buffer_float32_atomic_add == vk::TRUE,
         ),
         ("subgroups in compute shaders", in_compute),
-        ("subgroup basic", ops.contains(vk::SubgroupFeatureFlags::BASIC)),
-        ("subgroup arithmetic", ops.contains(vk::SubgroupFeatureFlags::ARITHMETIC)),
-        ("subgroup ballot", ops.contains(vk::SubgroupFeatureFlags::BALLOT)),
+        (
+            "subgroup basic",
+            ops.contains(vk::SubgroupFeatureFlags::BASIC),
+        ),
+        (
+            "subgroup arithmetic",
+            ops.contains(vk::SubgroupFeatureFlags::ARITHMETIC),
+        ),
+        (
+            "subgroup ballot",
+            ops.contains(vk::SubgroupFeatureFlags::BALLOT),
+        ),
         (
             "subgroup size 4..64",
             (4..=64).contains(&subgroup.subgroup_size),

@@ -11,9 +11,15 @@ pub enum GpuError {
     #[error("no Vulkan device found (for a CPU device install mesa-vulkan-drivers)")]
     NoDevice,
     #[error("device {requested:?} does not exist; available devices:\n{available}")]
-    NoSuchDevice { requested: String, available: String },
+    NoSuchDevice {
+        requested: String,
+        available: String,
+    },
     #[error("device {device} lacks required features: {}", missing.join(", "))]
-    MissingFeatures { device: String, missing: Vec<String> },
+    MissingFeatures {
+        device: String,
+        missing: Vec<String>,
+    },
     #[error("no device has every required feature:\n{0}")]
     NoCapableDevice(String),
     #[error(

@@ -11,7 +11,9 @@ mod reflect;
 pub use buffer::{Binding, Buffer};
 pub use context::{Context, ContextOptions, DeviceInfo};
 pub use error::{GpuError, Result};
-pub use pipeline::{check_layout, kernel, reflect, Kernel, Pipeline, ShaderStruct, Specialization, KERNELS};
-pub use reflect::{reflect_spirv, BufferBinding, Reflected};
+pub use pipeline::{
+    check_layout, kernel, reflect, Kernel, Pipeline, ShaderStruct, Specialization, KERNELS,
+};
 pub use profiler::{json_string, Profile, ScopeStats};
 pub use recorder::{split_groups, Grid, Recorder, ScopeTime};
+pub use reflect::{reflect_spirv, BufferBinding, Reflected};

@@ -4,8 +4,8 @@
 //! layout drift between Rust and GLSL fails at creation, never at dispatch.
 use super::context::{Context, Shared};
 use super::error::{GpuError, Result, VkContext};
-use ash::vk;
 use super::reflect::{reflect_spirv, Reflected};
+use ash::vk;
 use std::marker::PhantomData;
 use std::sync::Arc;
 
@@ -139,10 +139,17 @@ impl<P: ShaderStruct> Pipeline<P> {
         let kernel = kernel(kernel_name)?;
         let reflected = reflect(kernel)?;
         check_layout::<P>(kernel.name, &reflected)?;
-        if let Some((id, _)) = spec.constants.iter().find(|(id, _)| !reflected.spec_ids.contains(id)) {
+        if let Some((id, _)) = spec
+            .constants
+            .iter()
+            .find(|(id, _)| !reflected.spec_ids.contains(id))
+        {
             return Err(GpuError::Reflection {
                 kernel: kernel.name.into(),
-                problem: format!("specialization constant {id} is not declared (declared: {:?})", reflected.spec_ids),
+                problem: format!(
+                    "specialization constant {id} is not declared (declared: {:?})",
+                    reflected.spec_ids
+                ),
             });
         }
         let limits = &ctx.shared.info;
@@ -192,8 +199,10 @@ impl<P: ShaderStruct> Pipeline<P> {
         };
 
         let words = spirv_words(kernel)?;
-        let module = unsafe { device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None) }
-            .doing(|| what("shader module"))?;
+        let module = unsafe {
+            device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None)
+        }
+        .doing(|| what("shader module"))?;
         let mut values = vec![(0u32, spec.workgroup_size)];
         values.extend(spec.constants.iter().copied());
         let entries: Vec<_> = values
@@ -215,8 +224,11 @@ impl<P: ShaderStruct> Pipeline<P> {
             .module(module)
             .name(c"main")
             .specialization_info(&spec_info);
-        let create = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
-        let pipeline = unsafe { device.create_compute_pipelines(shared.pipeline_cache, &create, None) };
+        let create = [vk::ComputePipelineCreateInfo::default()
+            .stage(stage)
+            .layout(layout)];
+        let pipeline =
+            unsafe { device.create_compute_pipelines(shared.pipeline_cache, &create, None) };
         unsafe { device.destroy_shader_module(module, None) };
         let raw = match pipeline {
             Ok(p) => p[0],

@@ -13,7 +13,10 @@ impl ScopeStats {
         self.samples_ns.iter().sum::<f64>() / self.samples_ns.len().max(1) as f64
     }
     pub fn min_ns(&self) -> f64 {
-        self.samples_ns.iter().copied().fold(f64::INFINITY, f64::min)
+        self.samples_ns
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
     }
     pub fn max_ns(&self) -> f64 {
         self.samples_ns.iter().copied().fold(0.0, f64::max)
@@ -31,7 +34,11 @@ impl Profile {
     pub fn add_frame(&mut self, times: &[ScopeTime]) {
         self.frames += 1;
         for t in times {
-            match self.scopes.iter_mut().find(|s| s.name == t.name && s.depth == t.depth) {
+            match self
+                .scopes
+                .iter_mut()
+                .find(|s| s.name == t.name && s.depth == t.depth)
+            {
                 Some(s) => s.samples_ns.push(t.ns),
                 None => self.scopes.push(ScopeStats {
                     name: t.name.clone(),
@@ -44,7 +51,11 @@ impl Profile {
 
     /// Sum of the mean times of top-level scopes.
     fn top_level_mean_ns(&self) -> f64 {
-        self.scopes.iter().filter(|s| s.depth == 0).map(|s| s.mean_ns()).sum()
+        self.scopes
+            .iter()
+            .filter(|s| s.depth == 0)
+            .map(|s| s.mean_ns())
+            .sum()
     }
 
     pub fn table(&self) -> String {
@@ -84,7 +95,11 @@ impl Profile {
                 )
             })
             .collect();
-        format!("{{\"frames\":{},\"scopes\":[{}]}}", self.frames, rows.join(","))
+        format!(
+            "{{\"frames\":{},\"scopes\":[{}]}}",
+            self.frames,
+            rows.join(",")
+        )
     }
 }
 

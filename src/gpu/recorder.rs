@@ -112,10 +112,12 @@ impl Recorder {
             self.device()
                 .begin_command_buffer(
                     self.cmd,
-                    &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+                    &vk::CommandBufferBeginInfo::default()
+                        .flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
                 )
                 .doing(|| "beginning a command buffer".into())?;
-            self.device().cmd_reset_query_pool(self.cmd, self.queries, 0, MAX_QUERIES);
+            self.device()
+                .cmd_reset_query_pool(self.cmd, self.queries, 0, MAX_QUERIES);
         }
         self.next_query = 0;
         self.open.clear();
@@ -135,12 +137,21 @@ impl Recorder {
         if buffers.len() as u32 != pipeline.bindings {
             return Err(GpuError::Reflection {
                 kernel: pipeline.name.into(),
-                problem: format!("{} buffers bound, the kernel declares {}", buffers.len(), pipeline.bindings),
+                problem: format!(
+                    "{} buffers bound, the kernel declares {}",
+                    buffers.len(),
+                    pipeline.bindings
+                ),
             });
         }
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
             .iter()
-            .map(|b| [vk::DescriptorBufferInfo::default().buffer(b.buffer).offset(0).range(b.bytes)])
+            .map(|b| {
+                [vk::DescriptorBufferInfo::default()
+                    .buffer(b.buffer)
+                    .offset(0)
+                    .range(b.bytes)]
+            })
             .collect();
         let writes: Vec<_> = infos
             .iter()
@@ -152,7 +163,8 @@ impl Recorder {
                     .buffer_info(info)
             })
             .collect();
-        let max = self.shared.info.max_workgroup_count[0].min(self.shared.info.max_workgroup_count[1]);
+        let max =
+            self.shared.info.max_workgroup_count[0].min(self.shared.info.max_workgroup_count[1]);
         unsafe {
             let d = self.device();
             d.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, pipeline.raw);
@@ -185,7 +197,10 @@ impl Recorder {
                     if (index as usize + 3) > args.len() {
                         return Err(GpuError::BufferSize {
                             name: args.name().into(),
-                            problem: format!("indirect arguments at {index} past its {} elements", args.len()),
+                            problem: format!(
+                                "indirect arguments at {index} past its {} elements",
+                                args.len()
+                            ),
                         });
                     }
                     d.cmd_dispatch_indirect(self.cmd, args.raw(), 4 * index as u64);
@@ -199,8 +214,12 @@ impl Recorder {
     /// compute read/write, indirect-argument read and transfer.
     pub fn barrier(&mut self) {
         let barrier = [vk::MemoryBarrier2::default()
-            .src_stage_mask(vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::ALL_TRANSFER)
-            .src_access_mask(vk::AccessFlags2::SHADER_STORAGE_WRITE | vk::AccessFlags2::TRANSFER_WRITE)
+            .src_stage_mask(
+                vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::ALL_TRANSFER,
+            )
+            .src_access_mask(
+                vk::AccessFlags2::SHADER_STORAGE_WRITE | vk::AccessFlags2::TRANSFER_WRITE,
+            )
             .dst_stage_mask(
                 vk::PipelineStageFlags2::COMPUTE_SHADER
                     | vk::PipelineStageFlags2::DRAW_INDIRECT
@@ -219,13 +238,23 @@ impl Recorder {
 
     /// Sets every u32 of `buffer` to `value`.
     pub fn fill<T: Pod>(&mut self, buffer: &Buffer<T>, value: u32) {
-        unsafe { self.device().cmd_fill_buffer(self.cmd, buffer.raw(), 0, vk::WHOLE_SIZE, value) };
+        unsafe {
+            self.device()
+                .cmd_fill_buffer(self.cmd, buffer.raw(), 0, vk::WHOLE_SIZE, value)
+        };
     }
 
     /// Sets element `index` of a u32 buffer to `value` (e.g. a count for a GPU-count pass).
     pub fn fill_one(&mut self, buffer: &Buffer<u32>, index: usize, value: u32) {
-        assert!(index < buffer.len(), "fill_one: index {index} past {}", buffer.name());
-        unsafe { self.device().cmd_fill_buffer(self.cmd, buffer.raw(), 4 * index as u64, 4, value) };
+        assert!(
+            index < buffer.len(),
+            "fill_one: index {index} past {}",
+            buffer.name()
+        );
+        unsafe {
+            self.device()
+                .cmd_fill_buffer(self.cmd, buffer.raw(), 4 * index as u64, 4, value)
+        };
     }
 
     /// Copies the first `count` elements of `src` into `dst`.
@@ -242,7 +271,10 @@ impl Recorder {
             return;
         }
         let region = [vk::BufferCopy::default().size((count * std::mem::size_of::<T>()) as u64)];
-        unsafe { self.device().cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &region) };
+        unsafe {
+            self.device()
+                .cmd_copy_buffer(self.cmd, src.raw(), dst.raw(), &region)
+        };
     }
 
     fn timestamp(&mut self) -> Option<u32> {
@@ -254,8 +286,12 @@ impl Recorder {
         // Written once every earlier command has finished its compute and
         // transfer work: scope times then add up to the frame time.
         unsafe {
-            self.device()
-                .cmd_write_timestamp2(self.cmd, vk::PipelineStageFlags2::ALL_COMMANDS, self.queries, q)
+            self.device().cmd_write_timestamp2(
+                self.cmd,
+                vk::PipelineStageFlags2::ALL_COMMANDS,
+                self.queries,
+                q,
+            )
         };
         Some(q)
     }
@@ -285,14 +321,20 @@ impl Recorder {
     /// Submits, waits on the fence (with the context's timeout), returns the
     /// scope timings and leaves the recorder ready for the next frame.
     pub fn submit(&mut self) -> Result<Vec<ScopeTime>> {
-        assert!(self.open.is_empty(), "submit with open scope {:?}", self.open.last());
+        assert!(
+            self.open.is_empty(),
+            "submit with open scope {:?}",
+            self.open.last()
+        );
         let device = self.shared.device.clone();
-        unsafe { device.end_command_buffer(self.cmd) }.doing(|| "ending a command buffer".into())?;
+        unsafe { device.end_command_buffer(self.cmd) }
+            .doing(|| "ending a command buffer".into())?;
         let cmds = [vk::CommandBufferSubmitInfo::default().command_buffer(self.cmd)];
         let submit = [vk::SubmitInfo2::default().command_buffer_infos(&cmds)];
         {
             let queue = self.shared.queue.lock().unwrap();
-            unsafe { device.queue_submit2(*queue, &submit, self.fence) }.doing(|| "submitting work".into())?;
+            unsafe { device.queue_submit2(*queue, &submit, self.fence) }
+                .doing(|| "submitting work".into())?;
         }
         self.in_flight = true;
         let timeout = self.shared.timeout;
@@ -310,7 +352,9 @@ impl Recorder {
         self.shared.check_validation()?;
         let times = self.read_scopes()?;
         unsafe {
-            device.reset_fences(&[self.fence]).doing(|| "resetting a fence".into())?;
+            device
+                .reset_fences(&[self.fence])
+                .doing(|| "resetting a fence".into())?;
             device
                 .reset_command_buffer(self.cmd, vk::CommandBufferResetFlags::empty())
                 .doing(|| "resetting a command buffer".into())?;
@@ -334,7 +378,11 @@ impl Recorder {
         }
         .doing(|| "reading timestamps".into())?;
         let bits = self.shared.info.timestamp_valid_bits;
-        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
+        let mask = if bits >= 64 {
+            u64::MAX
+        } else {
+            (1u64 << bits) - 1
+        };
         let period = self.shared.info.timestamp_period_ns;
         // Depth = how many scopes enclose this one, from the query intervals.
         let mut out: Vec<ScopeTime> = Vec::with_capacity(self.closed.len());
@@ -364,7 +412,8 @@ impl Drop for Recorder {
             let d = &self.shared.device;
             // A recorder dropped mid-flight (an error path) must not free live resources.
             if self.in_flight {
-                let _ = d.wait_for_fences(&[self.fence], true, self.shared.timeout.as_nanos() as u64);
+                let _ =
+                    d.wait_for_fences(&[self.fence], true, self.shared.timeout.as_nanos() as u64);
             }
             d.destroy_query_pool(self.queries, None);
             d.destroy_fence(self.fence, None);

@@ -71,7 +71,11 @@ enum Type {
 }
 
 fn string_at(words: &[u32]) -> String {
-    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).take_while(|&b| b != 0).collect();
+    let bytes: Vec<u8> = words
+        .iter()
+        .flat_map(|w| w.to_le_bytes())
+        .take_while(|&b| b != 0)
+        .collect();
     String::from_utf8_lossy(&bytes).into_owned()
 }
 
@@ -150,7 +154,10 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
             offsets: &HashMap<(u32, u32), u32>,
         ) -> Result<u32, String> {
             let recurse = |t| go(t, types, constants, decorations, offsets);
-            match types.get(&id).ok_or_else(|| format!("unknown type id {id}"))? {
+            match types
+                .get(&id)
+                .ok_or_else(|| format!("unknown type id {id}"))?
+            {
                 Type::Scalar(bytes) => Ok(*bytes),
                 Type::Vector(c, n) | Type::Matrix(c, n) => Ok(recurse(*c)? * n),
                 Type::Array(elem, len) => {
@@ -183,15 +190,26 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
         };
         let block_name = names.get(&pointee).cloned().unwrap_or_default();
         let is_storage = class == storage::STORAGE_BUFFER
-            || (class == storage::UNIFORM && decorations.contains_key(&(pointee, decoration::BUFFER_BLOCK)));
+            || (class == storage::UNIFORM
+                && decorations.contains_key(&(pointee, decoration::BUFFER_BLOCK)));
         if is_storage {
             out.buffers.push(BufferBinding {
-                set: decorations.get(&(id, decoration::DESCRIPTOR_SET)).copied().unwrap_or(0),
-                binding: decorations.get(&(id, decoration::BINDING)).copied().unwrap_or(0),
+                set: decorations
+                    .get(&(id, decoration::DESCRIPTOR_SET))
+                    .copied()
+                    .unwrap_or(0),
+                binding: decorations
+                    .get(&(id, decoration::BINDING))
+                    .copied()
+                    .unwrap_or(0),
                 block: block_name,
             });
-        } else if class == storage::UNIFORM && decorations.contains_key(&(pointee, decoration::BLOCK)) {
-            return Err(format!("uniform block {block_name}: kernels use storage buffers only"));
+        } else if class == storage::UNIFORM
+            && decorations.contains_key(&(pointee, decoration::BLOCK))
+        {
+            return Err(format!(
+                "uniform block {block_name}: kernels use storage buffers only"
+            ));
         } else if class == storage::PUSH_CONSTANT {
             let Some(Type::Struct(members)) = types.get(&pointee).cloned() else {
                 return Err("push constant variable is not a struct".into());

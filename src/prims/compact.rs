@@ -19,7 +19,11 @@ impl Compact {
     pub fn new(ctx: &Context, capacity: usize) -> Result<Self> {
         Ok(Self {
             args: Pipeline::new(ctx, "prims/dispatch_args", &Specialization::workgroup(1))?,
-            scatter: Pipeline::new(ctx, "prims/compact_scatter", &Specialization::workgroup(WORKGROUP))?,
+            scatter: Pipeline::new(
+                ctx,
+                "prims/compact_scatter",
+                &Specialization::workgroup(WORKGROUP),
+            )?,
             scan: Scan::new(ctx, capacity, ScanConfig::default())?,
             positions: Buffer::new(ctx, "compact positions", capacity)?,
             meta: Buffer::new(ctx, "compact meta", 5)?,
@@ -28,7 +32,8 @@ impl Compact {
         })
     }
 
-    /// Records: `index_from_packed[j]` = index of the j-th nonzero flag among
+    /// Records: `index_from_packed[j]` = index of the j-th set flag (flags are
+    /// 0 or 1: the scan of the flags gives the slots) among
     /// the first `count`, and `kept[0]` = how many there are.
     pub fn record(
         &self,
@@ -39,7 +44,8 @@ impl Compact {
         count: Count,
     ) -> Result<()> {
         check_capacity("compaction", self.capacity, &[flags, index_from_packed])?;
-        let (count_buffer, count_index) = count_source(rec, count, &self.host_count, self.capacity, "compaction")?;
+        let (count_buffer, count_index) =
+            count_source(rec, count, &self.host_count, self.capacity, "compaction")?;
         rec.run(
             &self.args,
             &[count_buffer.binding(), self.meta.binding()],
@@ -54,7 +60,8 @@ impl Compact {
         )?;
         rec.fill_one(kept, 0, 0); // stays 0 when there are no elements
         rec.barrier();
-        self.scan.record(rec, flags, &self.positions, Count::Gpu(&self.meta, 4))?;
+        self.scan
+            .record(rec, flags, &self.positions, Count::Gpu(&self.meta, 4))?;
         let bindings = [
             flags.binding(),
             self.positions.binding(),

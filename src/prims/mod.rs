@@ -7,8 +7,8 @@ mod scan;
 mod sort;
 
 pub use compact::Compact;
-pub use scan::{Scan, ScanConfig};
-pub use sort::{RadixSort, SortConfig};
+pub use scan::{Scan, ScanBlockPush, ScanConfig, ScanReducePush, ScanSetupPush};
+pub use sort::{RadixPush, RadixSort, SortConfig};
 
 use crate::gpu::{self, Buffer, GpuError, Recorder};
 
@@ -66,12 +66,19 @@ fn count_source<'a>(
 }
 
 /// Fails unless every buffer holds at least `capacity` elements.
-fn check_capacity<T: bytemuck::Pod>(what: &str, capacity: usize, buffers: &[&Buffer<T>]) -> gpu::Result<()> {
+fn check_capacity<T: bytemuck::Pod>(
+    what: &str,
+    capacity: usize,
+    buffers: &[&Buffer<T>],
+) -> gpu::Result<()> {
     for b in buffers {
         if b.len() < capacity {
             return Err(GpuError::BufferSize {
                 name: b.name().into(),
-                problem: format!("{what} needs {capacity} elements, the buffer has {}", b.len()),
+                problem: format!(
+                    "{what} needs {capacity} elements, the buffer has {}",
+                    b.len()
+                ),
             });
         }
     }

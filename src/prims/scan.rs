@@ -48,15 +48,23 @@ pub struct Scan {
 
 impl Scan {
     pub fn new(ctx: &Context, capacity: usize, config: ScanConfig) -> Result<Self> {
-        let spec = Specialization::workgroup(config.workgroup_size).with(1, config.items_per_invocation);
+        let spec =
+            Specialization::workgroup(config.workgroup_size).with(1, config.items_per_invocation);
         let block = (config.workgroup_size * config.items_per_invocation) as usize;
         let mut level_sums = Vec::new();
         let mut n = capacity;
         while n > block {
             n = n.div_ceil(block);
-            level_sums.push(Buffer::new(ctx, &format!("scan level {} sums", level_sums.len() + 1), n)?);
+            level_sums.push(Buffer::new(
+                ctx,
+                &format!("scan level {} sums", level_sums.len() + 1),
+                n,
+            )?);
         }
-        assert!(level_sums.len() < MAX_LEVELS, "scan of {capacity} needs too many levels");
+        assert!(
+            level_sums.len() < MAX_LEVELS,
+            "scan of {capacity} needs too many levels"
+        );
         Ok(Self {
             setup: Pipeline::new(ctx, "prims/scan_setup", &Specialization::workgroup(1))?,
             reduce: Pipeline::new(ctx, "prims/scan_reduce", &spec)?,
@@ -75,9 +83,16 @@ impl Scan {
 
     /// Records output[i] = sum of input[..i] for i < count. `output` may be
     /// `input` (in place). Leaves a barrier after the last pass.
-    pub fn record(&self, rec: &mut Recorder, input: &Buffer<u32>, output: &Buffer<u32>, count: Count) -> Result<()> {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        input: &Buffer<u32>,
+        output: &Buffer<u32>,
+        count: Count,
+    ) -> Result<()> {
         check_capacity("scan", self.capacity, &[input, output])?;
-        let (count_buffer, count_index) = count_source(rec, count, &self.host_count, self.capacity, "scan")?;
+        let (count_buffer, count_index) =
+            count_source(rec, count, &self.host_count, self.capacity, "scan")?;
         let levels = self.level_sums.len() + 1;
         rec.run(
             &self.setup,
@@ -94,7 +109,13 @@ impl Scan {
         self.record_level(rec, 0, input, output)
     }
 
-    fn record_level(&self, rec: &mut Recorder, level: usize, input: &Buffer<u32>, output: &Buffer<u32>) -> Result<()> {
+    fn record_level(
+        &self,
+        rec: &mut Recorder,
+        level: usize,
+        input: &Buffer<u32>,
+        output: &Buffer<u32>,
+    ) -> Result<()> {
         let grid = Grid::Indirect(&self.meta, (META_ARGS + 4 * level) as u32);
         let push = ScanBlockPush {
             level: level as u32,
@@ -102,7 +123,12 @@ impl Scan {
         };
         let Some(sums) = self.level_sums.get(level) else {
             // Top level: a single block, no offsets (meta stands in for them).
-            let bindings = [input.binding(), output.binding(), self.meta.binding(), self.meta.binding()];
+            let bindings = [
+                input.binding(),
+                output.binding(),
+                self.meta.binding(),
+                self.meta.binding(),
+            ];
             rec.run(&self.block_scan, &bindings, &push, grid)?;
             rec.barrier();
             return Ok(());
@@ -110,13 +136,28 @@ impl Scan {
         rec.run(
             &self.reduce,
             &[input.binding(), sums.binding(), self.meta.binding()],
-            &ScanReducePush { level: level as u32 },
+            &ScanReducePush {
+                level: level as u32,
+            },
             Grid::Indirect(&self.meta, (META_ARGS + 4 * level) as u32),
         )?;
         rec.barrier();
         self.record_level(rec, level + 1, sums, sums)?;
-        let bindings = [input.binding(), output.binding(), sums.binding(), self.meta.binding()];
-        rec.run(&self.block_scan, &bindings, &ScanBlockPush { use_offsets: 1, ..push }, grid)?;
+        let bindings = [
+            input.binding(),
+            output.binding(),
+            sums.binding(),
+            self.meta.binding(),
+        ];
+        rec.run(
+            &self.block_scan,
+            &bindings,
+            &ScanBlockPush {
+                use_offsets: 1,
+                ..push
+            },
+            grid,
+        )?;
         rec.barrier();
         Ok(())
     }

@@ -55,7 +55,8 @@ impl RadixSort {
             config.workgroup_size <= MAX_WORKGROUP && config.workgroup_size >= RADIX as u32,
             "radix sort workgroups hold {RADIX}..={MAX_WORKGROUP} invocations"
         );
-        let spec = Specialization::workgroup(config.workgroup_size).with(1, config.items_per_invocation);
+        let spec =
+            Specialization::workgroup(config.workgroup_size).with(1, config.items_per_invocation);
         let block = (config.workgroup_size * config.items_per_invocation) as usize;
         let hist_len = RADIX * capacity.div_ceil(block).max(1);
         Ok(Self {
@@ -97,7 +98,8 @@ impl RadixSort {
         if key_bits == 0 {
             return Ok(());
         }
-        let (count_buffer, count_index) = count_source(rec, count, &self.host_count, self.capacity, "radix sort")?;
+        let (count_buffer, count_index) =
+            count_source(rec, count, &self.host_count, self.capacity, "radix sort")?;
         rec.run(
             &self.args,
             &[count_buffer.binding(), self.meta.binding()],
@@ -128,7 +130,12 @@ impl RadixSort {
                 grid(),
             )?;
             rec.barrier();
-            self.scan.record(rec, &self.hist, &self.hist, Count::Gpu(&self.meta, META_HIST_LEN))?;
+            self.scan.record(
+                rec,
+                &self.hist,
+                &self.hist,
+                Count::Gpu(&self.meta, META_HIST_LEN),
+            )?;
             let bindings = [
                 src.0.binding(),
                 src.1.binding(),

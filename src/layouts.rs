@@ -1,0 +1,16 @@
+//! Every kernel with the host struct of its push constants: the test suite
+//! checks each against the SPIR-V and that no kernel is missing here.
+use crate::gpu::{check_layout, Reflected, Result};
+use crate::prims::{DispatchArgsPush, RadixPush, ScanBlockPush, ScanReducePush, ScanSetupPush};
+
+pub type LayoutCheck = fn(&str, &Reflected) -> Result<()>;
+
+pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
+    ("prims/dispatch_args", check_layout::<DispatchArgsPush>),
+    ("prims/scan_setup", check_layout::<ScanSetupPush>),
+    ("prims/scan_reduce", check_layout::<ScanReducePush>),
+    ("prims/scan_block", check_layout::<ScanBlockPush>),
+    ("prims/radix_histogram", check_layout::<RadixPush>),
+    ("prims/radix_scatter", check_layout::<RadixPush>),
+    ("prims/compact_scatter", check_layout::<()>),
+];

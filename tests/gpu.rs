@@ -1,0 +1,228 @@
+//! The GPU layer: device choice, limits, layouts, recording and profiling.
+mod common;
+use st2dgs_vk::gpu::{
+    kernel, reflect, reflect_spirv, split_groups, Buffer, Context, ContextOptions, GpuError, Grid,
+    Pipeline, Profile, Recorder, Specialization, KERNELS,
+};
+use st2dgs_vk::layouts::HOST_LAYOUTS;
+use st2dgs_vk::prims::{Count, Scan, ScanConfig};
+
+#[test]
+fn a_missing_device_index_or_name_is_a_clear_error() {
+    for requested in ["99", "no-such-gpu"] {
+        let options = ContextOptions {
+            device: Some(requested.into()),
+            ..ContextOptions::default()
+        };
+        match Context::new(&options) {
+            Err(GpuError::NoSuchDevice {
+                requested: r,
+                available,
+            }) => {
+                assert_eq!(r, requested);
+                assert!(available.contains("0:"), "lists the devices: {available}");
+            }
+            Err(e) => panic!("wrong error for {requested}: {e}"),
+            Ok(_) => panic!("device {requested} should not exist"),
+        }
+    }
+}
+
+#[test]
+fn device_zero_by_index_and_by_name() {
+    let ctx = common::context();
+    let name = ctx.info().name.clone();
+    for requested in ["0".to_string(), name[..4].to_lowercase()] {
+        let options = ContextOptions {
+            device: Some(requested),
+            ..ContextOptions::default()
+        };
+        assert_eq!(Context::new(&options).unwrap().info().name, name);
+    }
+    assert!(ctx.info().missing().is_empty());
+}
+
+#[test]
+fn a_buffer_past_the_device_limit_is_refused() {
+    let ctx = common::context();
+    let limit = ctx.info().max_storage_buffer_range;
+    let too_many = (limit / 4 + 1) as usize;
+    match Buffer::<u32>::new(&ctx, "huge", too_many) {
+        Err(GpuError::BufferTooLarge {
+            name,
+            requested,
+            limit: l,
+            ..
+        }) => {
+            assert_eq!(name, "huge");
+            assert_eq!(requested, too_many as u64 * 4);
+            assert!(l <= limit);
+        }
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("a buffer over maxStorageBufferRange was created"),
+    }
+    let at_limit = Buffer::<u32>::new(&ctx, "at limit", (limit / 4) as usize);
+    assert!(at_limit.is_ok(), "{:?}", at_limit.err());
+}
+
+#[test]
+fn oversized_uploads_are_refused() {
+    let ctx = common::context();
+    let buffer = Buffer::<u32>::new(&ctx, "four", 4).unwrap();
+    let err = buffer.upload(&[1, 2, 3, 4, 5]).unwrap_err();
+    assert!(err.to_string().contains("four"), "{err}");
+}
+
+#[test]
+fn group_counts_split_into_a_2d_grid() {
+    assert_eq!(split_groups(0, 65535).unwrap(), (0, 1));
+    assert_eq!(split_groups(65535, 65535).unwrap(), (65535, 1));
+    let (x, y) = split_groups(65536, 65535).unwrap();
+    assert!(x as u64 * y as u64 >= 65536 && x <= 65535);
+    assert!(matches!(
+        split_groups(65535 * 65535 + 1, 65535),
+        Err(GpuError::DispatchTooLarge { .. })
+    ));
+}
+
+#[test]
+fn every_kernel_has_a_host_layout_that_matches_its_spirv() {
+    for k in KERNELS {
+        let (_, check) = HOST_LAYOUTS
+            .iter()
+            .find(|(name, _)| *name == k.name)
+            .unwrap_or_else(|| panic!("kernel {} has no entry in layouts::HOST_LAYOUTS", k.name));
+        let reflected = reflect(k).unwrap();
+        check(k.name, &reflected).unwrap_or_else(|e| panic!("{e}"));
+    }
+    assert_eq!(
+        HOST_LAYOUTS.len(),
+        KERNELS.len(),
+        "HOST_LAYOUTS names a kernel that does not exist"
+    );
+}
+
+st2dgs_vk::shader_struct! {
+    /// Like ScanBlockPush but with the fields swapped.
+    pub struct SwappedPush { pub use_offsets: u32, pub level: u32 }
+}
+
+#[test]
+fn a_mismatched_push_struct_is_rejected_at_pipeline_creation() {
+    let ctx = common::context();
+    let err =
+        Pipeline::<SwappedPush>::new(&ctx, "prims/scan_block", &Specialization::workgroup(64))
+            .err()
+            .expect("mismatch must fail");
+    let text = err.to_string();
+    assert!(
+        text.contains("prims/scan_block") && text.contains("push constants differ"),
+        "{text}"
+    );
+    let err = Pipeline::<()>::new(&ctx, "prims/no_such_kernel", &Specialization::workgroup(64))
+        .err()
+        .unwrap();
+    assert!(matches!(err, GpuError::UnknownKernel(_)));
+    let err = Pipeline::<()>::new(
+        &ctx,
+        "prims/compact_scatter",
+        &Specialization::workgroup(64).with(9, 1),
+    )
+    .err()
+    .unwrap();
+    assert!(
+        err.to_string().contains("specialization constant 9"),
+        "{err}"
+    );
+}
+
+#[test]
+fn reflection_reads_bindings_push_constants_and_spec_ids() {
+    let k = kernel("prims/radix_scatter").unwrap();
+    let r = reflect(k).unwrap();
+    let blocks: Vec<_> = r.buffers.iter().map(|b| b.block.as_str()).collect();
+    assert_eq!(
+        blocks,
+        [
+            "KeysIn",
+            "ValuesIn",
+            "KeysOut",
+            "ValuesOut",
+            "Offsets",
+            "Meta"
+        ]
+    );
+    assert_eq!(r.push_size, 8);
+    assert_eq!(r.spec_ids, [0, 1]);
+    assert!(reflect_spirv(&[1, 2, 3]).is_err());
+    assert!(
+        reflect_spirv(&[0x0723_0203, 0, 0, 0, 0, 0x7fff_0001]).is_err(),
+        "truncated instruction"
+    );
+}
+
+#[test]
+fn profiler_scopes_nest_and_report() {
+    let ctx = common::context();
+    let n = 200_000;
+    let scan = Scan::new(&ctx, n, ScanConfig::default()).unwrap();
+    let data = Buffer::from_slice(&ctx, "data", &vec![1u32; n]).unwrap();
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let mut profile = Profile::default();
+    for _ in 0..3 {
+        rec.begin_scope("step");
+        rec.begin_scope("scan");
+        scan.record(&mut rec, &data, &data, Count::Host(n as u32))
+            .unwrap();
+        rec.end_scope();
+        rec.begin_scope("fill");
+        rec.fill(&data, 1);
+        rec.barrier();
+        rec.end_scope();
+        rec.end_scope();
+        let times = rec.submit().unwrap();
+        let names: Vec<_> = times.iter().map(|t| (t.name.as_str(), t.depth)).collect();
+        assert_eq!(names, [("step", 0), ("scan", 1), ("fill", 1)]);
+        assert!(times[0].ns >= times[1].ns + times[2].ns - 1.0, "{times:?}");
+        assert!(times[1].ns > 0.0);
+        profile.add_frame(&times);
+    }
+    assert_eq!(profile.frames, 3);
+    assert_eq!(profile.scopes[1].samples_ns.len(), 3);
+    let table = profile.table();
+    assert!(
+        table.contains("  scan") && table.contains("fill"),
+        "{table}"
+    );
+    let json = profile.to_json();
+    assert!(
+        json.starts_with("{\"frames\":3,") && json.contains("\"name\":\"scan\",\"depth\":1"),
+        "{json}"
+    );
+}
+
+#[test]
+fn wrong_binding_counts_are_errors_not_dispatches() {
+    let ctx = common::context();
+    let p = Pipeline::<()>::new(
+        &ctx,
+        "prims/compact_scatter",
+        &Specialization::workgroup(64),
+    )
+    .unwrap();
+    let b = Buffer::<u32>::new(&ctx, "b", 4).unwrap();
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let err = rec
+        .run(&p, &[b.binding()], &(), Grid::Groups(1))
+        .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("1 buffers bound, the kernel declares 5"),
+        "{err}"
+    );
+    let err = rec
+        .run(&p, &[b.binding(); 5], &(), Grid::Indirect(&b, 2))
+        .unwrap_err();
+    assert!(err.to_string().contains("indirect"), "{err}");
+    rec.submit().unwrap();
+}
