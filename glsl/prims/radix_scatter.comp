@@ -28,6 +28,11 @@ shared uint digit_next[RADIX];
 
 uint popcount(uvec4 m) { return bitCount(m.x) + bitCount(m.y) + bitCount(m.z) + bitCount(m.w); }
 
+uvec4 lanes_with_digit(uint d, uvec4 valid, uvec4 bit0, uvec4 bit1, uvec4 bit2, uvec4 bit3) {
+    return valid & ((d & 1u) != 0u ? bit0 : ~bit0) & ((d & 2u) != 0u ? bit1 : ~bit1)
+                 & ((d & 4u) != 0u ? bit2 : ~bit2) & ((d & 8u) != 0u ? bit3 : ~bit3);
+}
+
 void main() {
     uint n = meta[META_COUNT];
     uint block_size = gl_WorkGroupSize.x * ITEMS;
@@ -45,17 +50,19 @@ void main() {
         uint key = valid ? keys_in[idx] : 0u;
         uint digit = (key >> pc.shift) & pc.digit_mask;
         uvec4 valid_lanes = subgroupBallot(valid);
-        uvec4 bit_lanes[RADIX_BITS];
-        for (uint b = 0u; b < RADIX_BITS; ++b) bit_lanes[b] = subgroupBallot(((digit >> b) & 1u) != 0u);
+        // One ballot per digit bit; kept in four variables, not an array, so
+        // that no driver spills them to scratch memory.
+        uvec4 bit0 = subgroupBallot((digit & 1u) != 0u);
+        uvec4 bit1 = subgroupBallot((digit & 2u) != 0u);
+        uvec4 bit2 = subgroupBallot((digit & 4u) != 0u);
+        uvec4 bit3 = subgroupBallot((digit & 8u) != 0u);
 
         // Lanes j, j + subgroup size, ... publish the count of digit j in this subgroup.
         for (uint d = gl_SubgroupInvocationID; d < RADIX; d += gl_SubgroupSize) {
-            uvec4 m = valid_lanes;
-            for (uint b = 0u; b < RADIX_BITS; ++b) m &= ((d >> b) & 1u) != 0u ? bit_lanes[b] : ~bit_lanes[b];
+            uvec4 m = lanes_with_digit(d, valid_lanes, bit0, bit1, bit2, bit3);
             subgroup_digit_pos[base + gl_SubgroupID * RADIX + d] = popcount(m);
         }
-        uvec4 same = valid_lanes;
-        for (uint b = 0u; b < RADIX_BITS; ++b) same &= ((digit >> b) & 1u) != 0u ? bit_lanes[b] : ~bit_lanes[b];
+        uvec4 same = lanes_with_digit(digit, valid_lanes, bit0, bit1, bit2, bit3);
         uint rank = popcount(same & gl_SubgroupLtMask);
         barrier();
 

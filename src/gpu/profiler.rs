@@ -49,17 +49,23 @@ impl Profile {
         }
     }
 
-    /// Sum of the mean times of top-level scopes.
-    fn top_level_mean_ns(&self) -> f64 {
-        self.scopes
+    /// Time of one scope per frame (a scope may run several times a frame).
+    fn per_frame_ns(&self, s: &ScopeStats) -> f64 {
+        s.samples_ns.iter().sum::<f64>() / self.frames.max(1) as f64
+    }
+
+    /// Share of the frame: per-frame time of the scope over that of all top-level scopes.
+    pub fn share(&self, s: &ScopeStats) -> f64 {
+        let frame: f64 = self
+            .scopes
             .iter()
             .filter(|s| s.depth == 0)
-            .map(|s| s.mean_ns())
-            .sum()
+            .map(|s| self.per_frame_ns(s))
+            .sum();
+        self.per_frame_ns(s) / frame.max(1e-9)
     }
 
     pub fn table(&self) -> String {
-        let total = self.top_level_mean_ns().max(1e-9);
         let mut out = format!(
             "{:<28} {:>7} {:>11} {:>11} {:>11} {:>7}\n",
             "pass", "calls", "mean ms", "min ms", "max ms", "share"
@@ -73,7 +79,7 @@ impl Profile {
                 s.mean_ns() / 1e6,
                 s.min_ns() / 1e6,
                 s.max_ns() / 1e6,
-                100.0 * s.mean_ns() / total
+                100.0 * self.share(s)
             );
         }
         out

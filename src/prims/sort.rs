@@ -123,6 +123,7 @@ impl RadixSort {
                 digit_mask: (1u32 << (key_bits - shift).min(RADIX_BITS)) - 1,
             };
             let grid = || Grid::Indirect(&self.meta, 0);
+            rec.begin_scope("radix histogram");
             rec.run(
                 &self.histogram,
                 &[src.0.binding(), self.hist.binding(), self.meta.binding()],
@@ -130,12 +131,16 @@ impl RadixSort {
                 grid(),
             )?;
             rec.barrier();
+            rec.end_scope();
+            rec.begin_scope("radix scan");
             self.scan.record(
                 rec,
                 &self.hist,
                 &self.hist,
                 Count::Gpu(&self.meta, META_HIST_LEN),
             )?;
+            rec.end_scope();
+            rec.begin_scope("radix scatter");
             let bindings = [
                 src.0.binding(),
                 src.1.binding(),
@@ -146,6 +151,7 @@ impl RadixSort {
             ];
             rec.run(&self.scatter, &bindings, &push, grid())?;
             rec.barrier();
+            rec.end_scope();
             std::mem::swap(&mut src, &mut dst);
         }
         if passes % 2 == 1 {
