@@ -1,14 +1,16 @@
 #version 450
 // One workgroup moves one block of WG_SIZE * ITEMS key/value pairs to their
-// sorted positions for one 4-bit digit, stably. The block is walked in ITEMS
-// chunks of WG_SIZE elements in index order; within a chunk, lanes with the
-// same digit find each other with four ballots (one per digit bit), so rank =
-// same-digit lanes below this one; per-subgroup digit counts go through shared
-// memory and are scanned across subgroups. Double-buffered counts let each
-// chunk get by with two barriers.
+// sorted positions for one 4-bit digit, stably. Invocation i owns the ITEMS
+// consecutive elements [block_start + i*ITEMS, +ITEMS), so index order is
+// (invocation, item) order. Per-invocation digit counts are packed as sixteen
+// 16-bit fields in two uvec4 (digits 0-7, 8-15); one subgroup exclusive add of
+// those packed vectors ranks every lane against the lanes below it, and the
+// per-subgroup totals are scanned across subgroups in shared memory. Two
+// barriers per block, whatever ITEMS is (barriers are costly on lavapipe).
+// Fields cannot overflow: a subgroup holds at most 64 * ITEMS < 65536 elements.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_KHR_shader_subgroup_basic : require
-#extension GL_KHR_shader_subgroup_ballot : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 #include "common.glsl"
 #include "radix.glsl"
 layout(local_size_x_id = 0) in;
@@ -22,15 +24,24 @@ layout(set = 0, binding = 4) readonly buffer Offsets { uint digit_offsets[]; };
 layout(set = 0, binding = 5) readonly buffer Meta { uint meta[]; };
 layout(push_constant) uniform Push { uint shift; uint digit_mask; } pc;
 
-// [parity][subgroup][digit]: at most RADIX_MAX_WORKGROUP / 4 subgroups.
-shared uint subgroup_digit_pos[2u * (RADIX_MAX_WORKGROUP / 4u) * RADIX];
-shared uint digit_next[RADIX];
+// [subgroup][digit]: at most RADIX_MAX_WORKGROUP / 4 subgroups.
+shared uint subgroup_digit_pos[(RADIX_MAX_WORKGROUP / 4u) * RADIX];
 
-uint popcount(uvec4 m) { return bitCount(m.x) + bitCount(m.y) + bitCount(m.z) + bitCount(m.w); }
+// Adds 1 to field `d` of the packed counters (constant component indices only,
+// so no driver needs scratch memory for a dynamically indexed vector).
+void count_digit(uint d, inout uvec4 low, inout uvec4 high) {
+    uint one = 1u << (16u * (d & 1u));
+    uint component = (d >> 1u) & 3u;
+    uvec4 add = uvec4(component == 0u ? one : 0u, component == 1u ? one : 0u,
+                      component == 2u ? one : 0u, component == 3u ? one : 0u);
+    if (d < 8u) low += add; else high += add;
+}
 
-uvec4 lanes_with_digit(uint d, uvec4 valid, uvec4 bit0, uvec4 bit1, uvec4 bit2, uvec4 bit3) {
-    return valid & ((d & 1u) != 0u ? bit0 : ~bit0) & ((d & 2u) != 0u ? bit1 : ~bit1)
-                 & ((d & 4u) != 0u ? bit2 : ~bit2) & ((d & 8u) != 0u ? bit3 : ~bit3);
+uint digit_field(uint d, uvec4 low, uvec4 high) {
+    uvec4 v = d < 8u ? low : high;
+    uint component = (d >> 1u) & 3u;
+    uint word = component == 0u ? v.x : component == 1u ? v.y : component == 2u ? v.z : v.w;
+    return (word >> (16u * (d & 1u))) & 0xffffu;
 }
 
 void main() {
@@ -40,48 +51,39 @@ void main() {
     uint block = linear_workgroup();
     if (block >= blocks) return;
     uint t = gl_LocalInvocationID.x;
-    if (t < RADIX) digit_next[t] = digit_offsets[t * blocks + block];
-    uint subgroup_stride = (RADIX_MAX_WORKGROUP / 4u) * RADIX;
+    uint first = block * block_size + t * ITEMS;
+    uint last = min(first + ITEMS, n);
 
-    for (uint chunk = 0u; chunk < ITEMS; ++chunk) {
-        uint base = (chunk & 1u) * subgroup_stride;
-        uint idx = block * block_size + chunk * gl_WorkGroupSize.x + t;
-        bool valid = idx < n;
-        uint key = valid ? keys_in[idx] : 0u;
-        uint digit = (key >> pc.shift) & pc.digit_mask;
-        uvec4 valid_lanes = subgroupBallot(valid);
-        // One ballot per digit bit; kept in four variables, not an array, so
-        // that no driver spills them to scratch memory.
-        uvec4 bit0 = subgroupBallot((digit & 1u) != 0u);
-        uvec4 bit1 = subgroupBallot((digit & 2u) != 0u);
-        uvec4 bit2 = subgroupBallot((digit & 4u) != 0u);
-        uvec4 bit3 = subgroupBallot((digit & 8u) != 0u);
+    uvec4 own_low = uvec4(0u), own_high = uvec4(0u);
+    for (uint i = first; i < last; ++i) count_digit((keys_in[i] >> pc.shift) & pc.digit_mask, own_low, own_high);
+    uvec4 below_low = subgroupExclusiveAdd(own_low);
+    uvec4 below_high = subgroupExclusiveAdd(own_high);
+    uvec4 total_low = subgroupAdd(own_low);
+    uvec4 total_high = subgroupAdd(own_high);
+    for (uint d = gl_SubgroupInvocationID; d < RADIX; d += gl_SubgroupSize) {
+        subgroup_digit_pos[gl_SubgroupID * RADIX + d] = digit_field(d, total_low, total_high);
+    }
+    barrier();
 
-        // Lanes j, j + subgroup size, ... publish the count of digit j in this subgroup.
-        for (uint d = gl_SubgroupInvocationID; d < RADIX; d += gl_SubgroupSize) {
-            uvec4 m = lanes_with_digit(d, valid_lanes, bit0, bit1, bit2, bit3);
-            subgroup_digit_pos[base + gl_SubgroupID * RADIX + d] = popcount(m);
+    // Per digit, turn subgroup counts into output positions, in subgroup order.
+    if (t < RADIX) {
+        uint next = digit_offsets[t * blocks + block];
+        for (uint s = 0u; s < gl_NumSubgroups; ++s) {
+            uint c = subgroup_digit_pos[s * RADIX + t];
+            subgroup_digit_pos[s * RADIX + t] = next;
+            next += c;
         }
-        uvec4 same = lanes_with_digit(digit, valid_lanes, bit0, bit1, bit2, bit3);
-        uint rank = popcount(same & gl_SubgroupLtMask);
-        barrier();
+    }
+    barrier();
 
-        // Per digit, turn subgroup counts into output positions, in subgroup order.
-        if (t < RADIX) {
-            uint next = digit_next[t];
-            for (uint s = 0u; s < gl_NumSubgroups; ++s) {
-                uint c = subgroup_digit_pos[base + s * RADIX + t];
-                subgroup_digit_pos[base + s * RADIX + t] = next;
-                next += c;
-            }
-            digit_next[t] = next;
-        }
-        barrier();
-
-        if (valid) {
-            uint dst = subgroup_digit_pos[base + gl_SubgroupID * RADIX + digit] + rank;
-            keys_out[dst] = key;
-            values_out[dst] = values_in[idx];
-        }
+    uvec4 seen_low = uvec4(0u), seen_high = uvec4(0u);
+    for (uint i = first; i < last; ++i) {
+        uint key = keys_in[i];
+        uint d = (key >> pc.shift) & pc.digit_mask;
+        uint dst = subgroup_digit_pos[gl_SubgroupID * RADIX + d] + digit_field(d, below_low, below_high)
+                 + digit_field(d, seen_low, seen_high);
+        keys_out[dst] = key;
+        values_out[dst] = values_in[i];
+        count_digit(d, seen_low, seen_high);
     }
 }
