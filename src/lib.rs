@@ -3,9 +3,11 @@
 //! Layers, bottom up: `gpu` (the only code that touches ash), `prims` (scan,
 //! radix sort, compaction on the GPU), and the CPU `reference` oracles the GPU
 //! kernels are tested against.
+pub mod camera;
 pub mod gpu;
 pub mod layouts;
 pub mod prims;
 pub mod reference;
 pub mod rng;
 pub mod selftest;
+pub mod synth;

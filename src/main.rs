@@ -1,6 +1,7 @@
 //! The `st2dgs-vk` command line.
 use clap::{Parser, Subcommand};
 use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo};
+use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -32,6 +33,40 @@ enum Command {
         /// Number of elements per primitive.
         #[arg(long, default_value_t = 1 << 20)]
         elements: usize,
+    },
+    /// Write a built-in synthetic dynamic scene as a dataset (D-NeRF or the
+    /// Dynamic 3D Gaussians / CMU Panoptic layout) with per-timestamp
+    /// ground-truth surface points and normals under gt/.
+    Synth {
+        /// Scene preset: simple (one deforming object), occlusion (objects
+        /// crossing, one appearing at t = 0.5) or thin (thin parts).
+        #[arg(long, default_value = "simple")]
+        preset: String,
+        /// dnerf (monocular: one moving camera) or panoptic (multi-view ring).
+        #[arg(long, default_value = "dnerf")]
+        format: String,
+        /// Output folder (created).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        #[arg(long, default_value_t = 200)]
+        width: u32,
+        #[arg(long, default_value_t = 200)]
+        height: u32,
+        /// Timestamps, evenly spaced over [0, 1].
+        #[arg(long, default_value_t = 24)]
+        frames: u32,
+        /// Training cameras of the multi-view ring.
+        #[arg(long, default_value_t = 12)]
+        cameras: u32,
+        /// Test cameras (panoptic) or test and val views (dnerf).
+        #[arg(long, default_value_t = 4)]
+        test_views: u32,
+        /// Ground-truth surface points per timestamp.
+        #[arg(long, default_value_t = 20000)]
+        gt_points: usize,
+        /// Same seed, byte-identical output.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
 }
 
@@ -91,6 +126,44 @@ fn run(cli: Cli) -> Result<(), String> {
             println!();
             let ctx = open(&cli)?;
             print_device(ctx.info());
+            Ok(())
+        }
+        Command::Synth {
+            preset,
+            format,
+            out,
+            width,
+            height,
+            frames,
+            cameras,
+            test_views,
+            gt_points,
+            seed,
+        } => {
+            let format = match format.as_str() {
+                "dnerf" => Format::DNerf,
+                "panoptic" => Format::Panoptic,
+                other => return Err(format!("unknown format {other:?} (dnerf or panoptic)")),
+            };
+            let options = SynthOptions {
+                preset,
+                format,
+                width,
+                height,
+                frames,
+                cameras,
+                test_views,
+                gt_points,
+                seed,
+            };
+            let mut last = String::new();
+            let files = write_dataset(&out, &options, &mut |step| {
+                last = step.to_string();
+                eprint!("\r\x1b[K{step}");
+            })
+            .map_err(|e| e.to_string())?;
+            eprintln!("\r\x1b[K{last}");
+            println!("wrote {files} files to {}", out.display());
             Ok(())
         }
         Command::Selftest { elements } => {

@@ -51,10 +51,18 @@ pub struct RadixSort {
 
 impl RadixSort {
     pub fn new(ctx: &Context, capacity: usize, config: SortConfig) -> Result<Self> {
-        assert!(
-            config.workgroup_size <= MAX_WORKGROUP && config.workgroup_size >= RADIX as u32,
-            "radix sort workgroups hold {RADIX}..={MAX_WORKGROUP} invocations"
-        );
+        // 16-bit packed digit counters hold a subgroup's (at most 64 lanes) elements.
+        let items_ok =
+            config.items_per_invocation >= 1 && 64 * config.items_per_invocation < 65_536;
+        if !(RADIX as u32..=MAX_WORKGROUP).contains(&config.workgroup_size) || !items_ok {
+            return Err(GpuError::Reflection {
+                kernel: "prims/radix_scatter".into(),
+                problem: format!(
+                    "workgroups of {}..={MAX_WORKGROUP} invocations with 1..=1023 items each, not {:?}",
+                    RADIX, config
+                ),
+            });
+        }
         let spec =
             Specialization::workgroup(config.workgroup_size).with(1, config.items_per_invocation);
         let block = (config.workgroup_size * config.items_per_invocation) as usize;

@@ -1,0 +1,457 @@
+//! Writes a synthetic scene as a dataset: cameras, images, masks, ground truth.
+use super::render::{render, Frame};
+use super::scene::Scene;
+use crate::camera::Camera;
+use crate::rng::Pcg32;
+use glam::DVec3;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error("unknown preset {0:?} (choose one of: {list})", list = super::PRESETS.join(", "))]
+    UnknownPreset(String),
+    #[error("{0}")]
+    BadOption(String),
+    #[error("writing {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("encoding {path}: {source}")]
+    Image {
+        path: PathBuf,
+        source: image::ImageError,
+    },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// Monocular: one moving camera, one view per timestamp (transforms_*.json + PNG).
+    DNerf,
+    /// Multi-view: a ring of fixed cameras, every camera at every timestamp
+    /// (train_meta.json, test_meta.json, ims/, seg/, init_pt_cld.npz).
+    Panoptic,
+}
+
+#[derive(Clone, Debug)]
+pub struct SynthOptions {
+    pub preset: String,
+    pub format: Format,
+    pub width: u32,
+    pub height: u32,
+    pub frames: u32,
+    /// Training cameras of the ring (Panoptic format).
+    pub cameras: u32,
+    /// Test cameras (Panoptic) or test views (D-NeRF).
+    pub test_views: u32,
+    pub gt_points: usize,
+    pub seed: u64,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        Self {
+            preset: "simple".into(),
+            format: Format::DNerf,
+            width: 200,
+            height: 200,
+            frames: 24,
+            cameras: 12,
+            test_views: 4,
+            gt_points: 20_000,
+            seed: 0,
+        }
+    }
+}
+
+pub const FOV_X: f64 = 0.6911112070083618; // D-NeRF's camera_angle_x
+const RIG_RADIUS: f64 = 3.2;
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SynthError + '_ {
+    move |source| SynthError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), SynthError> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(io(parent))?;
+    }
+    std::fs::write(path, bytes).map_err(io(path))
+}
+
+fn encode_err(path: &Path) -> impl FnOnce(image::ImageError) -> SynthError + '_ {
+    move |source| SynthError::Image {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn png(path: &Path, frame: &Frame) -> Result<(), SynthError> {
+    use image::ImageEncoder;
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(
+            &frame.rgba,
+            frame.width,
+            frame.height,
+            image::ExtendedColorType::Rgba8,
+        )
+        .map_err(encode_err(path))?;
+    write_file(path, &bytes)
+}
+
+/// Camera on a sphere around the origin, looking at it, world z up.
+fn orbit_camera(azimuth: f64, elevation: f64, opts: &SynthOptions) -> Camera {
+    let eye = RIG_RADIUS
+        * DVec3::new(
+            elevation.cos() * azimuth.cos(),
+            elevation.cos() * azimuth.sin(),
+            elevation.sin(),
+        );
+    Camera::look_at(eye, DVec3::ZERO, DVec3::Z, opts.width, opts.height, FOV_X)
+}
+
+fn time_of(frame: u32, frames: u32) -> f64 {
+    if frames <= 1 {
+        0.0
+    } else {
+        frame as f64 / (frames - 1) as f64
+    }
+}
+
+fn json_matrix(m: &glam::DMat4) -> String {
+    let rows: Vec<String> = (0..4)
+        .map(|r| {
+            format!(
+                "[{}]",
+                (0..4)
+                    .map(|c| format!("{}", m.col(c)[r]))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })
+        .collect();
+    format!("[{}]", rows.join(", "))
+}
+
+/// Writes the dataset and the ground truth under `out`; returns the files written.
+pub fn write_dataset(
+    out: &Path,
+    opts: &SynthOptions,
+    progress: &mut dyn FnMut(&str),
+) -> Result<usize, SynthError> {
+    let scene = Scene::preset(&opts.preset)
+        .ok_or_else(|| SynthError::UnknownPreset(opts.preset.clone()))?;
+    if opts.width == 0 || opts.height == 0 || opts.frames == 0 {
+        return Err(SynthError::BadOption(
+            "width, height and frames must be at least 1".into(),
+        ));
+    }
+    if opts.format == Format::Panoptic && opts.cameras == 0 {
+        return Err(SynthError::BadOption(
+            "the multi-view format needs at least one camera".into(),
+        ));
+    }
+    let mut rng = Pcg32::new(opts.seed);
+    let mut files = 0;
+    match opts.format {
+        Format::DNerf => files += write_dnerf(out, &scene, opts, &mut rng, progress)?,
+        Format::Panoptic => files += write_panoptic(out, &scene, opts, &mut rng, progress)?,
+    }
+    files += write_ground_truth(out, &scene, opts, &mut rng, progress)?;
+    Ok(files)
+}
+
+fn write_dnerf(
+    out: &Path,
+    scene: &Scene,
+    opts: &SynthOptions,
+    rng: &mut Pcg32,
+    progress: &mut dyn FnMut(&str),
+) -> Result<usize, SynthError> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    let mut files = 0;
+    let splits = [
+        ("train", opts.frames),
+        ("val", opts.test_views),
+        ("test", opts.test_views),
+    ];
+    for (split, views) in splits {
+        let mut json = format!("{{\n  \"camera_angle_x\": {FOV_X},\n  \"frames\": [\n");
+        for i in 0..views {
+            let (time, azimuth) = if split == "train" {
+                (time_of(i, views), golden * i as f64)
+            } else {
+                (rng.next_f64(), rng.range_f64(0.0, std::f64::consts::TAU))
+            };
+            let camera = orbit_camera(azimuth, rng.range_f64(0.15, 0.8), opts);
+            progress(&format!("{split} view {}/{views}", i + 1));
+            png(
+                &out.join(format!("{split}/r_{i:03}.png")),
+                &render(scene, time, &camera),
+            )?;
+            files += 1;
+            let sep = if i + 1 < views { "," } else { "" };
+            writeln!(
+                json,
+                "    {{\"file_path\": \"./{split}/r_{i:03}\", \"time\": {time}, \"transform_matrix\": {}}}{sep}",
+                json_matrix(&camera.camera_to_world_opengl())
+            )
+            .unwrap();
+        }
+        json += "  ]\n}\n";
+        write_file(
+            &out.join(format!("transforms_{split}.json")),
+            json.as_bytes(),
+        )?;
+        files += 1;
+    }
+    Ok(files)
+}
+
+fn write_panoptic(
+    out: &Path,
+    scene: &Scene,
+    opts: &SynthOptions,
+    rng: &mut Pcg32,
+    progress: &mut dyn FnMut(&str),
+) -> Result<usize, SynthError> {
+    // Training ring at varied heights; test cameras between training ones.
+    let n = opts.cameras;
+    let ring = |i: f64, rng: &mut Pcg32| {
+        orbit_camera(
+            std::f64::consts::TAU * i / n as f64,
+            rng.range_f64(0.05, 0.7),
+            opts,
+        )
+    };
+    let train: Vec<(u32, Camera)> = (0..n).map(|i| (i, ring(i as f64, rng))).collect();
+    let test: Vec<(u32, Camera)> = (0..opts.test_views)
+        .map(|j| {
+            (
+                n + j,
+                ring(
+                    (j as f64 + 0.5) * n as f64 / opts.test_views.max(1) as f64,
+                    rng,
+                ),
+            )
+        })
+        .collect();
+    let mut files = 0;
+    for (meta_name, cams) in [("train_meta.json", &train), ("test_meta.json", &test)] {
+        let (mut k, mut w2c, mut fns, mut ids) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for f in 0..opts.frames {
+            let time = time_of(f, opts.frames);
+            let mut row = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            for (id, cam) in cams.iter() {
+                progress(&format!(
+                    "{meta_name}: frame {}/{}, camera {id}",
+                    f + 1,
+                    opts.frames
+                ));
+                let frame = render(scene, time, cam);
+                let name = format!("{id}/{f:06}");
+                jpeg(&out.join(format!("ims/{name}.jpg")), &frame)?;
+                mask_png(&out.join(format!("seg/{name}.png")), &frame)?;
+                files += 2;
+                let kk = cam.k();
+                row.0.push(format!(
+                    "[{}]",
+                    kk.iter()
+                        .map(|r| format!("[{}, {}, {}]", r[0], r[1], r[2]))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ));
+                row.1.push(json_matrix(&cam.world_to_camera));
+                row.2.push(format!("\"{name}.jpg\""));
+                row.3.push(id.to_string());
+            }
+            k.push(format!("[{}]", row.0.join(", ")));
+            w2c.push(format!("[{}]", row.1.join(", ")));
+            fns.push(format!("[{}]", row.2.join(", ")));
+            ids.push(format!("[{}]", row.3.join(", ")));
+        }
+        let json = format!(
+            "{{\"w\": {}, \"h\": {}, \"k\": [{}], \"w2c\": [{}], \"fn\": [{}], \"cam_id\": [{}]}}\n",
+            opts.width,
+            opts.height,
+            k.join(", "),
+            w2c.join(", "),
+            fns.join(", "),
+            ids.join(", ")
+        );
+        write_file(&out.join(meta_name), json.as_bytes())?;
+        files += 1;
+    }
+    // Initial point cloud: surface samples at t = 0 with their texture colour, seg = 1.
+    let mut data = Vec::new();
+    let per_object = (opts.gt_points / scene.objects.len().max(1)).max(1);
+    for object in scene.objects.iter().filter(|o| o.visible(0.0)) {
+        let pose = object.pose(0.0);
+        for (p, _) in object.surface_samples(0.0, per_object / 4, rng) {
+            let c = object.albedo(pose.to_local(p));
+            data.extend([p.x, p.y, p.z, c.x, c.y, c.z, 1.0].map(|v| v as f32));
+        }
+    }
+    write_file(&out.join("init_pt_cld.npz"), &npz_f32("data", &data, 7))?;
+    Ok(files + 1)
+}
+
+fn jpeg(path: &Path, frame: &Frame) -> Result<(), SynthError> {
+    let rgb: Vec<u8> = frame
+        .rgba
+        .chunks(4)
+        .flat_map(|p| [p[0], p[1], p[2]])
+        .collect();
+    let mut bytes = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 95)
+        .encode(
+            &rgb,
+            frame.width,
+            frame.height,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(encode_err(path))?;
+    write_file(path, &bytes)
+}
+
+fn mask_png(path: &Path, frame: &Frame) -> Result<(), SynthError> {
+    use image::ImageEncoder;
+    let mask: Vec<u8> = frame
+        .rgba
+        .chunks(4)
+        .map(|p| if p[3] > 0 { 255 } else { 0 })
+        .collect();
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(
+            &mask,
+            frame.width,
+            frame.height,
+            image::ExtendedColorType::L8,
+        )
+        .map_err(encode_err(path))?;
+    write_file(path, &bytes)
+}
+
+fn write_ground_truth(
+    out: &Path,
+    scene: &Scene,
+    opts: &SynthOptions,
+    rng: &mut Pcg32,
+    progress: &mut dyn FnMut(&str),
+) -> Result<usize, SynthError> {
+    let mut index = String::from("{\"frames\": [\n");
+    for f in 0..opts.frames {
+        let time = time_of(f, opts.frames);
+        progress(&format!("ground truth {}/{}", f + 1, opts.frames));
+        let visible: Vec<_> = scene.objects.iter().filter(|o| o.visible(time)).collect();
+        let total_area: f64 = visible.iter().map(|o| o.shape.area()).sum();
+        let mut points = Vec::new();
+        for o in &visible {
+            let count = (opts.gt_points as f64 * o.shape.area() / total_area).round() as usize;
+            points.extend(o.surface_samples(time, count, rng));
+        }
+        let name = format!("gt/frame_{f:06}.ply");
+        write_file(&out.join(&name), &points_ply(&points))?;
+        let sep = if f + 1 < opts.frames { "," } else { "" };
+        writeln!(
+            index,
+            "  {{\"frame\": {f}, \"time\": {time}, \"points\": \"{name}\"}}{sep}"
+        )
+        .unwrap();
+    }
+    index += "]}\n";
+    write_file(&out.join("gt/frames.json"), index.as_bytes())?;
+    Ok(opts.frames as usize + 1)
+}
+
+/// Binary little-endian PLY with x, y, z, nx, ny, nz as float.
+pub fn points_ply(points: &[(DVec3, DVec3)]) -> Vec<u8> {
+    let mut out = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\n\
+         property float nx\nproperty float ny\nproperty float nz\nend_header\n",
+        points.len()
+    )
+    .into_bytes();
+    for (p, n) in points {
+        for v in [p.x, p.y, p.z, n.x, n.y, n.z] {
+            out.extend_from_slice(&(v as f32).to_le_bytes());
+        }
+    }
+    out
+}
+
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in bytes {
+        crc ^= b as u32;
+        for _ in 0..8 {
+            crc = (crc >> 1) ^ (0xedb8_8320 & (crc & 1).wrapping_neg());
+        }
+    }
+    !crc
+}
+
+/// An .npz (an uncompressed zip) holding one float32 array `name` of shape (len / cols, cols).
+pub fn npz_f32(name: &str, data: &[f32], cols: usize) -> Vec<u8> {
+    let mut header = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, {}), }}",
+        data.len() / cols,
+        cols
+    );
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut npy = b"\x93NUMPY\x01\x00".to_vec();
+    npy.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    npy.extend_from_slice(header.as_bytes());
+    for v in data {
+        npy.extend_from_slice(&v.to_le_bytes());
+    }
+    let file_name = format!("{name}.npy");
+    let crc = crc32(&npy);
+    let size = npy.len() as u32;
+    let mut zip = Vec::new();
+    let put16 = |z: &mut Vec<u8>, v: u16| z.extend_from_slice(&v.to_le_bytes());
+    let put32 = |z: &mut Vec<u8>, v: u32| z.extend_from_slice(&v.to_le_bytes());
+    // Local file header, stored (no compression), fixed 1980-01-01 timestamp.
+    put32(&mut zip, 0x0403_4b50);
+    for v in [20u16, 0, 0, 0, 0x21] {
+        put16(&mut zip, v);
+    }
+    for v in [crc, size, size] {
+        put32(&mut zip, v);
+    }
+    put16(&mut zip, file_name.len() as u16);
+    put16(&mut zip, 0);
+    zip.extend_from_slice(file_name.as_bytes());
+    zip.extend_from_slice(&npy);
+    let central = zip.len() as u32;
+    put32(&mut zip, 0x0201_4b50);
+    for v in [20u16, 20, 0, 0, 0, 0x21] {
+        put16(&mut zip, v);
+    }
+    for v in [crc, size, size] {
+        put32(&mut zip, v);
+    }
+    for v in [file_name.len() as u16, 0, 0, 0, 0] {
+        put16(&mut zip, v);
+    }
+    put32(&mut zip, 0);
+    put32(&mut zip, 0);
+    zip.extend_from_slice(file_name.as_bytes());
+    let central_size = zip.len() as u32 - central;
+    put32(&mut zip, 0x0605_4b50);
+    for v in [0u16, 0, 1, 1] {
+        put16(&mut zip, v);
+    }
+    put32(&mut zip, central_size);
+    put32(&mut zip, central);
+    put16(&mut zip, 0);
+    zip
+}
