@@ -2,6 +2,7 @@
 use clap::{Parser, Subcommand};
 use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo};
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
+use std::io::IsTerminal;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -156,13 +157,17 @@ fn run(cli: Cli) -> Result<(), String> {
                 gt_points,
                 seed,
             };
-            let mut last = String::new();
+            // A one-line progress display on a terminal; quiet in logs.
+            let live = std::io::stderr().is_terminal();
             let files = write_dataset(&out, &options, &mut |step| {
-                last = step.to_string();
-                eprint!("\r\x1b[K{step}");
+                if live {
+                    eprint!("\r\x1b[K{step}");
+                }
             })
             .map_err(|e| e.to_string())?;
-            eprintln!("\r\x1b[K{last}");
+            if live {
+                eprintln!();
+            }
             println!("wrote {files} files to {}", out.display());
             Ok(())
         }
