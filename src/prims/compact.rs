@@ -1,24 +1,22 @@
 //! Stream compaction: the indices of the nonzero flags, in order, and their
 //! number, on the GPU (the scan's output gives each kept index its slot).
-use super::{check_capacity, count_source, Count, DispatchArgsPush, Scan, ScanConfig};
+use super::{check_capacity, Count, GridFromCount, Scan, ScanConfig};
 use crate::gpu::{Buffer, Context, Grid, Pipeline, Recorder, Result, Specialization};
 
 const WORKGROUP: u32 = 256;
 
 pub struct Compact {
-    args: Pipeline<DispatchArgsPush>,
+    grid: GridFromCount,
     scatter: Pipeline<()>,
     scan: Scan,
     positions: Buffer<u32>,
-    meta: Buffer<u32>,
-    host_count: Buffer<u32>,
     capacity: usize,
 }
 
 impl Compact {
     pub fn new(ctx: &Context, capacity: usize) -> Result<Self> {
         Ok(Self {
-            args: Pipeline::new(ctx, "prims/dispatch_args", &Specialization::workgroup(1))?,
+            grid: GridFromCount::new(ctx, "compact", capacity)?,
             scatter: Pipeline::new(
                 ctx,
                 "prims/compact_scatter",
@@ -26,8 +24,6 @@ impl Compact {
             )?,
             scan: Scan::new(ctx, capacity, ScanConfig::default())?,
             positions: Buffer::new(ctx, "compact positions", capacity)?,
-            meta: Buffer::new(ctx, "compact meta", 5)?,
-            host_count: Buffer::new(ctx, "compact count", 1)?,
             capacity,
         })
     }
@@ -44,32 +40,24 @@ impl Compact {
         count: Count,
     ) -> Result<()> {
         check_capacity("compaction", self.capacity, &[flags, index_from_packed])?;
-        let (count_buffer, count_index) =
-            count_source(rec, count, &self.host_count, self.capacity, "compaction")?;
-        rec.run(
-            &self.args,
-            &[count_buffer.binding(), self.meta.binding()],
-            &DispatchArgsPush {
-                count_index,
-                max_count: self.capacity as u32,
-                per_group: WORKGROUP,
-                multiplier: 0,
-                at: 0,
-            },
-            Grid::Groups(1),
-        )?;
+        self.grid.record(rec, count, WORKGROUP, 0, "compaction")?;
         rec.fill_one(kept, 0, 0); // stays 0 when there are no elements
         rec.barrier();
         self.scan
-            .record(rec, flags, &self.positions, Count::Gpu(&self.meta, 4))?;
+            .record(rec, flags, &self.positions, Count::Gpu(self.grid.meta(), 4))?;
         let bindings = [
             flags.binding(),
             self.positions.binding(),
             index_from_packed.binding(),
             kept.binding(),
-            self.meta.binding(),
+            self.grid.meta().binding(),
         ];
-        rec.run(&self.scatter, &bindings, &(), Grid::Indirect(&self.meta, 0))?;
+        rec.run(
+            &self.scatter,
+            &bindings,
+            &(),
+            Grid::Indirect(self.grid.meta(), 0),
+        )?;
         rec.barrier();
         Ok(())
     }

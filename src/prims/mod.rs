@@ -10,7 +10,7 @@ pub use compact::Compact;
 pub use scan::{Scan, ScanBlockPush, ScanConfig, ScanReducePush, ScanSetupPush};
 pub use sort::{RadixPush, RadixSort, SortConfig};
 
-use crate::gpu::{self, Buffer, GpuError, Recorder};
+use crate::gpu::{self, Buffer, Context, GpuError, Grid, Pipeline, Recorder, Specialization};
 
 /// Where a primitive finds its element count.
 #[derive(Clone, Copy)]
@@ -83,4 +83,55 @@ fn check_capacity<T: bytemuck::Pod>(
         }
     }
     Ok(())
+}
+
+/// Turns a host or GPU element count into indirect dispatch arguments, on the
+/// GPU: `meta()[0..3)` is the grid for `per_group` elements per workgroup,
+/// `[3]` = groups * multiplier, `[4]` = the count clamped to the capacity
+/// (layout of glsl/prims/dispatch_args.comp).
+struct GridFromCount {
+    args: Pipeline<DispatchArgsPush>,
+    host_count: Buffer<u32>,
+    meta: Buffer<u32>,
+    capacity: usize,
+}
+
+impl GridFromCount {
+    fn new(ctx: &Context, what: &str, capacity: usize) -> gpu::Result<Self> {
+        Ok(Self {
+            args: Pipeline::new(ctx, "prims/dispatch_args", &Specialization::workgroup(1))?,
+            host_count: Buffer::new(ctx, &format!("{what} count"), 1)?,
+            meta: Buffer::new(ctx, &format!("{what} meta"), 5)?,
+            capacity,
+        })
+    }
+
+    fn meta(&self) -> &Buffer<u32> {
+        &self.meta
+    }
+
+    /// Records the pass (no trailing barrier).
+    fn record(
+        &self,
+        rec: &mut Recorder,
+        count: Count,
+        per_group: u32,
+        multiplier: u32,
+        what: &str,
+    ) -> gpu::Result<()> {
+        let (count_buffer, count_index) =
+            count_source(rec, count, &self.host_count, self.capacity, what)?;
+        rec.run(
+            &self.args,
+            &[count_buffer.binding(), self.meta.binding()],
+            &DispatchArgsPush {
+                count_index,
+                max_count: self.capacity as u32,
+                per_group,
+                multiplier,
+                at: 0,
+            },
+            Grid::Groups(1),
+        )
+    }
 }

@@ -3,7 +3,7 @@
 //! one exclusive scan of all histograms, stable scatter. Reduce-then-scan
 //! throughout: no decoupled look-back, which needs forward progress between
 //! workgroups that lavapipe does not give.
-use super::{check_capacity, count_source, Count, DispatchArgsPush, Scan, ScanConfig};
+use super::{check_capacity, Count, GridFromCount, Scan, ScanConfig};
 use crate::gpu::{Buffer, Context, GpuError, Grid, Pipeline, Recorder, Result, Specialization};
 
 const RADIX_BITS: u32 = 4;
@@ -36,12 +36,10 @@ crate::shader_struct! {
 }
 
 pub struct RadixSort {
-    args: Pipeline<DispatchArgsPush>,
+    grid: GridFromCount,
     histogram: Pipeline<RadixPush>,
     scatter: Pipeline<RadixPush>,
     scan: Scan,
-    meta: Buffer<u32>,
-    host_count: Buffer<u32>,
     hist: Buffer<u32>,
     alt_keys: Buffer<u32>,
     alt_values: Buffer<u32>,
@@ -68,12 +66,10 @@ impl RadixSort {
         let block = (config.workgroup_size * config.items_per_invocation) as usize;
         let hist_len = RADIX * capacity.div_ceil(block).max(1);
         Ok(Self {
-            args: Pipeline::new(ctx, "prims/dispatch_args", &Specialization::workgroup(1))?,
+            grid: GridFromCount::new(ctx, "sort", capacity)?,
             histogram: Pipeline::new(ctx, "prims/radix_histogram", &spec)?,
             scatter: Pipeline::new(ctx, "prims/radix_scatter", &spec)?,
             scan: Scan::new(ctx, hist_len, config.scan)?,
-            meta: Buffer::new(ctx, "sort meta", 5)?,
-            host_count: Buffer::new(ctx, "sort count", 1)?,
             hist: Buffer::new(ctx, "sort histograms", hist_len)?,
             alt_keys: Buffer::new(ctx, "sort keys (ping-pong)", capacity)?,
             alt_values: Buffer::new(ctx, "sort values (ping-pong)", capacity)?,
@@ -106,20 +102,8 @@ impl RadixSort {
         if key_bits == 0 {
             return Ok(());
         }
-        let (count_buffer, count_index) =
-            count_source(rec, count, &self.host_count, self.capacity, "radix sort")?;
-        rec.run(
-            &self.args,
-            &[count_buffer.binding(), self.meta.binding()],
-            &DispatchArgsPush {
-                count_index,
-                max_count: self.capacity as u32,
-                per_group: self.block as u32,
-                multiplier: RADIX as u32,
-                at: 0,
-            },
-            Grid::Groups(1),
-        )?;
+        self.grid
+            .record(rec, count, self.block as u32, RADIX as u32, "radix sort")?;
         rec.barrier();
         let passes = key_bits.div_ceil(RADIX_BITS);
         let mut src = (keys, values);
@@ -130,11 +114,15 @@ impl RadixSort {
                 shift,
                 digit_mask: (1u32 << (key_bits - shift).min(RADIX_BITS)) - 1,
             };
-            let grid = || Grid::Indirect(&self.meta, 0);
+            let grid = || Grid::Indirect(self.grid.meta(), 0);
             rec.begin_scope("radix histogram");
             rec.run(
                 &self.histogram,
-                &[src.0.binding(), self.hist.binding(), self.meta.binding()],
+                &[
+                    src.0.binding(),
+                    self.hist.binding(),
+                    self.grid.meta().binding(),
+                ],
                 &push,
                 grid(),
             )?;
@@ -145,7 +133,7 @@ impl RadixSort {
                 rec,
                 &self.hist,
                 &self.hist,
-                Count::Gpu(&self.meta, META_HIST_LEN),
+                Count::Gpu(self.grid.meta(), META_HIST_LEN),
             )?;
             rec.end_scope();
             rec.begin_scope("radix scatter");
@@ -155,7 +143,7 @@ impl RadixSort {
                 dst.0.binding(),
                 dst.1.binding(),
                 self.hist.binding(),
-                self.meta.binding(),
+                self.grid.meta().binding(),
             ];
             rec.run(&self.scatter, &bindings, &push, grid())?;
             rec.barrier();
