@@ -2,6 +2,7 @@
 //! checks each against the SPIR-V and that no kernel is missing here.
 use crate::gpu::{check_layout, Reflected, Result};
 use crate::prims::{DispatchArgsPush, RadixPush, ScanBlockPush, ScanReducePush, ScanSetupPush};
+use crate::splat::{EmitPush, GatherPush, PreprocessPush, RasterPush};
 
 pub type LayoutCheck = fn(&str, &Reflected) -> Result<()>;
 
@@ -13,4 +14,11 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("prims/radix_histogram", check_layout::<RadixPush>),
     ("prims/radix_scatter", check_layout::<RadixPush>),
     ("prims/compact_scatter", check_layout::<()>),
+    ("raster/preprocess", check_layout::<PreprocessPush>),
+    ("raster/gather_touched", check_layout::<GatherPush>),
+    ("raster/emit_keys", check_layout::<EmitPush>),
+    ("raster/tile_ranges", check_layout::<()>),
+    ("raster/forward", check_layout::<RasterPush>),
+    ("raster/backward", check_layout::<RasterPush>),
+    ("raster/preprocess_backward", check_layout::<PreprocessPush>),
 ];

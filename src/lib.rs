@@ -10,4 +10,5 @@ pub mod prims;
 pub mod reference;
 pub mod rng;
 pub mod selftest;
+pub mod splat;
 pub mod synth;

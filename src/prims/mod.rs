@@ -89,7 +89,7 @@ fn check_capacity<T: bytemuck::Pod>(
 /// GPU: `meta()[0..3)` is the grid for `per_group` elements per workgroup,
 /// `[3]` = groups * multiplier, `[4]` = the count clamped to the capacity
 /// (layout of glsl/prims/dispatch_args.comp).
-struct GridFromCount {
+pub struct GridFromCount {
     args: Pipeline<DispatchArgsPush>,
     host_count: Buffer<u32>,
     meta: Buffer<u32>,
@@ -97,7 +97,7 @@ struct GridFromCount {
 }
 
 impl GridFromCount {
-    fn new(ctx: &Context, what: &str, capacity: usize) -> gpu::Result<Self> {
+    pub fn new(ctx: &Context, what: &str, capacity: usize) -> gpu::Result<Self> {
         Ok(Self {
             args: Pipeline::new(ctx, "prims/dispatch_args", &Specialization::workgroup(1))?,
             host_count: Buffer::new(ctx, &format!("{what} count"), 1)?,
@@ -106,12 +106,12 @@ impl GridFromCount {
         })
     }
 
-    fn meta(&self) -> &Buffer<u32> {
+    pub fn meta(&self) -> &Buffer<u32> {
         &self.meta
     }
 
     /// Records the pass (no trailing barrier).
-    fn record(
+    pub fn record(
         &self,
         rec: &mut Recorder,
         count: Count,

@@ -1,0 +1,136 @@
+// Surfel maths shared by the raster kernels (NOTES §1, 2DGS). Mirrors
+// src/splat/mod.rs (constants) and src/reference/raster.rs (formulas).
+#ifndef SURFEL_GLSL
+#define SURFEL_GLSL
+
+const uint TILE = 16u;
+const float NEAR_PLANE = 0.2;
+const float FAR_PLANE = 100.0;
+const float ALPHA_MIN = 1.0 / 255.0;
+const float ALPHA_MAX = 0.99;
+const float T_MIN = 1e-4;
+const float CUTOFF = 3.0;
+const float LOWPASS = 2.0;
+const float FILTER_SIZE = 0.707106;
+
+// Output planes (src/splat/mod.rs `channel`).
+const uint CH_RED = 0u;
+const uint CH_ALPHA = 3u;
+const uint CH_DEPTH = 4u;
+const uint CH_MEDIAN_DEPTH = 5u;
+const uint CH_NORMAL = 6u;
+const uint CH_DISTORTION = 9u;
+const uint CH_FINAL_T = 10u;
+const uint CH_M1 = 11u;
+const uint CH_M2 = 12u;
+const uint CH_M_SHIFT = 13u;
+
+// What preprocess hands the rasterizer, per surfel (80 bytes).
+struct Projected {
+    vec4 tu_cx;         // row Tu of the ray-splat transform, 2D centre x
+    vec4 tv_cy;         // row Tv, 2D centre y
+    vec4 tw_opacity;    // row Tw (camera depth row), opacity
+    vec4 color_radius;  // RGB, screen radius in pixels
+    vec4 normal_depth;  // view-space normal facing the camera, camera z of the centre
+};
+
+// Floats per surfel of the raster backward's accumulators:
+// dL/dTu, dL/dTv, dL/dTw, dL/dcentre, dL/dopacity, dL/dcolor, dL/dnormal.
+const uint V_PROJECTED = 18u;
+
+// Columns: tangent u, tangent v, normal; q = (w, x, y, z), unit.
+mat3 quat_to_rotation(vec4 q) {
+    float r = q.x, x = q.y, y = q.z, z = q.w;
+    return mat3(
+        vec3(1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + r * z), 2.0 * (x * z - r * y)),
+        vec3(2.0 * (x * y - r * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + r * x)),
+        vec3(2.0 * (x * z + r * y), 2.0 * (y * z - r * x), 1.0 - 2.0 * (x * x + y * y)));
+}
+
+// dL/dq of a unit quaternion from dL/dR (g[j][i] = dL/dR_ij).
+vec4 quat_to_rotation_backward(vec4 q, mat3 g) {
+    float r = q.x, x = q.y, y = q.z, z = q.w;
+    // Each term: sum_ij dR_ij/dq_k g_ij, rows of dR/dq_k written out.
+    float dr = -z * g[1][0] + y * g[2][0] + z * g[0][1] - x * g[2][1] - y * g[0][2] + x * g[1][2];
+    float dx = y * g[1][0] + z * g[2][0] + y * g[0][1] - 2.0 * x * g[1][1] - r * g[2][1]
+             + z * g[0][2] + r * g[1][2] - 2.0 * x * g[2][2];
+    float dy = -2.0 * y * g[0][0] + x * g[1][0] + r * g[2][0] + x * g[0][1] + z * g[2][1]
+             - r * g[0][2] + z * g[1][2] - 2.0 * y * g[2][2];
+    float dz = -2.0 * z * g[0][0] - r * g[1][0] + x * g[2][0] + r * g[0][1] - 2.0 * z * g[1][1]
+             + y * g[2][1] + x * g[0][2] + y * g[1][2];
+    return 2.0 * vec4(dr, dx, dy, dz);
+}
+
+const float SH_C0 = 0.28209479177387814;
+const float SH_C1 = 0.4886025119029199;
+const float SH_C2[5] = float[5](1.0925484305920792, -1.0925484305920792, 0.31539156525252005,
+                                -1.0925484305920792, 0.5462742152960396);
+const float SH_C3[7] = float[7](-0.5900435899266435, 2.890611442640554, -0.4570457994644658,
+                                0.3731763325901154, -0.4570457994644658, 1.445305721320277,
+                                -0.5900435899266435);
+
+// Real SH basis (3DGS order and signs) for a unit direction; zero past `degree`.
+void sh_basis(uint degree, vec3 d, out float b[16]) {
+    float x = d.x, y = d.y, z = d.z, xx = x * x, yy = y * y, zz = z * z;
+    for (int k = 0; k < 16; ++k) b[k] = 0.0;
+    b[0] = SH_C0;
+    if (degree >= 1u) {
+        b[1] = -SH_C1 * y;
+        b[2] = SH_C1 * z;
+        b[3] = -SH_C1 * x;
+    }
+    if (degree >= 2u) {
+        b[4] = SH_C2[0] * x * y;
+        b[5] = SH_C2[1] * y * z;
+        b[6] = SH_C2[2] * (2.0 * zz - xx - yy);
+        b[7] = SH_C2[3] * x * z;
+        b[8] = SH_C2[4] * (xx - yy);
+    }
+    if (degree >= 3u) {
+        b[9] = SH_C3[0] * y * (3.0 * xx - yy);
+        b[10] = SH_C3[1] * x * y * z;
+        b[11] = SH_C3[2] * y * (4.0 * zz - xx - yy);
+        b[12] = SH_C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy);
+        b[13] = SH_C3[4] * x * (4.0 * zz - xx - yy);
+        b[14] = SH_C3[5] * z * (xx - yy);
+        b[15] = SH_C3[6] * x * (xx - 3.0 * yy);
+    }
+}
+
+// Gradients of the basis with respect to the direction's components.
+void sh_basis_grad(uint degree, vec3 d, out vec3 g[16]) {
+    float x = d.x, y = d.y, z = d.z, xx = x * x, yy = y * y, zz = z * z;
+    for (int k = 0; k < 16; ++k) g[k] = vec3(0.0);
+    if (degree >= 1u) {
+        g[1] = vec3(0.0, -SH_C1, 0.0);
+        g[2] = vec3(0.0, 0.0, SH_C1);
+        g[3] = vec3(-SH_C1, 0.0, 0.0);
+    }
+    if (degree >= 2u) {
+        g[4] = SH_C2[0] * vec3(y, x, 0.0);
+        g[5] = SH_C2[1] * vec3(0.0, z, y);
+        g[6] = SH_C2[2] * vec3(-2.0 * x, -2.0 * y, 4.0 * z);
+        g[7] = SH_C2[3] * vec3(z, 0.0, x);
+        g[8] = SH_C2[4] * vec3(2.0 * x, -2.0 * y, 0.0);
+    }
+    if (degree >= 3u) {
+        g[9] = SH_C3[0] * vec3(6.0 * x * y, 3.0 * xx - 3.0 * yy, 0.0);
+        g[10] = SH_C3[1] * vec3(y * z, x * z, x * y);
+        g[11] = SH_C3[2] * vec3(-2.0 * x * y, 4.0 * zz - xx - 3.0 * yy, 8.0 * y * z);
+        g[12] = SH_C3[3] * vec3(-6.0 * x * z, -6.0 * y * z, 6.0 * zz - 3.0 * xx - 3.0 * yy);
+        g[13] = SH_C3[4] * vec3(4.0 * zz - 3.0 * xx - yy, -2.0 * x * y, 8.0 * x * z);
+        g[14] = SH_C3[5] * vec3(2.0 * x * z, -2.0 * y * z, xx - yy);
+        g[15] = SH_C3[6] * vec3(3.0 * xx - 3.0 * yy, -6.0 * x * y, 0.0);
+    }
+}
+
+// Tiles [x0, y0, x1, y1) touched by a screen circle (2DGS getRect, C truncation).
+uvec4 tile_rect(vec2 centre, float radius, uvec2 tiles) {
+    float t = float(TILE);
+    vec2 lo = trunc((centre - radius) / t);
+    vec2 hi = trunc((centre + radius + t - 1.0) / t);
+    vec2 n = vec2(tiles);
+    return uvec4(clamp(lo, vec2(0.0), n), clamp(hi, vec2(0.0), n));
+}
+
+#endif

@@ -1,0 +1,20 @@
+#version 450
+// One invocation per sorted (tile, surfel) pair: where the tile key changes,
+// writes the start and end of each tile's run into ranges[2 tile ..]. Tiles
+// without pairs keep the (0, 0) the host filled in.
+#extension GL_GOOGLE_include_directive : require
+#include "common.glsl"
+layout(local_size_x_id = 0) in;
+
+layout(set = 0, binding = 0) readonly buffer TileKeys { uint tile_keys[]; };
+layout(set = 0, binding = 1) writeonly buffer Ranges { uint ranges[]; };
+layout(set = 0, binding = 2) readonly buffer Meta { uint meta[]; };
+
+void main() {
+    uint n = meta[4];
+    uint i = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+    if (i >= n) return;
+    uint tile = tile_keys[i];
+    if (i == 0u || tile_keys[i - 1u] != tile) ranges[2u * tile] = i;
+    if (i == n - 1u || tile_keys[i + 1u] != tile) ranges[2u * tile + 1u] = i + 1u;
+}

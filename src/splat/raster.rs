@@ -1,0 +1,613 @@
+//! The surfel rasterizer on the GPU: preprocess → depth sort of surfels →
+//! per-tile key emission (scan for offsets) → stable sort by tile → tile
+//! ranges → forward raster; backward: raster backward (per-surfel gradients
+//! by subgroup sums + float atomics) → preprocess backward.
+//!
+//! Depth is sorted once per surfel and the (tile, surfel) pairs are emitted in
+//! that order, so the pair sort needs only the tile bits (e.g. 12 for
+//! 800x800) instead of a 64-bit (tile, depth) key: 8 radix passes over the
+//! surfels plus ceil(bits/4) over the pairs.
+//!
+//! Pair counts are only known on the GPU. The pair buffers have a capacity;
+//! emission drops what does not fit and `finish_frame` (after the submit)
+//! grows them and says the frame must be recorded again.
+use super::{channel, tile_grid, ColorModel, Surfels, PIXEL_CENTRE};
+use crate::camera::Camera;
+use crate::gpu::{self, Buffer, Context, Grid, Pipeline, Recorder, Specialization};
+use crate::prims::{Count, GridFromCount, RadixSort, Scan, ScanConfig, SortConfig};
+use std::any::Any;
+
+const WORKGROUP: u32 = 256;
+/// Floats per surfel of the Projected record (glsl/include/surfel.glsl).
+const PROJECTED_FLOATS: usize = 20;
+/// Floats per surfel of the raster backward's accumulators (V_PROJECTED).
+const V_PROJECTED: usize = 18;
+/// Floats per surfel of the densification statistics: sum of NDC centre
+/// gradient norms, times seen, max screen radius.
+pub const STATS_FLOATS: usize = 3;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderSettings {
+    pub background: [f32; 3],
+    /// Active SH degree (0..=3); ignored for RGB colours.
+    pub sh_degree: u32,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self {
+            background: [0.0; 3],
+            sh_degree: 3,
+        }
+    }
+}
+
+crate::shader_struct! {
+    /// glsl/include/camera_push.glsl
+    pub struct PreprocessPush {
+        pub world_to_camera: [f32; 16],
+        pub intrinsics: [f32; 4],
+        pub count: u32,
+        pub sh_degree: u32,
+        pub color_stride: u32,
+        pub width: u32,
+        pub height: u32,
+        pub tiles_x: u32,
+        pub tiles_y: u32,
+    }
+}
+
+crate::shader_struct! {
+    /// glsl/include/raster_push.glsl
+    pub struct RasterPush {
+        pub width: u32,
+        pub height: u32,
+        pub tiles_x: u32,
+        pub tiles_y: u32,
+        pub background: [f32; 4],
+    }
+}
+
+crate::shader_struct! {
+    pub struct GatherPush { pub count: u32 }
+}
+
+crate::shader_struct! {
+    pub struct EmitPush { pub count: u32, pub capacity: u32, pub tiles_x: u32, pub tiles_y: u32 }
+}
+
+/// Surfel parameters (or their gradients) on the GPU, the layout of `Surfels`.
+pub struct SurfelBuffers {
+    pub means: Buffer<f32>,
+    pub quats: Buffer<f32>,
+    pub log_scales: Buffer<f32>,
+    pub opacity_logits: Buffer<f32>,
+    pub colors: Buffer<f32>,
+    pub count: usize,
+    pub color_model: ColorModel,
+}
+
+impl SurfelBuffers {
+    /// Buffers for `count` surfels; contents undefined.
+    pub fn new(
+        ctx: &Context,
+        name: &str,
+        count: usize,
+        color_model: ColorModel,
+    ) -> gpu::Result<Self> {
+        let b = |what: &str, per: usize| Buffer::new(ctx, &format!("{name} {what}"), count * per);
+        Ok(Self {
+            means: b("means", 3)?,
+            quats: b("quats", 4)?,
+            log_scales: b("log_scales", 2)?,
+            opacity_logits: b("opacity_logits", 1)?,
+            colors: b("colors", color_model.stride())?,
+            count,
+            color_model,
+        })
+    }
+
+    pub fn from_surfels(ctx: &Context, name: &str, s: &Surfels) -> gpu::Result<Self> {
+        let buffers = Self::new(ctx, name, s.len(), s.color_model)?;
+        buffers.upload(s)?;
+        Ok(buffers)
+    }
+
+    pub fn upload(&self, s: &Surfels) -> gpu::Result<()> {
+        for (buffer, (_, data, _)) in self.all().into_iter().zip(s.arrays()) {
+            buffer.upload(data)?;
+        }
+        Ok(())
+    }
+
+    pub fn download(&self) -> gpu::Result<Surfels> {
+        Ok(Surfels {
+            means: self.means.download()?,
+            quats: self.quats.download()?,
+            log_scales: self.log_scales.download()?,
+            opacity_logits: self.opacity_logits.download()?,
+            colors: self.colors.download()?,
+            color_model: self.color_model,
+        })
+    }
+
+    /// Records zeroing every array (e.g. gradients before a backward).
+    pub fn record_zero(&self, rec: &mut Recorder) {
+        for b in self.all() {
+            rec.fill(b, 0);
+        }
+    }
+
+    pub fn all(&self) -> [&Buffer<f32>; 5] {
+        [
+            &self.means,
+            &self.quats,
+            &self.log_scales,
+            &self.opacity_logits,
+            &self.colors,
+        ]
+    }
+}
+
+/// Image size of a recorded frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameSize {
+    pub width: u32,
+    pub height: u32,
+}
+
+/// What `finish_frame` learned from the GPU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RenderedFrame {
+    /// Surfel-tile pairs the frame needed.
+    pub pairs: u32,
+    /// True when they did not fit: the buffers have grown, record again.
+    pub overflowed: bool,
+}
+
+/// Per-surfel working buffers, sized for `capacity` surfels.
+struct SurfelStage {
+    capacity: usize,
+    projected: Buffer<f32>,
+    tiles_touched: Buffer<u32>,
+    depth_keys: Buffer<u32>,
+    surfel_ids: Buffer<u32>,
+    touched_sorted: Buffer<u32>,
+    offsets: Buffer<u32>,
+    v_projected: Buffer<f32>,
+    depth_sort: RadixSort,
+    scan: Scan,
+}
+
+/// Surfel-tile pair buffers.
+struct PairStage {
+    capacity: usize,
+    tile_keys: Buffer<u32>,
+    surfel_from_entry: Buffer<u32>,
+    tile_sort: RadixSort,
+    grid: GridFromCount,
+}
+
+/// Per-image buffers.
+struct ImageStage {
+    size: FrameSize,
+    ranges: Buffer<u32>,
+    maps: Buffer<f32>,
+    contributors: Buffer<u32>,
+}
+
+pub struct Rasterizer {
+    ctx: Context,
+    preprocess: Pipeline<PreprocessPush>,
+    gather: Pipeline<GatherPush>,
+    emit: Pipeline<EmitPush>,
+    ranges: Pipeline<()>,
+    forward: Pipeline<RasterPush>,
+    backward: Pipeline<RasterPush>,
+    preprocess_backward: Pipeline<PreprocessPush>,
+    counts: Buffer<u32>,
+    surfels: Option<SurfelStage>,
+    pairs: PairStage,
+    image: Option<ImageStage>,
+    /// Buffers replaced while a recorded frame may still use them; freed by `finish_frame`.
+    retired: Vec<Box<dyn Any>>,
+    /// Push constants of the last recorded forward, for its backward.
+    last: Option<(PreprocessPush, RasterPush)>,
+}
+
+fn sort_config() -> SortConfig {
+    SortConfig::default()
+}
+
+impl Rasterizer {
+    pub fn new(ctx: &Context) -> gpu::Result<Self> {
+        let spec = Specialization::workgroup(WORKGROUP);
+        Ok(Self {
+            ctx: ctx.clone(),
+            preprocess: Pipeline::new(ctx, "raster/preprocess", &spec)?,
+            gather: Pipeline::new(ctx, "raster/gather_touched", &spec)?,
+            emit: Pipeline::new(ctx, "raster/emit_keys", &spec)?,
+            ranges: Pipeline::new(ctx, "raster/tile_ranges", &spec)?,
+            forward: Pipeline::new(ctx, "raster/forward", &spec)?,
+            backward: Pipeline::new(ctx, "raster/backward", &spec)?,
+            preprocess_backward: Pipeline::new(ctx, "raster/preprocess_backward", &spec)?,
+            counts: Buffer::new(ctx, "raster pair counts", 2)?,
+            surfels: None,
+            pairs: Self::pair_stage(ctx, 1 << 16)?,
+            image: None,
+            retired: Vec::new(),
+            last: None,
+        })
+    }
+
+    fn pair_stage(ctx: &Context, capacity: usize) -> gpu::Result<PairStage> {
+        Ok(PairStage {
+            capacity,
+            tile_keys: Buffer::new(ctx, "raster tile keys", capacity)?,
+            surfel_from_entry: Buffer::new(ctx, "raster surfel_from_entry", capacity)?,
+            tile_sort: RadixSort::new(ctx, capacity, sort_config())?,
+            grid: GridFromCount::new(ctx, "tile ranges", capacity)?,
+        })
+    }
+
+    fn surfel_stage(ctx: &Context, capacity: usize) -> gpu::Result<SurfelStage> {
+        let u = |name: &str| Buffer::<u32>::new(ctx, name, capacity);
+        Ok(SurfelStage {
+            capacity,
+            projected: Buffer::new(ctx, "raster projected", capacity * PROJECTED_FLOATS)?,
+            tiles_touched: u("raster tiles_touched")?,
+            depth_keys: u("raster depth keys")?,
+            surfel_ids: u("raster surfel ids")?,
+            touched_sorted: u("raster touched (depth order)")?,
+            offsets: u("raster pair offsets")?,
+            v_projected: Buffer::new(ctx, "raster v_projected", capacity * V_PROJECTED)?,
+            depth_sort: RadixSort::new(ctx, capacity, sort_config())?,
+            scan: Scan::new(ctx, capacity, ScanConfig::default())?,
+        })
+    }
+
+    /// Grows the pair buffers up front (e.g. from a previous frame's count).
+    pub fn reserve_pairs(&mut self, pairs: usize) -> gpu::Result<()> {
+        if pairs > self.pairs.capacity {
+            let capacity = pairs + pairs / 4;
+            let old = std::mem::replace(&mut self.pairs, Self::pair_stage(&self.ctx, capacity)?);
+            self.retired.push(Box::new(old));
+        }
+        Ok(())
+    }
+
+    pub fn pair_capacity(&self) -> usize {
+        self.pairs.capacity
+    }
+
+    fn prepare(&mut self, count: usize, size: FrameSize) -> gpu::Result<()> {
+        if self.surfels.as_ref().is_none_or(|s| s.capacity < count) {
+            let capacity = count.max(1024).next_power_of_two();
+            let new = Self::surfel_stage(&self.ctx, capacity)?;
+            if let Some(old) = self.surfels.replace(new) {
+                self.retired.push(Box::new(old));
+            }
+        }
+        if self.image.as_ref().is_none_or(|i| i.size != size) {
+            let (tx, ty) = tile_grid(size.width, size.height);
+            let pixels = (size.width * size.height) as usize;
+            let new = ImageStage {
+                size,
+                ranges: Buffer::new(&self.ctx, "raster tile ranges", 2 * (tx * ty) as usize)?,
+                maps: Buffer::new(&self.ctx, "raster maps", channel::ALL * pixels)?,
+                contributors: Buffer::new(&self.ctx, "raster contributors", 2 * pixels)?,
+            };
+            if let Some(old) = self.image.replace(new) {
+                self.retired.push(Box::new(old));
+            }
+        }
+        Ok(())
+    }
+
+    /// The output planes of the last frame (`channel::ALL` x H x W).
+    pub fn maps(&self) -> Option<&Buffer<f32>> {
+        self.image.as_ref().map(|i| &i.maps)
+    }
+
+    /// Per surfel of the last frame: tiles its bounding box touches (0: culled).
+    pub fn tiles_touched(&self) -> Option<&Buffer<u32>> {
+        self.surfels.as_ref().map(|s| &s.tiles_touched)
+    }
+
+    /// Per pixel of the last frame: the last contributor's list position + 1,
+    /// then (second plane) the median-depth contributor's (0: none).
+    pub fn contributors(&self) -> Option<&Buffer<u32>> {
+        self.image.as_ref().map(|i| &i.contributors)
+    }
+
+    /// Records the forward pass of `surfels` seen by `camera`.
+    pub fn record_forward(
+        &mut self,
+        rec: &mut Recorder,
+        surfels: &SurfelBuffers,
+        camera: &Camera,
+        settings: &RenderSettings,
+    ) -> gpu::Result<()> {
+        let size = FrameSize {
+            width: camera.width,
+            height: camera.height,
+        };
+        if size.width == 0 || size.height == 0 {
+            return Err(gpu::GpuError::BufferSize {
+                name: "camera".into(),
+                problem: format!("image size {}x{}", size.width, size.height),
+            });
+        }
+        let count = surfels.count;
+        self.prepare(count, size)?;
+        let (tiles_x, tiles_y) = tile_grid(size.width, size.height);
+        let w2c = camera.world_to_camera.as_mat4().to_cols_array();
+        let pre = PreprocessPush {
+            world_to_camera: w2c,
+            intrinsics: [
+                camera.fx as f32,
+                camera.fy as f32,
+                (camera.cx - PIXEL_CENTRE) as f32,
+                (camera.cy - PIXEL_CENTRE) as f32,
+            ],
+            count: count as u32,
+            sh_degree: settings.sh_degree.min(3),
+            color_stride: surfels.color_model.stride() as u32,
+            width: size.width,
+            height: size.height,
+            tiles_x,
+            tiles_y,
+        };
+        let [r, g, b] = settings.background;
+        let raster = RasterPush {
+            width: size.width,
+            height: size.height,
+            tiles_x,
+            tiles_y,
+            background: [r, g, b, 0.0],
+        };
+        self.last = Some((pre, raster));
+        let s = self.surfels.as_ref().unwrap();
+        let p = &self.pairs;
+        let img = self.image.as_ref().unwrap();
+        let groups = (count as u64).div_ceil(WORKGROUP as u64);
+
+        rec.begin_scope("preprocess");
+        rec.fill(&self.counts, 0);
+        rec.fill(&img.ranges, 0);
+        rec.run(
+            &self.preprocess,
+            &[
+                surfels.means.binding(),
+                surfels.quats.binding(),
+                surfels.log_scales.binding(),
+                surfels.opacity_logits.binding(),
+                surfels.colors.binding(),
+                s.projected.binding(),
+                s.tiles_touched.binding(),
+                s.depth_keys.binding(),
+                s.surfel_ids.binding(),
+            ],
+            &pre,
+            Grid::Groups(groups),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+
+        rec.begin_scope("depth sort");
+        s.depth_sort.record(
+            rec,
+            &s.depth_keys,
+            &s.surfel_ids,
+            Count::Host(count as u32),
+            32,
+        )?;
+        rec.end_scope();
+
+        rec.begin_scope("emit pairs");
+        rec.run(
+            &self.gather,
+            &[
+                s.surfel_ids.binding(),
+                s.tiles_touched.binding(),
+                s.touched_sorted.binding(),
+            ],
+            &GatherPush {
+                count: count as u32,
+            },
+            Grid::Groups(groups),
+        )?;
+        rec.barrier();
+        s.scan.record(
+            rec,
+            &s.touched_sorted,
+            &s.offsets,
+            Count::Host(count as u32),
+        )?;
+        rec.run(
+            &self.emit,
+            &[
+                s.surfel_ids.binding(),
+                s.touched_sorted.binding(),
+                s.offsets.binding(),
+                s.projected.binding(),
+                p.tile_keys.binding(),
+                p.surfel_from_entry.binding(),
+                self.counts.binding(),
+            ],
+            &EmitPush {
+                count: count as u32,
+                capacity: p.capacity as u32,
+                tiles_x,
+                tiles_y,
+            },
+            Grid::Groups(groups),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+
+        rec.begin_scope("tile sort");
+        let tile_bits = 32 - (tiles_x * tiles_y - 1).leading_zeros();
+        p.tile_sort.record(
+            rec,
+            &p.tile_keys,
+            &p.surfel_from_entry,
+            Count::Gpu(&self.counts, 1),
+            tile_bits.max(1),
+        )?;
+        rec.end_scope();
+
+        rec.begin_scope("tile ranges");
+        p.grid.record(
+            rec,
+            Count::Gpu(&self.counts, 1),
+            WORKGROUP,
+            0,
+            "tile ranges",
+        )?;
+        rec.barrier();
+        rec.run(
+            &self.ranges,
+            &[
+                p.tile_keys.binding(),
+                img.ranges.binding(),
+                p.grid.meta().binding(),
+            ],
+            &(),
+            Grid::Indirect(p.grid.meta(), 0),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+
+        rec.begin_scope("raster forward");
+        rec.run(
+            &self.forward,
+            &[
+                s.projected.binding(),
+                p.surfel_from_entry.binding(),
+                img.ranges.binding(),
+                img.maps.binding(),
+                img.contributors.binding(),
+            ],
+            &raster,
+            Grid::Groups((tiles_x * tiles_y) as u64),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+        Ok(())
+    }
+
+    /// Records the backward of the last recorded forward: `v_maps` holds
+    /// dL/d(plane) for the first `channel::OUTPUTS` planes; parameter gradients
+    /// are ADDED to `grads` and statistics to `stats` (`STATS_FLOATS` per surfel).
+    pub fn record_backward(
+        &mut self,
+        rec: &mut Recorder,
+        surfels: &SurfelBuffers,
+        v_maps: &Buffer<f32>,
+        grads: &SurfelBuffers,
+        stats: &Buffer<f32>,
+    ) -> gpu::Result<()> {
+        let Some((pre, raster)) = self.last else {
+            return Err(gpu::GpuError::BufferSize {
+                name: "rasterizer".into(),
+                problem: "backward recorded before any forward".into(),
+            });
+        };
+        let count = surfels.count;
+        let img = self.image.as_ref().unwrap();
+        let pixels = (img.size.width * img.size.height) as usize;
+        let checks: [(&str, usize, usize); 3] = [
+            (v_maps.name(), v_maps.len(), channel::OUTPUTS * pixels),
+            (stats.name(), stats.len(), STATS_FLOATS * count),
+            (grads.means.name(), grads.count, count),
+        ];
+        for (name, len, need) in checks {
+            if len < need || pre.count as usize != count {
+                return Err(gpu::GpuError::BufferSize {
+                    name: name.into(),
+                    problem: format!(
+                        "{len} elements, {need} needed for {count} surfels at {}x{} (forward had {} surfels)",
+                        img.size.width, img.size.height, pre.count
+                    ),
+                });
+            }
+        }
+        let s = self.surfels.as_ref().unwrap();
+        let p = &self.pairs;
+        rec.begin_scope("raster backward");
+        rec.fill(&s.v_projected, 0);
+        rec.barrier();
+        rec.run(
+            &self.backward,
+            &[
+                s.projected.binding(),
+                p.surfel_from_entry.binding(),
+                img.ranges.binding(),
+                img.maps.binding(),
+                img.contributors.binding(),
+                v_maps.binding(),
+                s.v_projected.binding(),
+            ],
+            &raster,
+            Grid::Groups((raster.tiles_x * raster.tiles_y) as u64),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+        rec.begin_scope("preprocess backward");
+        rec.run(
+            &self.preprocess_backward,
+            &[
+                surfels.means.binding(),
+                surfels.quats.binding(),
+                surfels.log_scales.binding(),
+                surfels.colors.binding(),
+                s.projected.binding(),
+                s.tiles_touched.binding(),
+                s.v_projected.binding(),
+                grads.means.binding(),
+                grads.quats.binding(),
+                grads.log_scales.binding(),
+                grads.opacity_logits.binding(),
+                grads.colors.binding(),
+                stats.binding(),
+            ],
+            &pre,
+            Grid::Groups((count as u64).div_ceil(WORKGROUP as u64)),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+        Ok(())
+    }
+
+    /// Call after the submit of a recorded frame: frees replaced buffers,
+    /// reads the pair count and grows the pair buffers if it overflowed.
+    pub fn finish_frame(&mut self) -> gpu::Result<RenderedFrame> {
+        self.retired.clear();
+        let pairs = self.counts.download()?[0];
+        let overflowed = pairs as usize > self.pairs.capacity;
+        if overflowed {
+            self.reserve_pairs(pairs as usize)?;
+            self.retired.clear();
+        }
+        Ok(RenderedFrame { pairs, overflowed })
+    }
+
+    /// Renders one view and waits: the output planes, re-recording once the
+    /// pair buffers have grown if the first try overflowed.
+    pub fn render(
+        &mut self,
+        rec: &mut Recorder,
+        surfels: &SurfelBuffers,
+        camera: &Camera,
+        settings: &RenderSettings,
+    ) -> gpu::Result<Vec<f32>> {
+        loop {
+            self.record_forward(rec, surfels, camera, settings)?;
+            rec.submit()?;
+            if !self.finish_frame()?.overflowed {
+                return self.maps().unwrap().download();
+            }
+        }
+    }
+}

@@ -1,0 +1,389 @@
+//! The surfel rasterizer: the f64 reference against finite differences, the
+//! GPU against the reference, metamorphic properties (lavapipe).
+mod common;
+use glam::DVec3;
+use st2dgs_vk::camera::Camera;
+use st2dgs_vk::gpu::{Buffer, Context, Recorder};
+use st2dgs_vk::reference::raster::{self as cpu, Cutoff, Params};
+use st2dgs_vk::rng::Pcg32;
+use st2dgs_vk::splat::{
+    channel, ColorModel, RandomSurfels, Rasterizer, RenderSettings, SurfelBuffers, Surfels,
+    STATS_FLOATS,
+};
+
+fn camera(eye: [f64; 3], width: u32, height: u32) -> Camera {
+    Camera::look_at(
+        DVec3::from(eye),
+        DVec3::ZERO,
+        DVec3::new(0.0, 0.0, 1.0),
+        width,
+        height,
+        0.9,
+    )
+}
+
+fn settings() -> RenderSettings {
+    RenderSettings {
+        background: [0.2, 0.5, 0.9],
+        sh_degree: 3,
+    }
+}
+
+fn cotangent(rng: &mut Pcg32, pixels: usize) -> Vec<f64> {
+    (0..channel::OUTPUTS * pixels)
+        .map(|_| rng.range_f64(-1.0, 1.0))
+        .collect()
+}
+
+fn loss(params: &Params, cam: &Camera, cot: &[f64]) -> f64 {
+    let maps = cpu::forward(params, cam, &settings(), Cutoff::Smooth);
+    cot.iter().zip(&maps.data).map(|(c, m)| c * m).sum()
+}
+
+#[test]
+fn reference_backward_matches_finite_differences() {
+    let mut rng = Pcg32::new(7);
+    let spec = RandomSurfels {
+        half_extent: 0.5,
+        scale: (0.15, 0.45),
+        opacity: (0.2, 0.8),
+        sh_rest: 0.3,
+        ..Default::default()
+    };
+    for (seed, eye, model) in [
+        (1, [0.3, -3.0, 0.8], ColorModel::Sh),
+        (2, [2.5, 1.5, -1.0], ColorModel::Sh),
+        (3, [-1.0, 2.8, 0.4], ColorModel::Rgb),
+    ] {
+        let mut rng_s = Pcg32::new(seed);
+        let spec = RandomSurfels {
+            color_model: model,
+            ..spec.clone()
+        };
+        let surfels = Surfels::random(&mut rng_s, 7, &spec);
+        let cam = camera(eye, 20, 18);
+        let params = Params::from_surfels(&surfels);
+        let cot = cotangent(&mut rng, 20 * 18);
+        let grads = cpu::backward(&params, &cam, &settings(), Cutoff::Smooth, &cot);
+        let mut probe = params.clone();
+        for (array, analytic) in grads.params.arrays() {
+            let mut worst = (0.0, 0usize, 0.0, 0.0);
+            for i in 0..analytic.len() {
+                let x = probe
+                    .arrays_mut()
+                    .into_iter()
+                    .find(|(n, _)| *n == array)
+                    .unwrap()
+                    .1[i];
+                let h = 1e-6 * x.abs().max(1.0);
+                let mut at = |v: f64| {
+                    for (n, a) in probe.arrays_mut() {
+                        if n == array {
+                            a[i] = v;
+                        }
+                    }
+                    loss(&probe, &cam, &cot)
+                };
+                let fd = (at(x + h) - at(x - h)) / (2.0 * h);
+                at(x);
+                let err = (fd - analytic[i]).abs() / (1.0 + analytic[i].abs());
+                if err > worst.0 {
+                    worst = (err, i, fd, analytic[i]);
+                }
+            }
+            let scale = analytic.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            eprintln!(
+                "seed {seed} {array}: max |grad| {scale:.3e}, worst error {:.2e}",
+                worst.0
+            );
+            assert!(
+                worst.0 < 1e-5,
+                "seed {seed} {array}[{}]: finite difference {} vs analytic {} (error {:.2e})",
+                worst.1,
+                worst.2,
+                worst.3,
+                worst.0
+            );
+        }
+    }
+}
+
+struct GpuResult {
+    tiles_touched: Vec<u32>,
+    maps: Vec<f32>,
+    contributors: Vec<u32>,
+    grads: Surfels,
+    stats: Vec<f32>,
+}
+
+const POISON: u32 = 0x7fc0_0000; // NaN
+
+/// Forward and backward on the GPU. Maps are poisoned first; gradients and
+/// statistics start from `grad_offset` and `stats_offset`, so the test also
+/// checks that the backward adds to them.
+#[allow(clippy::too_many_arguments)]
+fn gpu_run(
+    ctx: &Context,
+    raster: &mut Rasterizer,
+    surfels: &Surfels,
+    cam: &Camera,
+    settings: &RenderSettings,
+    cot: &[f64],
+    grad_offset: &Surfels,
+    stats_offset: &[f32],
+) -> GpuResult {
+    let params = SurfelBuffers::from_surfels(ctx, "surfels", surfels).unwrap();
+    let grads = SurfelBuffers::from_surfels(ctx, "grads", grad_offset).unwrap();
+    let stats = Buffer::from_slice(ctx, "stats", stats_offset).unwrap();
+    let cot32: Vec<f32> = cot.iter().map(|&v| v as f32).collect();
+    let v_maps = Buffer::from_slice(ctx, "v_maps", &cot32).unwrap();
+    let mut rec = Recorder::new(ctx).unwrap();
+    loop {
+        grads.upload(grad_offset).unwrap();
+        stats.upload(stats_offset).unwrap();
+        raster
+            .record_forward(&mut rec, &params, cam, settings)
+            .unwrap();
+        rec.fill(raster.maps().unwrap(), POISON); // overwritten only by the forward below
+        rec.barrier();
+        raster
+            .record_forward(&mut rec, &params, cam, settings)
+            .unwrap();
+        raster
+            .record_backward(&mut rec, &params, &v_maps, &grads, &stats)
+            .unwrap();
+        rec.submit().unwrap();
+        if !raster.finish_frame().unwrap().overflowed {
+            break;
+        }
+    }
+    GpuResult {
+        tiles_touched: raster
+            .tiles_touched()
+            .unwrap()
+            .download_prefix(surfels.len())
+            .unwrap(),
+        maps: raster.maps().unwrap().download().unwrap(),
+        contributors: raster.contributors().unwrap().download().unwrap(),
+        grads: grads.download().unwrap(),
+        stats: stats.download().unwrap(),
+    }
+}
+
+/// A hard scene: random surfels plus ones edge-on to the camera, behind it,
+/// much larger than the image, and large enough to cover many tiles.
+fn hard_scene(seed: u64, n: usize, cam: &Camera) -> Surfels {
+    let mut rng = Pcg32::new(seed);
+    let spec = RandomSurfels {
+        half_extent: 0.8,
+        scale: (0.01, 0.3),
+        opacity: (0.05, 0.99),
+        ..Default::default()
+    };
+    let mut s = Surfels::random(&mut rng, n, &spec);
+    let eye = cam.centre();
+    // Edge-on: the normal (local z) perpendicular to the ray to the centre,
+    // exactly and tilted by 1e-3 and 1e-2 radians.
+    for i in 0..4 {
+        let mean = DVec3::new(0.2 * i as f64 - 0.3, 0.1, 0.0);
+        let ray = (mean - eye).normalize();
+        let tilt = [0.0, 1e-3, 1e-2, -1e-2][i];
+        let tangent = (ray.cross(DVec3::Z).normalize() + tilt * ray).normalize();
+        // Quaternion rotating z onto `tangent` (a normal orthogonal to the ray).
+        let axis = DVec3::Z.cross(tangent).normalize();
+        let angle = DVec3::Z.dot(tangent).acos();
+        let (sin, cos) = (0.5 * angle).sin_cos();
+        let q = [cos, axis.x * sin, axis.y * sin, axis.z * sin].map(|v| v as f32);
+        let colors: Vec<f32> = (0..48).map(|_| rng.next_f32() - 0.5).collect();
+        s.push(mean.as_vec3().to_array(), q, [-2.0, -2.5], 1.5, &colors);
+    }
+    // Behind the camera.
+    let behind = (eye + (eye - DVec3::ZERO).normalize()).as_vec3().to_array();
+    s.push(behind, [1.0, 0.2, 0.1, 0.0], [0.0, 0.0], 2.0, &[0.3; 48]);
+    // Much larger than the image, and a big one over many tiles.
+    s.push(
+        [0.0, 0.0, -0.4],
+        [0.9, 0.1, 0.3, 0.2],
+        [1.6, 1.2],
+        -1.5,
+        &[0.1; 48],
+    );
+    s.push(
+        [0.1, -0.2, 0.2],
+        [0.5, 0.5, 0.1, 0.7],
+        [-0.7, -0.9],
+        0.0,
+        &[0.2; 48],
+    );
+    s
+}
+
+fn relative_range(v: &[f64]) -> f64 {
+    let (lo, hi) = v
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+    (hi - lo).max(1e-6)
+}
+
+/// Compares GPU gradients with the reference: each element within 1e-3 of the
+/// reference's magnitude, floored at the array's RMS gradient (f32 sums over
+/// many pixels cancel, so tiny net gradients carry the error of large terms).
+fn check_gradients(what: &str, gpu: &Surfels, offset: &Surfels, reference: &Params) {
+    for (((name, got, _), (_, base, _)), (_, want)) in gpu
+        .arrays()
+        .into_iter()
+        .zip(offset.arrays())
+        .zip(reference.arrays())
+    {
+        let scale = (want.iter().map(|v| v * v).sum::<f64>() / want.len().max(1) as f64).sqrt();
+        let mut worst = (0.0, 0usize);
+        for i in 0..want.len() {
+            let g = (got[i] - base[i]) as f64;
+            let err = (g - want[i]).abs() / want[i].abs().max(scale).max(1e-12);
+            if err.is_nan() || err > worst.0 {
+                worst = (err, i);
+            }
+        }
+        let i = worst.1;
+        eprintln!("{what}: {name} worst relative error {:.2e}", worst.0);
+        assert!(
+            worst.0 <= 1e-3,
+            "{what}: {name}[{i}] GPU {} vs reference {} (relative error {:.2e}, RMS {scale:.3e})",
+            (got[i] - base[i]) as f64,
+            want[i],
+            worst.0
+        );
+    }
+}
+
+#[test]
+fn gpu_matches_reference_on_random_scenes() {
+    let ctx = common::context();
+    let mut raster = Rasterizer::new(&ctx).unwrap();
+    let mut rng = Pcg32::new(11);
+    let cases = [
+        (21, 300, [0.5, -3.2, 1.0], 64, 48, ColorModel::Sh),
+        (22, 300, [2.6, 1.8, 0.9], 160, 120, ColorModel::Sh),
+        (23, 200, [-2.0, -2.0, -1.5], 100, 70, ColorModel::Rgb),
+    ];
+    for (seed, n, eye, w, h, model) in cases {
+        let cam = camera(eye, w, h);
+        let mut surfels = hard_scene(seed, n, &cam);
+        if model == ColorModel::Rgb {
+            let mut r = Pcg32::new(seed);
+            surfels.colors = (0..3 * surfels.len()).map(|_| r.next_f32()).collect();
+            surfels.color_model = ColorModel::Rgb;
+        }
+        let params = Params::from_surfels(&surfels);
+        let reference = cpu::forward(&params, &cam, &settings(), Cutoff::Hard);
+        let pixels = (w * h) as usize;
+        let mut cot = cotangent(&mut rng, pixels);
+        for (p, &band) in reference.band.iter().enumerate() {
+            if band {
+                for c in 0..channel::OUTPUTS {
+                    cot[c * pixels + p] = 0.0;
+                }
+            }
+        }
+        let offset = Surfels::random(
+            &mut rng,
+            surfels.len(),
+            &RandomSurfels {
+                color_model: model,
+                ..Default::default()
+            },
+        );
+        let stats_offset: Vec<f32> = (0..STATS_FLOATS * surfels.len())
+            .map(|i| {
+                if i % 3 == 1 {
+                    rng.below(5) as f32
+                } else {
+                    4.0 * rng.next_f32()
+                }
+            })
+            .collect();
+        let got = gpu_run(
+            &ctx,
+            &mut raster,
+            &surfels,
+            &cam,
+            &settings(),
+            &cot,
+            &offset,
+            &stats_offset,
+        );
+        let what = format!("scene {seed} ({w}x{h}, {n} surfels)");
+        let bands = reference.band.iter().filter(|&&b| b).count();
+        eprintln!("{what}: {bands} band pixels");
+        assert!(bands < pixels / 10, "{what}: {bands} band pixels");
+        for c in 0..channel::ALL {
+            let want = reference.plane(c);
+            let got_plane = &got.maps[c * pixels..(c + 1) * pixels];
+            let tol = 1e-4 * relative_range(want);
+            for p in (0..pixels).filter(|&p| !reference.band[p]) {
+                let diff = (got_plane[p] as f64 - want[p]).abs();
+                assert!(
+                    diff <= tol,
+                    "{what}: plane {c} pixel {p}: GPU {} vs reference {} (tolerance {tol:.2e})",
+                    got_plane[p],
+                    want[p]
+                );
+            }
+        }
+        for p in (0..pixels).filter(|&p| !reference.band[p]) {
+            assert_eq!(
+                got.contributors[p], reference.last_contributor[p],
+                "{what}: last contributor of pixel {p}"
+            );
+            assert_eq!(
+                got.contributors[pixels + p],
+                reference.median_contributor[p],
+                "{what}: median contributor of pixel {p}"
+            );
+        }
+        let (projected, _) = cpu::project_all(&params, &cam, &settings());
+        for (i, s) in projected.iter().enumerate() {
+            let want = match s {
+                None => 0,
+                Some(s) if s.rect_inner == s.rect_outer => {
+                    (s.rect[2] - s.rect[0]) * (s.rect[3] - s.rect[1])
+                }
+                Some(_) => continue, // f32 may round the box either way
+            };
+            assert_eq!(
+                got.tiles_touched[i], want,
+                "{what}: tiles touched by surfel {i}"
+            );
+        }
+        let behind = surfels.len() - 3;
+        assert!(
+            projected[behind].is_none(),
+            "{what}: the surfel behind the camera is culled"
+        );
+        let grads = cpu::backward(&params, &cam, &settings(), Cutoff::Hard, &cot);
+        check_gradients(&what, &got.grads, &offset, &grads.params);
+        for i in 0..surfels.len() {
+            let s = &got.stats[3 * i..3 * i + 3];
+            let base = &stats_offset[3 * i..3 * i + 3];
+            let visible = grads.radius[i] > 0.0;
+            let want_norm = grads.centre_ndc_norm[i];
+            let tol = 1e-3 * want_norm + 1e-6;
+            assert!(
+                ((s[0] - base[0]) as f64 - want_norm).abs() <= tol.max(1e-4 * want_norm.max(1.0))
+                    || !visible,
+                "{what}: densification gradient of surfel {i}: {} vs {want_norm}",
+                s[0] - base[0]
+            );
+            assert_eq!(
+                s[1] - base[1],
+                if visible { 1.0 } else { 0.0 },
+                "{what}: visibility count of surfel {i}"
+            );
+            assert_eq!(
+                s[2],
+                base[2].max(grads.radius[i] as f32),
+                "{what}: radius of surfel {i}"
+            );
+        }
+    }
+}
