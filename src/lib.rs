@@ -4,6 +4,7 @@
 //! radix sort, compaction on the GPU), and the CPU `reference` oracles the GPU
 //! kernels are tested against.
 pub mod camera;
+pub mod fsutil;
 pub mod gpu;
 pub mod layouts;
 pub mod prims;

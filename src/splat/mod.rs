@@ -12,6 +12,7 @@
 //! - Normals are view-space (camera axes), each flipped to face the camera,
 //!   accumulated as sum w·n (not normalised).
 //! - The alpha clamp at 0.99 is differentiated exactly (no gradient through a clamped alpha).
+pub mod ply;
 mod raster;
 mod surfels;
 

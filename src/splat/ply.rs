@@ -1,0 +1,352 @@
+//! Surfels as 2DGS PLY files: one `vertex` element with float properties
+//! x y z nx ny nz f_dc_0..2 f_rest_0..44 opacity scale_0 scale_1 rot_0..3,
+//! so trained splats open in existing viewers and 2DGS output renders here.
+//! f_rest is channel-major (f_rest_{15 c + k - 1} = SH coefficient k, channel c),
+//! opacity is the logit, scales are logs, rot is (w, x, y, z).
+//! Reading accepts ASCII and binary (either endianness) files, any scalar
+//! property type, extra properties (ignored) and 0, 3, 8 or 15 f_rest
+//! coefficients per channel; anything else is an error naming the problem.
+use super::{ColorModel, Surfels, SH_C0, SH_COEFFS, SH_FLOATS};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum PlyError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {problem}")]
+    Format { path: PathBuf, problem: String },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Encoding {
+    Ascii,
+    BinaryLittle,
+    BinaryBig,
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Scalar {
+    I8,
+    U8,
+    I16,
+    U16,
+    I32,
+    U32,
+    F32,
+    F64,
+}
+
+impl Scalar {
+    fn parse(name: &str) -> Option<Self> {
+        Some(match name {
+            "char" | "int8" => Self::I8,
+            "uchar" | "uint8" => Self::U8,
+            "short" | "int16" => Self::I16,
+            "ushort" | "uint16" => Self::U16,
+            "int" | "int32" => Self::I32,
+            "uint" | "uint32" => Self::U32,
+            "float" | "float32" => Self::F32,
+            "double" | "float64" => Self::F64,
+            _ => return None,
+        })
+    }
+
+    fn size(self) -> usize {
+        match self {
+            Self::I8 | Self::U8 => 1,
+            Self::I16 | Self::U16 => 2,
+            Self::I32 | Self::U32 | Self::F32 => 4,
+            Self::F64 => 8,
+        }
+    }
+
+    fn decode(self, b: &[u8], big: bool) -> f64 {
+        macro_rules! num {
+            ($t:ty) => {{
+                let a = b.try_into().unwrap();
+                (if big { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f64
+            }};
+        }
+        match self {
+            Self::I8 => b[0] as i8 as f64,
+            Self::U8 => b[0] as f64,
+            Self::I16 => num!(i16),
+            Self::U16 => num!(u16),
+            Self::I32 => num!(i32),
+            Self::U32 => num!(u32),
+            Self::F32 => num!(f32),
+            Self::F64 => num!(f64),
+        }
+    }
+}
+
+struct Element {
+    name: String,
+    count: usize,
+    properties: Vec<(String, Scalar)>,
+}
+
+struct Header {
+    encoding: Encoding,
+    elements: Vec<Element>,
+}
+
+fn read_header(r: &mut impl BufRead, path: &Path) -> Result<Header, PlyError> {
+    let fail = |problem: String| PlyError::Format {
+        path: path.into(),
+        problem,
+    };
+    let io = |source| PlyError::Io {
+        path: path.into(),
+        source,
+    };
+    let mut line = String::new();
+    let mut next = |line: &mut String| -> Result<bool, PlyError> {
+        line.clear();
+        Ok(r.read_line(line).map_err(io)? > 0)
+    };
+    if !next(&mut line)? || line.trim_end() != "ply" {
+        return Err(fail("not a PLY file (no 'ply' magic line)".into()));
+    }
+    let mut encoding = None;
+    let mut elements: Vec<Element> = Vec::new();
+    loop {
+        if !next(&mut line)? {
+            return Err(fail("header has no end_header line".into()));
+        }
+        let words: Vec<&str> = line.split_whitespace().collect();
+        match words.as_slice() {
+            ["end_header"] => break,
+            ["comment", ..] | ["obj_info", ..] | [] => {}
+            ["format", f, _version] => {
+                encoding = Some(match *f {
+                    "ascii" => Encoding::Ascii,
+                    "binary_little_endian" => Encoding::BinaryLittle,
+                    "binary_big_endian" => Encoding::BinaryBig,
+                    other => return Err(fail(format!("unknown format {other:?}"))),
+                })
+            }
+            ["element", name, count] => elements.push(Element {
+                name: name.to_string(),
+                count: count
+                    .parse()
+                    .map_err(|_| fail(format!("element {name} has a bad count {count:?}")))?,
+                properties: Vec::new(),
+            }),
+            ["property", "list", ..] => {
+                let e = elements.last().map_or("?", |e| e.name.as_str());
+                return Err(fail(format!(
+                    "element {e} has a list property; surfel files have scalar properties only"
+                )));
+            }
+            ["property", ty, name] => {
+                let scalar =
+                    Scalar::parse(ty).ok_or_else(|| fail(format!("property {name} has unknown type {ty}")))?;
+                elements
+                    .last_mut()
+                    .ok_or_else(|| fail(format!("property {name} before any element")))?
+                    .properties
+                    .push((name.to_string(), scalar));
+            }
+            _ => return Err(fail(format!("bad header line {:?}", line.trim_end()))),
+        }
+    }
+    Ok(Header {
+        encoding: encoding.ok_or_else(|| fail("header has no format line".into()))?,
+        elements,
+    })
+}
+
+/// Reads a 2DGS surfel PLY.
+pub fn read(path: &Path) -> Result<Surfels, PlyError> {
+    let file = std::fs::File::open(path).map_err(|source| PlyError::Io {
+        path: path.into(),
+        source,
+    })?;
+    read_from(&mut BufReader::new(file), path)
+}
+
+pub fn read_from(r: &mut impl BufRead, path: &Path) -> Result<Surfels, PlyError> {
+    let fail = |problem: String| PlyError::Format {
+        path: path.into(),
+        problem,
+    };
+    let header = read_header(r, path)?;
+    let mut rows: Option<(Vec<String>, Vec<f64>, usize)> = None;
+    for e in &header.elements {
+        let values = read_element(r, e, header.encoding, path)?;
+        if e.name == "vertex" {
+            let names = e.properties.iter().map(|(n, _)| n.clone()).collect();
+            rows = Some((names, values, e.count));
+            break; // later elements (faces, ...) do not matter
+        }
+    }
+    let (names, values, count) = rows.ok_or_else(|| fail("no vertex element".into()))?;
+    let stride = names.len();
+    let column = |name: &str| -> Result<usize, PlyError> {
+        names
+            .iter()
+            .position(|n| n == name)
+            .ok_or_else(|| fail(format!("vertex property {name} is missing")))
+    };
+    let rest = names.iter().filter(|n| n.starts_with("f_rest_")).count();
+    let per_channel = rest / 3;
+    if rest % 3 != 0 || ![0, 3, 8, 15].contains(&per_channel) {
+        return Err(fail(format!(
+            "{rest} f_rest properties: SH degrees 0..3 have 0, 9, 24 or 45"
+        )));
+    }
+    let mut s = Surfels::empty(ColorModel::Sh);
+    let cols = |list: &[&str]| -> Result<Vec<usize>, PlyError> {
+        list.iter().map(|n| column(n)).collect()
+    };
+    let mean = cols(&["x", "y", "z"])?;
+    let quat = cols(&["rot_0", "rot_1", "rot_2", "rot_3"])?;
+    let scale = cols(&["scale_0", "scale_1"])?;
+    let opacity = column("opacity")?;
+    let dc = cols(&["f_dc_0", "f_dc_1", "f_dc_2"])?;
+    let rest_cols: Vec<usize> = (0..rest)
+        .map(|i| column(&format!("f_rest_{i}")))
+        .collect::<Result<_, _>>()?;
+    for v in 0..count {
+        let row = &values[v * stride..(v + 1) * stride];
+        let get = |c: usize| row[c] as f32;
+        let mut sh = [0.0f32; SH_FLOATS];
+        for c in 0..3 {
+            sh[c] = get(dc[c]);
+            for k in 1..=per_channel {
+                sh[3 * k + c] = get(rest_cols[c * per_channel + k - 1]);
+            }
+        }
+        s.push(
+            [get(mean[0]), get(mean[1]), get(mean[2])],
+            [get(quat[0]), get(quat[1]), get(quat[2]), get(quat[3])],
+            [get(scale[0]), get(scale[1])],
+            get(opacity),
+            &sh,
+        );
+    }
+    s.validate().map_err(|e| fail(e.to_string()))?;
+    Ok(s)
+}
+
+fn read_element(
+    r: &mut impl BufRead,
+    e: &Element,
+    encoding: Encoding,
+    path: &Path,
+) -> Result<Vec<f64>, PlyError> {
+    let fail = |problem: String| PlyError::Format {
+        path: path.into(),
+        problem,
+    };
+    let stride = e.properties.len();
+    let mut values = Vec::with_capacity(e.count * stride);
+    match encoding {
+        Encoding::Ascii => {
+            let mut line = String::new();
+            for i in 0..e.count {
+                line.clear();
+                let n = r.read_line(&mut line).map_err(|source| PlyError::Io {
+                    path: path.into(),
+                    source,
+                })?;
+                if n == 0 {
+                    return Err(fail(format!(
+                        "file ends after {i} of {} {} rows",
+                        e.count, e.name
+                    )));
+                }
+                let row: Vec<f64> = line
+                    .split_whitespace()
+                    .map(|w| w.parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| fail(format!("{} row {i} is not numbers", e.name)))?;
+                if row.len() != stride {
+                    return Err(fail(format!(
+                        "{} row {i} has {} values, the header declares {stride}",
+                        e.name,
+                        row.len()
+                    )));
+                }
+                values.extend(row);
+            }
+        }
+        Encoding::BinaryLittle | Encoding::BinaryBig => {
+            let big = encoding == Encoding::BinaryBig;
+            let row_bytes: usize = e.properties.iter().map(|(_, t)| t.size()).sum();
+            let mut row = vec![0u8; row_bytes];
+            for i in 0..e.count {
+                r.read_exact(&mut row).map_err(|_| {
+                    fail(format!("file ends after {i} of {} {} rows", e.count, e.name))
+                })?;
+                let mut at = 0;
+                for (_, t) in &e.properties {
+                    values.push(t.decode(&row[at..at + t.size()], big));
+                    at += t.size();
+                }
+            }
+        }
+    }
+    Ok(values)
+}
+
+/// Writes surfels as a binary little-endian 2DGS PLY (degree-3 SH; RGB
+/// colours become the DC term), atomically: a temporary file renamed into place.
+pub fn write(path: &Path, s: &Surfels) -> Result<(), PlyError> {
+    let io = |source| PlyError::Io {
+        path: path.into(),
+        source,
+    };
+    s.validate().map_err(|e| PlyError::Format {
+        path: path.into(),
+        problem: e.to_string(),
+    })?;
+    let mut names: Vec<String> = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
+        .map(String::from)
+        .to_vec();
+    names.extend((0..45).map(|i| format!("f_rest_{i}")));
+    names.extend(
+        ["opacity", "scale_0", "scale_1", "rot_0", "rot_1", "rot_2", "rot_3"].map(String::from),
+    );
+    let mut out = Vec::with_capacity(512 + 4 * names.len() * s.len());
+    write!(
+        out,
+        "ply\nformat binary_little_endian 1.0\ncomment st2dgs-vk surfels\nelement vertex {}\n",
+        s.len()
+    )
+    .map_err(io)?;
+    for n in &names {
+        writeln!(out, "property float {n}").map_err(io)?;
+    }
+    out.extend_from_slice(b"end_header\n");
+    for i in 0..s.len() {
+        let mut sh = [0.0f32; SH_FLOATS];
+        match s.color_model {
+            ColorModel::Sh => sh.copy_from_slice(&s.colors[SH_FLOATS * i..SH_FLOATS * (i + 1)]),
+            ColorModel::Rgb => {
+                for c in 0..3 {
+                    sh[c] = ((s.colors[3 * i + c] as f64 - 0.5) / SH_C0) as f32;
+                }
+            }
+        }
+        let mut row: Vec<f32> = s.means[3 * i..3 * i + 3].to_vec();
+        row.extend([0.0; 3]);
+        row.extend_from_slice(&sh[..3]);
+        for c in 0..3 {
+            row.extend((1..SH_COEFFS).map(|k| sh[3 * k + c]));
+        }
+        row.push(s.opacity_logits[i]);
+        row.extend_from_slice(&s.log_scales[2 * i..2 * i + 2]);
+        row.extend_from_slice(&s.quats[4 * i..4 * i + 4]);
+        for v in row {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    crate::fsutil::write_atomic(path, &out).map_err(io)
+}

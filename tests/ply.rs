@@ -1,0 +1,121 @@
+//! 2DGS PLY reading and writing: round trips and clear errors.
+use st2dgs_vk::rng::Pcg32;
+use st2dgs_vk::splat::{ply, ColorModel, RandomSurfels, Surfels};
+use std::path::{Path, PathBuf};
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("st2dgs-ply-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn scene(n: usize) -> Surfels {
+    Surfels::random(&mut Pcg32::new(3), n, &RandomSurfels::default())
+}
+
+fn error_of(bytes: &[u8]) -> String {
+    let path = Path::new("test.ply");
+    match ply::read_from(&mut std::io::Cursor::new(bytes), path) {
+        Ok(_) => panic!("accepted a bad file"),
+        Err(e) => e.to_string(),
+    }
+}
+
+fn header(props: &[&str], count: usize, format: &str) -> String {
+    let mut h = format!("ply\nformat {format} 1.0\nelement vertex {count}\n");
+    for p in props {
+        h += &format!("property float {p}\n");
+    }
+    h + "end_header\n"
+}
+
+const BASIC: &[&str] = &[
+    "x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "rot_0",
+    "rot_1", "rot_2", "rot_3",
+];
+
+#[test]
+fn write_then_read_gives_the_same_surfels() {
+    let s = scene(57);
+    let path = temp("roundtrip.ply");
+    ply::write(&path, &s).unwrap();
+    let back = ply::read(&path).unwrap();
+    assert_eq!(back, s);
+    // The layout existing viewers expect: 61 float properties per vertex.
+    let bytes = std::fs::read(&path).unwrap();
+    let end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let text = String::from_utf8_lossy(&bytes[..end]);
+    assert!(text.contains("property float f_rest_44\nproperty float opacity\nproperty float scale_0\nproperty float scale_1\nproperty float rot_0"));
+    assert_eq!(bytes.len() - end, 57 * 61 * 4);
+}
+
+#[test]
+fn f_rest_is_channel_major() {
+    let mut s = Surfels::empty(ColorModel::Sh);
+    let sh: Vec<f32> = (0..48).map(|i| i as f32).collect();
+    s.push([0.0; 3], [1.0, 0.0, 0.0, 0.0], [0.0; 2], 0.0, &sh);
+    let path = temp("order.ply");
+    ply::write(&path, &s).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let start = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let f: Vec<f32> = bytes[start..]
+        .chunks(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    // f_dc_c = coefficient 0 of channel c; f_rest_{15 c + k - 1} = coefficient k, channel c.
+    assert_eq!(&f[6..9], &[0.0, 1.0, 2.0]);
+    assert_eq!(f[9], 3.0); // f_rest_0: coefficient 1, red
+    assert_eq!(f[9 + 15], 4.0); // f_rest_15: coefficient 1, green
+    assert_eq!(f[9 + 14], 45.0); // f_rest_14: coefficient 15, red
+}
+
+#[test]
+fn reads_ascii_low_degree_files_with_extra_properties() {
+    let mut props = BASIC.to_vec();
+    props.insert(3, "scale_2"); // a 3DGS-style extra: ignored
+    let mut text = header(&props, 2, "ascii");
+    text += "1 2 3 9 0.1 0.2 0.3 -1 -2 -3 1 0 0 0\n";
+    text += "4 5 6 9 0.4 0.5 0.6 1 2 3 0 1 0 0\n";
+    let s = ply::read_from(&mut std::io::Cursor::new(text.as_bytes()), Path::new("a.ply")).unwrap();
+    assert_eq!(s.len(), 2);
+    assert_eq!(&s.means[3..6], &[4.0, 5.0, 6.0]);
+    assert_eq!(&s.colors[0..3], &[0.1, 0.2, 0.3]);
+    assert!(s.colors[3..48].iter().all(|&v| v == 0.0));
+    assert_eq!(s.opacity_logits, vec![-1.0, 1.0]);
+    assert_eq!(&s.quats[4..8], &[0.0, 1.0, 0.0, 0.0]);
+}
+
+#[test]
+fn malformed_files_are_errors_that_name_the_problem() {
+    let no_opacity: Vec<&str> = BASIC.iter().copied().filter(|p| *p != "opacity").collect();
+    let e = error_of(header(&no_opacity, 0, "binary_little_endian").as_bytes());
+    assert!(e.contains("test.ply") && e.contains("opacity is missing"), "{e}");
+
+    let mut bytes = header(BASIC, 3, "binary_little_endian").into_bytes();
+    bytes.extend(std::iter::repeat_n(0u8, 4 * BASIC.len() * 2 + 7));
+    let e = error_of(&bytes);
+    assert!(e.contains("ends after 2 of 3 vertex rows"), "{e}");
+
+    let mut rest = BASIC.to_vec();
+    let names: Vec<String> = (0..10).map(|i| format!("f_rest_{i}")).collect();
+    rest.extend(names.iter().map(|s| s.as_str()));
+    let e = error_of(header(&rest, 0, "binary_little_endian").as_bytes());
+    assert!(e.contains("10 f_rest"), "{e}");
+
+    let mut text = header(BASIC, 1, "ascii");
+    text += "1 2 3 0.1 0.2 0.3 -1 -2 -3 1 0 0\n";
+    let e = error_of(text.as_bytes());
+    assert!(e.contains("row 0 has 12 values, the header declares 13"), "{e}");
+    let mut text = header(BASIC, 1, "ascii");
+    text += "1 2 nan 0.1 0.2 0.3 -1 -2 -3 1 0 0 0\n";
+    let e = error_of(text.as_bytes());
+    assert!(e.contains("surfel 0") && e.contains("not finite"), "{e}");
+
+    assert!(error_of(b"PLY\n").contains("not a PLY file"));
+    assert!(error_of(b"ply\nformat ascii 1.0\nelement vertex x\n").contains("bad count"));
+    assert!(error_of(b"ply\nformat ascii 1.0\nelement vertex 1\n").contains("no end_header"));
+    let e = error_of(b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n");
+    assert!(e.contains("list property"), "{e}");
+    let e = ply::read(Path::new("/nonexistent/splats.ply")).unwrap_err().to_string();
+    assert!(e.contains("/nonexistent/splats.ply"), "{e}");
+}
