@@ -47,6 +47,25 @@ impl Camera {
         }
     }
 
+    /// The same view at `factor` times the resolution (at least 1 pixel).
+    pub fn scaled(&self, factor: f64) -> Self {
+        let width = ((self.width as f64 * factor).round() as u32).max(1);
+        let height = ((self.height as f64 * factor).round() as u32).max(1);
+        let (sx, sy) = (
+            width as f64 / self.width as f64,
+            height as f64 / self.height as f64,
+        );
+        Self {
+            width,
+            height,
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: self.cx * sx,
+            cy: self.cy * sy,
+            world_to_camera: self.world_to_camera,
+        }
+    }
+
     pub fn camera_to_world(&self) -> DMat4 {
         self.world_to_camera.inverse()
     }

@@ -4,11 +4,13 @@
 //! radix sort, compaction on the GPU), and the CPU `reference` oracles the GPU
 //! kernels are tested against.
 pub mod camera;
+pub mod data;
 pub mod fsutil;
 pub mod gpu;
 pub mod layouts;
 pub mod prims;
 pub mod reference;
+pub mod render;
 pub mod rng;
 pub mod selftest;
 pub mod splat;

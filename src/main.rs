@@ -1,8 +1,13 @@
 //! The `st2dgs-vk` command line.
 use clap::{Parser, Subcommand};
-use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo};
+use st2dgs_vk::camera::Camera;
+use st2dgs_vk::data::{self, Split};
+use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo, Recorder};
+use st2dgs_vk::render::{write_images, DepthKind, RenderedImage};
+use st2dgs_vk::splat::{ply, Rasterizer, RenderSettings, SurfelBuffers};
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
 use std::io::IsTerminal;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -35,6 +40,41 @@ enum Command {
         #[arg(long, default_value_t = 1 << 20)]
         elements: usize,
     },
+    /// Render 2DGS surfels from a PLY: RGB, alpha, normal and depth images
+    /// (16-bit PNG + raw f32) for a camera file or views of a dataset.
+    Render {
+        /// Surfels in the 2DGS PLY layout (e.g. written by training or by 2DGS).
+        #[arg(long)]
+        splats: PathBuf,
+        /// A camera file: {"width", "height", "fx", "fy", "cx", "cy",
+        /// "world_to_camera": 4x4 rows}, OpenCV axes.
+        #[arg(long, conflicts_with = "dataset", required_unless_present = "dataset")]
+        camera: Option<PathBuf>,
+        /// A D-NeRF or Panoptic dataset folder whose cameras to use.
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Dataset split: train, test or val (D-NeRF).
+        #[arg(long, default_value = "test")]
+        split: String,
+        /// Views of the split: comma-separated indices, or "all".
+        #[arg(long, default_value = "0")]
+        views: String,
+        /// Output folder (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// black, white, or r,g,b in [0, 1].
+        #[arg(long, default_value = "black")]
+        background: String,
+        /// Active SH degree, 0..=3.
+        #[arg(long, default_value_t = 3)]
+        sh_degree: u32,
+        /// Depth images hold the median or the expected depth.
+        #[arg(long, default_value = "median")]
+        depth: String,
+        /// Resolution factor applied to the cameras (e.g. 0.5).
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
+    },
     /// Write a built-in synthetic dynamic scene as a dataset (D-NeRF or the
     /// Dynamic 3D Gaussians / CMU Panoptic layout) with per-timestamp
     /// ground-truth surface points and normals under gt/.
@@ -48,7 +88,7 @@ enum Command {
         format: String,
         /// Output folder (created).
         #[arg(long)]
-        out: std::path::PathBuf,
+        out: PathBuf,
         #[arg(long, default_value_t = 200)]
         width: u32,
         #[arg(long, default_value_t = 200)]
@@ -171,6 +211,83 @@ fn run(cli: Cli) -> Result<(), String> {
             println!("wrote {files} files to {}", out.display());
             Ok(())
         }
+        Command::Render {
+            ref splats,
+            ref camera,
+            ref dataset,
+            ref split,
+            ref views,
+            ref out,
+            ref background,
+            sh_degree,
+            ref depth,
+            scale,
+        } => {
+            let depth = DepthKind::parse(depth)
+                .ok_or_else(|| format!("--depth {depth:?}: median or expected"))?;
+            if sh_degree > 3 {
+                return Err(format!("--sh-degree {sh_degree}: 0..=3"));
+            }
+            if !(scale > 0.0 && scale <= 16.0) {
+                return Err(format!("--scale {scale}: in (0, 16]"));
+            }
+            let settings = RenderSettings {
+                background: parse_background(background)?,
+                sh_degree,
+            };
+            let surfels = ply::read(splats).map_err(|e| e.to_string())?;
+            let targets: Vec<(String, Camera)> = match (camera, dataset) {
+                (Some(path), _) => {
+                    vec![(
+                        String::new(),
+                        data::read_camera(path).map_err(|e| e.to_string())?,
+                    )]
+                }
+                (None, Some(dir)) => {
+                    let split = Split::parse(split)
+                        .ok_or_else(|| format!("--split {split:?}: train, test or val"))?;
+                    let all = data::load_views(dir, split).map_err(|e| e.to_string())?;
+                    pick_views(views, all.len())?
+                        .into_iter()
+                        .map(|i| (format!("{}_{i:04}_", split.name()), all[i].camera.clone()))
+                        .collect()
+                }
+                (None, None) => return Err("give --camera or --dataset".into()),
+            };
+            let ctx = open(&cli)?;
+            let buffers = SurfelBuffers::from_surfels(&ctx, "surfels", &surfels)
+                .map_err(|e| e.to_string())?;
+            let mut raster = Rasterizer::new(&ctx).map_err(|e| e.to_string())?;
+            let mut rec = Recorder::new(&ctx).map_err(|e| e.to_string())?;
+            for (prefix, cam) in targets {
+                let cam = cam.scaled(scale);
+                let start = std::time::Instant::now();
+                let maps = raster
+                    .render(&mut rec, &buffers, &cam, &settings)
+                    .map_err(|e| e.to_string())?;
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                let image = RenderedImage {
+                    width: cam.width,
+                    height: cam.height,
+                    maps: &maps,
+                };
+                let files = write_images(out, &prefix, &image, depth)?;
+                println!(
+                    "{}{}x{}, {} surfels: {ms:.1} ms -> {} files in {}",
+                    if prefix.is_empty() {
+                        String::new()
+                    } else {
+                        format!("view {}: ", prefix.trim_end_matches('_'))
+                    },
+                    cam.width,
+                    cam.height,
+                    surfels.len(),
+                    files.len(),
+                    out.display()
+                );
+            }
+            Ok(())
+        }
         Command::Selftest { elements } => {
             let ctx = open(&cli)?;
             println!("device: {} ({})", ctx.info().name, ctx.info().driver);
@@ -199,6 +316,45 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
     }
+}
+
+fn parse_background(s: &str) -> Result<[f32; 3], String> {
+    match s {
+        "black" => Ok([0.0; 3]),
+        "white" => Ok([1.0; 3]),
+        _ => {
+            let v: Vec<f32> = s
+                .split(',')
+                .map(|x| x.trim().parse::<f32>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| format!("--background {s:?}: black, white or r,g,b"))?;
+            match v.as_slice() {
+                [r, g, b] if v.iter().all(|x| (0.0..=1.0).contains(x)) => Ok([*r, *g, *b]),
+                _ => Err(format!("--background {s:?}: three values in [0, 1]")),
+            }
+        }
+    }
+}
+
+/// "all" or comma-separated indices below `count`.
+fn pick_views(spec: &str, count: usize) -> Result<Vec<usize>, String> {
+    if spec == "all" {
+        return Ok((0..count).collect());
+    }
+    spec.split(',')
+        .map(|x| {
+            let i: usize = x
+                .trim()
+                .parse()
+                .map_err(|_| format!("--views {spec:?}: indices or \"all\""))?;
+            if i >= count {
+                return Err(format!(
+                    "--views: view {i} does not exist (the split has {count})"
+                ));
+            }
+            Ok(i)
+        })
+        .collect()
 }
 
 fn main() -> ExitCode {

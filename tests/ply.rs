@@ -30,8 +30,8 @@ fn header(props: &[&str], count: usize, format: &str) -> String {
 }
 
 const BASIC: &[&str] = &[
-    "x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "rot_0",
-    "rot_1", "rot_2", "rot_3",
+    "x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity", "scale_0", "scale_1", "rot_0", "rot_1",
+    "rot_2", "rot_3",
 ];
 
 #[test]
@@ -43,7 +43,11 @@ fn write_then_read_gives_the_same_surfels() {
     assert_eq!(back, s);
     // The layout existing viewers expect: 61 float properties per vertex.
     let bytes = std::fs::read(&path).unwrap();
-    let end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let end = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap()
+        + 11;
     let text = String::from_utf8_lossy(&bytes[..end]);
     assert!(text.contains("property float f_rest_44\nproperty float opacity\nproperty float scale_0\nproperty float scale_1\nproperty float rot_0"));
     assert_eq!(bytes.len() - end, 57 * 61 * 4);
@@ -57,7 +61,11 @@ fn f_rest_is_channel_major() {
     let path = temp("order.ply");
     ply::write(&path, &s).unwrap();
     let bytes = std::fs::read(&path).unwrap();
-    let start = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let start = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap()
+        + 11;
     let f: Vec<f32> = bytes[start..]
         .chunks(4)
         .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
@@ -76,7 +84,11 @@ fn reads_ascii_low_degree_files_with_extra_properties() {
     let mut text = header(&props, 2, "ascii");
     text += "1 2 3 9 0.1 0.2 0.3 -1 -2 -3 1 0 0 0\n";
     text += "4 5 6 9 0.4 0.5 0.6 1 2 3 0 1 0 0\n";
-    let s = ply::read_from(&mut std::io::Cursor::new(text.as_bytes()), Path::new("a.ply")).unwrap();
+    let s = ply::read_from(
+        &mut std::io::Cursor::new(text.as_bytes()),
+        Path::new("a.ply"),
+    )
+    .unwrap();
     assert_eq!(s.len(), 2);
     assert_eq!(&s.means[3..6], &[4.0, 5.0, 6.0]);
     assert_eq!(&s.colors[0..3], &[0.1, 0.2, 0.3]);
@@ -89,7 +101,10 @@ fn reads_ascii_low_degree_files_with_extra_properties() {
 fn malformed_files_are_errors_that_name_the_problem() {
     let no_opacity: Vec<&str> = BASIC.iter().copied().filter(|p| *p != "opacity").collect();
     let e = error_of(header(&no_opacity, 0, "binary_little_endian").as_bytes());
-    assert!(e.contains("test.ply") && e.contains("opacity is missing"), "{e}");
+    assert!(
+        e.contains("test.ply") && e.contains("opacity is missing"),
+        "{e}"
+    );
 
     let mut bytes = header(BASIC, 3, "binary_little_endian").into_bytes();
     bytes.extend(std::iter::repeat_n(0u8, 4 * BASIC.len() * 2 + 7));
@@ -105,7 +120,10 @@ fn malformed_files_are_errors_that_name_the_problem() {
     let mut text = header(BASIC, 1, "ascii");
     text += "1 2 3 0.1 0.2 0.3 -1 -2 -3 1 0 0\n";
     let e = error_of(text.as_bytes());
-    assert!(e.contains("row 0 has 12 values, the header declares 13"), "{e}");
+    assert!(
+        e.contains("row 0 has 12 values, the header declares 13"),
+        "{e}"
+    );
     let mut text = header(BASIC, 1, "ascii");
     text += "1 2 nan 0.1 0.2 0.3 -1 -2 -3 1 0 0 0\n";
     let e = error_of(text.as_bytes());
@@ -116,6 +134,8 @@ fn malformed_files_are_errors_that_name_the_problem() {
     assert!(error_of(b"ply\nformat ascii 1.0\nelement vertex 1\n").contains("no end_header"));
     let e = error_of(b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n");
     assert!(e.contains("list property"), "{e}");
-    let e = ply::read(Path::new("/nonexistent/splats.ply")).unwrap_err().to_string();
+    let e = ply::read(Path::new("/nonexistent/splats.ply"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("/nonexistent/splats.ply"), "{e}");
 }

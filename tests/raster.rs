@@ -402,9 +402,24 @@ fn zeros_like(s: &Surfels) -> Surfels {
     z
 }
 
-fn run_plain(ctx: &Context, raster: &mut Rasterizer, s: &Surfels, cam: &Camera, cot: &[f64]) -> GpuResult {
+fn run_plain(
+    ctx: &Context,
+    raster: &mut Rasterizer,
+    s: &Surfels,
+    cam: &Camera,
+    cot: &[f64],
+) -> GpuResult {
     let stats = vec![0.0; STATS_FLOATS * s.len()];
-    gpu_run(ctx, raster, s, cam, &settings(), cot, &zeros_like(s), &stats)
+    gpu_run(
+        ctx,
+        raster,
+        s,
+        cam,
+        &settings(),
+        cot,
+        &zeros_like(s),
+        &stats,
+    )
 }
 
 fn random_scene(seed: u64, n: usize) -> Surfels {
@@ -427,18 +442,35 @@ fn zero_opacity_surfels_change_nothing() {
     for i in 0..ghosts.len() {
         let c = &ghosts.colors[48 * i..48 * i + 48];
         let m = &ghosts.means[3 * i..3 * i + 3];
-        more.push([m[0], m[1], m[2]], [1.0, 0.0, 0.0, 0.0], [-1.0, -1.0], -40.0, c);
+        more.push(
+            [m[0], m[1], m[2]],
+            [1.0, 0.0, 0.0, 0.0],
+            [-1.0, -1.0],
+            -40.0,
+            c,
+        );
     }
     let cot = cotangent(&mut Pcg32::new(3), 80 * 64);
     let a = run_plain(&ctx, &mut raster, &base, &cam, &cot);
     let b = run_plain(&ctx, &mut raster, &more, &cam, &cot);
-    assert_eq!(a.maps, b.maps, "maps change when invisible surfels are added");
+    assert_eq!(
+        a.maps, b.maps,
+        "maps change when invisible surfels are added"
+    );
     let n = base.len();
     let head = b.grads.permuted(&(0..n).collect::<Vec<_>>());
-    check_gradients("with invisible surfels", &head, &zeros_like(&base), &Params::from_surfels(&a.grads));
+    check_gradients(
+        "with invisible surfels",
+        &head,
+        &zeros_like(&base),
+        &Params::from_surfels(&a.grads),
+    );
     let tail = b.grads.permuted(&(n..more.len()).collect::<Vec<_>>());
     for (name, v, _) in tail.arrays() {
-        assert!(v.iter().all(|&x| x == 0.0), "invisible surfels got {name} gradients");
+        assert!(
+            v.iter().all(|&x| x == 0.0),
+            "invisible surfels got {name} gradients"
+        );
     }
 }
 
@@ -457,7 +489,10 @@ fn surfel_order_does_not_matter() {
     let a = run_plain(&ctx, &mut raster, &scene, &cam, &cot);
     let b = run_plain(&ctx, &mut raster, &scene.permuted(&order), &cam, &cot);
     for (i, (x, y)) in a.maps.iter().zip(&b.maps).enumerate() {
-        assert!((x - y).abs() <= 1e-5 * x.abs().max(1.0), "map value {i}: {x} vs {y}");
+        assert!(
+            (x - y).abs() <= 1e-5 * x.abs().max(1.0),
+            "map value {i}: {x} vs {y}"
+        );
     }
     let expected = Params::from_surfels(&a.grads.permuted(&order));
     check_gradients("permuted", &b.grads, &zeros_like(&scene), &expected);
@@ -470,7 +505,13 @@ fn empty_scene_is_background_and_runs_are_deterministic() {
     let cam = camera([0.0, -3.0, 0.0], 40, 24);
     let pixels = 40 * 24;
     let cot = cotangent(&mut Pcg32::new(1), pixels);
-    let empty = run_plain(&ctx, &mut raster, &Surfels::empty(ColorModel::Sh), &cam, &cot);
+    let empty = run_plain(
+        &ctx,
+        &mut raster,
+        &Surfels::empty(ColorModel::Sh),
+        &cam,
+        &cot,
+    );
     for c in 0..channel::ALL {
         let want = match c {
             0..=2 => settings().background[c],
@@ -478,7 +519,9 @@ fn empty_scene_is_background_and_runs_are_deterministic() {
             _ => 0.0,
         };
         assert!(
-            empty.maps[c * pixels..(c + 1) * pixels].iter().all(|&v| v == want),
+            empty.maps[c * pixels..(c + 1) * pixels]
+                .iter()
+                .all(|&v| v == want),
             "plane {c} of an empty scene"
         );
     }
@@ -505,18 +548,33 @@ fn pair_buffers_grow_when_a_frame_overflows() {
     let scene = Surfels::random(&mut Pcg32::new(61), 1200, &spec);
     let surfels = SurfelBuffers::from_surfels(&ctx, "surfels", &scene).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
-    raster.record_forward(&mut rec, &surfels, &cam, &settings()).unwrap();
+    raster
+        .record_forward(&mut rec, &surfels, &cam, &settings())
+        .unwrap();
     rec.submit().unwrap();
     let frame = raster.finish_frame().unwrap();
-    assert!(frame.overflowed && frame.pairs as usize > start, "{frame:?}");
+    assert!(
+        frame.overflowed && frame.pairs as usize > start,
+        "{frame:?}"
+    );
     assert!(raster.pair_capacity() >= frame.pairs as usize);
-    let maps = raster.render(&mut rec, &surfels, &cam, &settings()).unwrap();
-    let reference = cpu::forward(&Params::from_surfels(&scene), &cam, &settings(), Cutoff::Hard);
+    let maps = raster
+        .render(&mut rec, &surfels, &cam, &settings())
+        .unwrap();
+    let reference = cpu::forward(
+        &Params::from_surfels(&scene),
+        &cam,
+        &settings(),
+        Cutoff::Hard,
+    );
     let pixels = 160 * 120;
     for c in 0..3 {
         let want = reference.plane(c);
         for p in (0..pixels).filter(|&p| !reference.band[p]) {
-            assert!((maps[c * pixels + p] as f64 - want[p]).abs() < 1e-4, "plane {c} pixel {p}");
+            assert!(
+                (maps[c * pixels + p] as f64 - want[p]).abs() < 1e-4,
+                "plane {c} pixel {p}"
+            );
         }
     }
 }

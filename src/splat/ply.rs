@@ -7,7 +7,7 @@
 //! property type, extra properties (ignored) and 0, 3, 8 or 15 f_rest
 //! coefficients per channel; anything else is an error naming the problem.
 use super::{ColorModel, Surfels, SH_C0, SH_COEFFS, SH_FLOATS};
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -69,7 +69,11 @@ impl Scalar {
         macro_rules! num {
             ($t:ty) => {{
                 let a = b.try_into().unwrap();
-                (if big { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }) as f64
+                (if big {
+                    <$t>::from_be_bytes(a)
+                } else {
+                    <$t>::from_le_bytes(a)
+                }) as f64
             }};
         }
         match self {
@@ -145,8 +149,8 @@ fn read_header(r: &mut impl BufRead, path: &Path) -> Result<Header, PlyError> {
                 )));
             }
             ["property", ty, name] => {
-                let scalar =
-                    Scalar::parse(ty).ok_or_else(|| fail(format!("property {name} has unknown type {ty}")))?;
+                let scalar = Scalar::parse(ty)
+                    .ok_or_else(|| fail(format!("property {name} has unknown type {ty}")))?;
                 elements
                     .last_mut()
                     .ok_or_else(|| fail(format!("property {name} before any element")))?
@@ -283,7 +287,10 @@ fn read_element(
             let mut row = vec![0u8; row_bytes];
             for i in 0..e.count {
                 r.read_exact(&mut row).map_err(|_| {
-                    fail(format!("file ends after {i} of {} {} rows", e.count, e.name))
+                    fail(format!(
+                        "file ends after {i} of {} {} rows",
+                        e.count, e.name
+                    ))
                 })?;
                 let mut at = 0;
                 for (_, t) in &e.properties {
@@ -307,12 +314,17 @@ pub fn write(path: &Path, s: &Surfels) -> Result<(), PlyError> {
         path: path.into(),
         problem: e.to_string(),
     })?;
-    let mut names: Vec<String> = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"]
-        .map(String::from)
-        .to_vec();
+    let mut names: Vec<String> = [
+        "x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2",
+    ]
+    .map(String::from)
+    .to_vec();
     names.extend((0..45).map(|i| format!("f_rest_{i}")));
     names.extend(
-        ["opacity", "scale_0", "scale_1", "rot_0", "rot_1", "rot_2", "rot_3"].map(String::from),
+        [
+            "opacity", "scale_0", "scale_1", "rot_0", "rot_1", "rot_2", "rot_3",
+        ]
+        .map(String::from),
     );
     let mut out = Vec::with_capacity(512 + 4 * names.len() * s.len());
     write!(

@@ -1,0 +1,73 @@
+//! D-NeRF: transforms_{train,val,test}.json with camera_angle_x and frames
+//! {file_path (no extension), time, transform_matrix = camera-to-world in
+//! OpenGL axes}; RGBA PNGs whose size gives the intrinsics (NOTES §5).
+use super::json::{self, Fields};
+use super::{check_camera, DataError, Split, View};
+use crate::camera::Camera;
+use glam::{DMat4, DVec4};
+use std::path::Path;
+
+pub fn load_dnerf(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
+    let path = dir.join(format!("transforms_{}.json", split.name()));
+    let v = json::read(&path)?;
+    let top = Fields::new(&v, &path, "transforms");
+    let angle = top.f64("camera_angle_x")?;
+    if !(angle > 0.0 && angle < std::f64::consts::PI) {
+        return Err(top.error(format!("camera_angle_x {angle} is not in (0, pi)")));
+    }
+    let frames = top.array("frames")?;
+    let mut size = None;
+    let mut views = Vec::with_capacity(frames.len());
+    for (i, frame) in frames.iter().enumerate() {
+        let f = Fields::new(frame, &path, format!("frames[{i}]"));
+        let file = f.str("file_path")?;
+        let image = dir.join(format!("{}.png", file.trim_start_matches("./")));
+        let time = f.f64("time")?;
+        if !(0.0..=1.0).contains(&time) {
+            return Err(f.error(format!("time {time} is outside [0, 1]")));
+        }
+        let c2w_gl = f.mat4("transform_matrix")?;
+        // All frames of a split share one size; read it from the first image.
+        let (width, height) = match size {
+            Some(s) => s,
+            None => {
+                let s = image::image_dimensions(&image).map_err(|e| DataError::Invalid {
+                    path: image.clone(),
+                    problem: format!("cannot read the image size: {e}"),
+                })?;
+                size = Some(s);
+                s
+            }
+        };
+        let focal = 0.5 * width as f64 / (0.5 * angle).tan();
+        let c2w = c2w_gl * DMat4::from_diagonal(DVec4::new(1.0, -1.0, -1.0, 1.0));
+        let camera = Camera {
+            width,
+            height,
+            fx: focal,
+            fy: focal,
+            cx: 0.5 * width as f64,
+            cy: 0.5 * height as f64,
+            world_to_camera: rigid_inverse(c2w),
+        };
+        check_camera(&camera, &path, &format!("frames[{i}]"))?;
+        views.push(View {
+            camera,
+            time,
+            image,
+            mask: None,
+            camera_id: i,
+        });
+    }
+    Ok(views)
+}
+
+/// Inverse of a camera-to-world matrix with the last row exactly (0, 0, 0, 1).
+fn rigid_inverse(m: DMat4) -> DMat4 {
+    let mut inv = m.inverse();
+    inv.x_axis.w = 0.0;
+    inv.y_axis.w = 0.0;
+    inv.z_axis.w = 0.0;
+    inv.w_axis.w = 1.0;
+    inv
+}

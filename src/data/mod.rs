@@ -1,0 +1,168 @@
+//! Datasets as the trainer and the `render` command see them: views (a
+//! camera, a timestamp in [0, 1], an image file and an optional mask file).
+//! Formats: D-NeRF (monocular) and the Dynamic 3D Gaussians / CMU Panoptic
+//! layout (multi-view), NOTES §5; plus single camera files.
+mod dnerf;
+pub mod json;
+mod panoptic;
+
+pub use dnerf::load_dnerf;
+pub use panoptic::load_panoptic;
+
+use crate::camera::Camera;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum DataError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {problem}")]
+    Invalid { path: PathBuf, problem: String },
+    #[error(
+        "{path}: not a D-NeRF (transforms_train.json) or Panoptic (train_meta.json) dataset folder"
+    )]
+    UnknownFormat { path: PathBuf },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Split {
+    Train,
+    Test,
+    /// D-NeRF's val split (Panoptic has none).
+    Val,
+}
+
+impl Split {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "train" => Some(Self::Train),
+            "test" => Some(Self::Test),
+            "val" => Some(Self::Val),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Train => "train",
+            Self::Test => "test",
+            Self::Val => "val",
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct View {
+    pub camera: Camera,
+    /// Normalised time in [0, 1].
+    pub time: f64,
+    pub image: PathBuf,
+    /// Foreground mask (Panoptic seg/); D-NeRF keeps its mask in the alpha channel.
+    pub mask: Option<PathBuf>,
+    /// Camera id within the rig (Panoptic) or the frame index (D-NeRF).
+    pub camera_id: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    DNerf,
+    Panoptic,
+}
+
+pub fn detect_format(dir: &Path) -> Result<Format, DataError> {
+    if dir.join("transforms_train.json").is_file() {
+        Ok(Format::DNerf)
+    } else if dir.join("train_meta.json").is_file() {
+        Ok(Format::Panoptic)
+    } else if !dir.is_dir() {
+        Err(DataError::Io {
+            path: dir.into(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such folder"),
+        })
+    } else {
+        Err(DataError::UnknownFormat { path: dir.into() })
+    }
+}
+
+/// The views of one split of a dataset folder of either format.
+pub fn load_views(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
+    match detect_format(dir)? {
+        Format::DNerf => load_dnerf(dir, split),
+        Format::Panoptic => load_panoptic(dir, split),
+    }
+}
+
+/// Reads a camera file: `{"width", "height", "fx", "fy", "cx", "cy",
+/// "world_to_camera": 4x4 rows}` in OpenCV axes (x right, y down, z forward),
+/// pixel centres at (i + 0.5, j + 0.5).
+pub fn read_camera(path: &Path) -> Result<Camera, DataError> {
+    let v = json::read(path)?;
+    let f = json::Fields::new(&v, path, "camera");
+    let camera = Camera {
+        width: f.u32("width")?,
+        height: f.u32("height")?,
+        fx: f.f64("fx")?,
+        fy: f.f64("fy")?,
+        cx: f.f64("cx")?,
+        cy: f.f64("cy")?,
+        world_to_camera: f.mat4("world_to_camera")?,
+    };
+    check_camera(&camera, path, "camera")?;
+    Ok(camera)
+}
+
+/// The camera-file JSON of `read_camera`.
+pub fn camera_json(c: &Camera) -> String {
+    let rows: Vec<String> = (0..4)
+        .map(|r| {
+            let row: Vec<String> = (0..4)
+                .map(|k| format!("{}", c.world_to_camera.col(k)[r]))
+                .collect();
+            format!("[{}]", row.join(", "))
+        })
+        .collect();
+    format!(
+        "{{\n  \"width\": {}, \"height\": {},\n  \"fx\": {}, \"fy\": {}, \"cx\": {}, \"cy\": {},\n  \"world_to_camera\": [{}]\n}}\n",
+        c.width, c.height, c.fx, c.fy, c.cx, c.cy, rows.join(", ")
+    )
+}
+
+/// Rejects cameras the rasterizer cannot use, naming where they came from.
+pub fn check_camera(c: &Camera, path: &Path, what: &str) -> Result<(), DataError> {
+    let bad = |problem: String| DataError::Invalid {
+        path: path.into(),
+        problem: format!("{what}: {problem}"),
+    };
+    if c.width == 0 || c.height == 0 || c.width > 16384 || c.height > 16384 {
+        return Err(bad(format!(
+            "image size {}x{} (1..=16384)",
+            c.width, c.height
+        )));
+    }
+    let intrinsics = [c.fx, c.fy, c.cx, c.cy];
+    if intrinsics.iter().any(|v| !v.is_finite()) || c.fx <= 0.0 || c.fy <= 0.0 {
+        return Err(bad(format!(
+            "intrinsics fx {} fy {} cx {} cy {}",
+            c.fx, c.fy, c.cx, c.cy
+        )));
+    }
+    let m = c.world_to_camera;
+    if !m.is_finite() || (m.row(3) - glam::DVec4::W).abs().max_element() > 1e-6 {
+        return Err(bad(
+            "world_to_camera is not a finite rigid 4x4 (last row 0 0 0 1)".into(),
+        ));
+    }
+    let r = glam::DMat3::from_mat4(m);
+    if ((r * r.transpose()) - glam::DMat3::IDENTITY)
+        .to_cols_array()
+        .iter()
+        .any(|v| v.abs() > 1e-3)
+    {
+        return Err(bad("world_to_camera's rotation is not orthonormal".into()));
+    }
+    Ok(())
+}

@@ -1,0 +1,139 @@
+//! Turning rasterizer output planes into image files: RGB and alpha PNGs, a
+//! normal PNG, depth as a 16-bit PNG plus raw little-endian f32, and a JSON
+//! description of what was written.
+use crate::fsutil::write_atomic;
+use crate::splat::channel;
+use image::{ImageBuffer, Luma, Rgb};
+use std::path::{Path, PathBuf};
+
+/// Which depth the depth images hold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DepthKind {
+    /// Depth of the surfel where transmittance crosses 0.5 (bounded scenes).
+    Median,
+    /// Sum w·z / alpha.
+    Expected,
+}
+
+impl DepthKind {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "median" => Some(Self::Median),
+            "expected" => Some(Self::Expected),
+            _ => None,
+        }
+    }
+}
+
+/// One rendered view: the rasterizer's planes (`channel::ALL` x H x W).
+pub struct RenderedImage<'a> {
+    pub width: u32,
+    pub height: u32,
+    pub maps: &'a [f32],
+}
+
+impl RenderedImage<'_> {
+    pub fn plane(&self, c: usize) -> &[f32] {
+        let n = (self.width * self.height) as usize;
+        &self.maps[c * n..(c + 1) * n]
+    }
+
+    /// Per-pixel depth (0 where nothing was hit).
+    pub fn depth(&self, kind: DepthKind) -> Vec<f32> {
+        match kind {
+            DepthKind::Median => self.plane(channel::MEDIAN_DEPTH).to_vec(),
+            DepthKind::Expected => self
+                .plane(channel::DEPTH)
+                .iter()
+                .zip(self.plane(channel::ALPHA))
+                .map(|(d, a)| if *a > 1e-6 { d / a } else { 0.0 })
+                .collect(),
+        }
+    }
+
+    pub fn rgb8(&self) -> Vec<u8> {
+        let n = (self.width * self.height) as usize;
+        let (r, g, b) = (self.plane(0), self.plane(1), self.plane(2));
+        (0..n).flat_map(|i| [r[i], g[i], b[i]]).map(to_u8).collect()
+    }
+}
+
+fn to_u8(v: f32) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+fn png_bytes<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(
+    img: ImageBuffer<P, Vec<S>>,
+) -> Result<Vec<u8>, String>
+where
+    [S]: image::EncodableLayout,
+{
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .map_err(|e| e.to_string())?;
+    Ok(out.into_inner())
+}
+
+/// Writes `<prefix>rgb.png`, `alpha.png`, `normal.png` (view-space normal n
+/// as (n + 1) / 2, normalised), `depth.png` (16 bit, depth / depth_max ·
+/// 65535), `depth.f32` (raw little-endian, row-major) and `render.json`.
+pub fn write_images(
+    dir: &Path,
+    prefix: &str,
+    img: &RenderedImage,
+    depth: DepthKind,
+) -> Result<Vec<PathBuf>, String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let (w, h) = (img.width, img.height);
+    let n = (w * h) as usize;
+    let mut written = Vec::new();
+    let mut put = |name: &str, bytes: Vec<u8>| -> Result<(), String> {
+        let path = dir.join(format!("{prefix}{name}"));
+        write_atomic(&path, &bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+        written.push(path);
+        Ok(())
+    };
+    let rgb = ImageBuffer::<Rgb<u8>, _>::from_raw(w, h, img.rgb8()).unwrap();
+    put("rgb.png", png_bytes(rgb)?)?;
+    let alpha: Vec<u8> = img
+        .plane(channel::ALPHA)
+        .iter()
+        .map(|&a| to_u8(a))
+        .collect();
+    put(
+        "alpha.png",
+        png_bytes(ImageBuffer::<Luma<u8>, _>::from_raw(w, h, alpha).unwrap())?,
+    )?;
+    let nrm: Vec<u8> = (0..n)
+        .flat_map(|i| {
+            let v = [0, 1, 2].map(|c| img.plane(channel::NORMAL + c)[i]);
+            let len = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-12);
+            v.map(|x| to_u8(0.5 * (x / len) + 0.5))
+        })
+        .collect();
+    put(
+        "normal.png",
+        png_bytes(ImageBuffer::<Rgb<u8>, _>::from_raw(w, h, nrm).unwrap())?,
+    )?;
+    let d = img.depth(depth);
+    let max = d.iter().cloned().fold(0.0f32, f32::max).max(1e-12);
+    let d16: Vec<u16> = d
+        .iter()
+        .map(|&z| (z / max * 65535.0).round().clamp(0.0, 65535.0) as u16)
+        .collect();
+    put(
+        "depth.png",
+        png_bytes(ImageBuffer::<Luma<u16>, _>::from_raw(w, h, d16).unwrap())?,
+    )?;
+    put(
+        "depth.f32",
+        d.iter().flat_map(|z| z.to_le_bytes()).collect(),
+    )?;
+    let json = format!(
+        "{{\"width\": {w}, \"height\": {h}, \"depth\": \"{}\", \"depth_png_scale\": {}, \"normals\": \"view space (OpenCV camera axes), normalised, stored as (n + 1) / 2\"}}\n",
+        if depth == DepthKind::Median { "median" } else { "expected" },
+        max / 65535.0
+    );
+    put("render.json", json.into_bytes())?;
+    Ok(written)
+}

@@ -1,0 +1,171 @@
+//! Dataset loaders: synthetic datasets re-render exactly from the loaded
+//! cameras, the shared real datasets load (when present), bad input fails
+//! with the file and field named.
+use st2dgs_vk::data::{self, load_views, Split};
+use st2dgs_vk::synth::{render, write_dataset, Format, Scene, SynthOptions};
+use std::path::{Path, PathBuf};
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("st2dgs-data-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn synth(name: &str, format: Format) -> PathBuf {
+    let dir = temp(name);
+    let opts = SynthOptions {
+        preset: "simple".into(),
+        format,
+        width: 48,
+        height: 40,
+        frames: 3,
+        cameras: 4,
+        test_views: 2,
+        gt_points: 100,
+        seed: 1,
+    };
+    write_dataset(&dir, &opts, &mut |_| {}).unwrap();
+    dir
+}
+
+/// Re-rendering the scene with the loaded camera and time gives the stored image.
+fn check_rerender(dir: &Path, split: Split) {
+    let scene = Scene::preset("simple").unwrap();
+    let views = load_views(dir, split).unwrap();
+    assert!(!views.is_empty());
+    for v in &views {
+        assert!((0.0..=1.0).contains(&v.time));
+        let stored = image::open(&v.image).unwrap().to_rgba8();
+        let frame = render(&scene, v.time, &v.camera);
+        let diff = stored
+            .as_raw()
+            .iter()
+            .zip(&frame.rgba)
+            .filter(|(a, b)| a.abs_diff(**b) > 8)
+            .count();
+        // JPEG (Panoptic) is lossy; a wrong camera moves the object and
+        // differs in far more pixels.
+        assert!(
+            diff < frame.rgba.len() / 100,
+            "{}: {diff} bytes differ",
+            v.image.display()
+        );
+    }
+}
+
+#[test]
+fn synthetic_dnerf_cameras_reproduce_their_images() {
+    let dir = synth("dnerf", Format::DNerf);
+    check_rerender(&dir, Split::Train);
+    check_rerender(&dir, Split::Test);
+}
+
+#[test]
+fn synthetic_panoptic_cameras_reproduce_their_images() {
+    let dir = synth("panoptic", Format::Panoptic);
+    let views = load_views(&dir, Split::Train).unwrap();
+    assert_eq!(views.len(), 3 * 4);
+    assert!(views
+        .iter()
+        .all(|v| v.mask.as_ref().is_some_and(|m| m.is_file())));
+    // Panoptic images are JPEG: compare masks instead of colours.
+    let scene = Scene::preset("simple").unwrap();
+    for v in &views {
+        let mask = image::open(v.mask.as_ref().unwrap()).unwrap().to_luma8();
+        let frame = render(&scene, v.time, &v.camera);
+        let wrong = (0..mask.height())
+            .flat_map(|y| (0..mask.width()).map(move |x| (x, y)))
+            .filter(|&(x, y)| (mask.get_pixel(x, y)[0] > 127) != frame.mask_at(x, y))
+            .count();
+        assert!(
+            wrong <= 2,
+            "{}: {wrong} mask pixels differ",
+            v.image.display()
+        );
+    }
+}
+
+#[test]
+fn shared_real_datasets_load_when_present() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    let jj = root.join("dnerf/jumpingjacks");
+    if jj.is_dir() {
+        let test = load_views(&jj, Split::Test).unwrap();
+        assert!(!test.is_empty());
+        assert_eq!((test[0].camera.width, test[0].camera.height), (800, 800));
+        assert!(test.iter().all(|v| v.image.is_file()));
+    } else {
+        eprintln!("skipped: {} not present", jj.display());
+    }
+    let pan = root.join("panoptic-basketball-24");
+    if pan.is_dir() {
+        let train = load_views(&pan, Split::Train).unwrap();
+        assert_eq!(train.len(), 24 * 27);
+        assert!(train.iter().all(|v| v.image.is_file() && v.mask.is_some()));
+        let test = load_views(&pan, Split::Test).unwrap();
+        assert_eq!(test.len(), 24 * 4);
+    } else {
+        eprintln!("skipped: {} not present", pan.display());
+    }
+}
+
+fn error(dir: &Path) -> String {
+    load_views(dir, Split::Train).unwrap_err().to_string()
+}
+
+#[test]
+fn bad_datasets_fail_naming_file_and_field() {
+    let e = error(Path::new("/nonexistent/scene"));
+    assert!(e.contains("/nonexistent/scene"), "{e}");
+    let empty = temp("empty");
+    assert!(error(&empty).contains("not a D-NeRF"), "{}", error(&empty));
+
+    let dir = synth("broken-dnerf", Format::DNerf);
+    let file = dir.join("transforms_train.json");
+    std::fs::write(&file, "{\"camera_angle_x\": 0.7, \"frames\": [").unwrap();
+    let e = error(&dir);
+    assert!(
+        e.contains("transforms_train.json") && e.contains("malformed JSON"),
+        "{e}"
+    );
+    std::fs::write(
+        &file,
+        r#"{"camera_angle_x": 0.7, "frames": [{"file_path": "./train/r_000", "time": 0}]}"#,
+    )
+    .unwrap();
+    let e = error(&dir);
+    assert!(
+        e.contains("frames[0]") && e.contains("transform_matrix"),
+        "{e}"
+    );
+    std::fs::write(&file, r#"{"camera_angle_x": 0.7, "frames": [{"file_path": "./train/r_000", "time": 0, "transform_matrix": [[1,0,0],[0,1,0],[0,0,1]]}]}"#).unwrap();
+    assert!(error(&dir).contains("not a 4x4 matrix"), "{}", error(&dir));
+    std::fs::write(&file, r#"{"camera_angle_x": 0.7, "frames": [{"file_path": "./train/missing", "time": 0, "transform_matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}]}"#).unwrap();
+    let e = error(&dir);
+    assert!(e.contains("missing.png"), "{e}");
+
+    let dir = synth("broken-panoptic", Format::Panoptic);
+    let file = dir.join("train_meta.json");
+    let mut meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
+    meta["w2c"][1][2] = serde_json::json!([[1, 0], [0, 1]]);
+    std::fs::write(&file, meta.to_string()).unwrap();
+    let e = error(&dir);
+    assert!(
+        e.contains("timestamp 1 camera 2") && e.contains("w2c"),
+        "{e}"
+    );
+    meta.as_object_mut().unwrap().remove("k");
+    std::fs::write(&file, meta.to_string()).unwrap();
+    assert!(
+        error(&dir).contains("missing field \"k\""),
+        "{}",
+        error(&dir)
+    );
+
+    let cam = temp("camera").join("cam.json");
+    std::fs::write(&cam, r#"{"width": 10, "height": 10, "fx": -5, "fy": 5, "cx": 5, "cy": 5, "world_to_camera": [[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}"#).unwrap();
+    let e = data::read_camera(&cam).unwrap_err().to_string();
+    assert!(e.contains("cam.json") && e.contains("intrinsics"), "{e}");
+}

@@ -1,0 +1,206 @@
+//! `st2dgs-vk render` end to end: dataset and camera-file views, the files
+//! it writes, and its errors.
+use st2dgs_vk::data::{camera_json, load_views, Split};
+use st2dgs_vk::rng::Pcg32;
+use st2dgs_vk::splat::{ply, RandomSurfels, Surfels};
+use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("st2dgs-render-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn st2dgs(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
+        .args(args)
+        .env("ST2DGS_VALIDATION", "1")
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stdout).to_string() + &String::from_utf8_lossy(&out.stderr);
+    (out.status.success(), text)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn renders_dataset_views_and_camera_files() {
+    let root = temp("ok");
+    let data = root.join("data");
+    let opts = SynthOptions {
+        width: 64,
+        height: 48,
+        frames: 2,
+        gt_points: 100,
+        ..SynthOptions::default()
+    };
+    write_dataset(&data, &opts, &mut |_| {}).unwrap();
+    let splats = root.join("splats.ply");
+    let spec = RandomSurfels {
+        half_extent: 0.6,
+        scale: (0.05, 0.2),
+        ..Default::default()
+    };
+    ply::write(&splats, &Surfels::random(&mut Pcg32::new(2), 400, &spec)).unwrap();
+    let out = root.join("out");
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--splats",
+        s(&splats),
+        "--dataset",
+        s(&data),
+        "--split",
+        "test",
+        "--views",
+        "0,1",
+        "--out",
+        s(&out),
+        "--scale",
+        "0.5",
+        "--background",
+        "white",
+    ]);
+    assert!(ok, "{text}");
+    for view in ["test_0000_", "test_0001_"] {
+        for file in [
+            "rgb.png",
+            "alpha.png",
+            "normal.png",
+            "depth.png",
+            "depth.f32",
+            "render.json",
+        ] {
+            assert!(
+                out.join(format!("{view}{file}")).is_file(),
+                "{view}{file} missing: {text}"
+            );
+        }
+        let rgb = image::open(out.join(format!("{view}rgb.png")))
+            .unwrap()
+            .to_rgb8();
+        assert_eq!(rgb.dimensions(), (32, 24));
+        assert!(
+            rgb.pixels().any(|p| p.0 != [255, 255, 255]),
+            "{view}: blank render"
+        );
+        let depth = image::open(out.join(format!("{view}depth.png"))).unwrap();
+        assert_eq!(depth.color(), image::ColorType::L16);
+        assert_eq!(
+            std::fs::metadata(out.join(format!("{view}depth.f32")))
+                .unwrap()
+                .len(),
+            32 * 24 * 4
+        );
+    }
+    // The same camera as a camera file renders the same image.
+    let cam = load_views(&data, Split::Test).unwrap()[1]
+        .camera
+        .scaled(0.5);
+    let cam_file = root.join("cam.json");
+    std::fs::write(&cam_file, camera_json(&cam)).unwrap();
+    let single = root.join("single");
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--splats",
+        s(&splats),
+        "--camera",
+        s(&cam_file),
+        "--out",
+        s(&single),
+        "--background",
+        "white",
+    ]);
+    assert!(ok, "{text}");
+    let a = image::open(single.join("rgb.png")).unwrap().to_rgb8();
+    let b = image::open(out.join("test_0001_rgb.png"))
+        .unwrap()
+        .to_rgb8();
+    let differ = a
+        .pixels()
+        .zip(b.pixels())
+        .filter(|(x, y)| x.0.iter().zip(y.0).any(|(u, v)| u.abs_diff(v) > 1))
+        .count();
+    assert!(
+        differ <= 2,
+        "{differ} pixels differ between camera file and dataset view"
+    );
+}
+
+#[test]
+fn render_errors_name_the_problem() {
+    let root = temp("errors");
+    let missing = root.join("none.ply");
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--splats",
+        s(&missing),
+        "--camera",
+        "x.json",
+        "--out",
+        s(&root),
+    ]);
+    assert!(!ok && text.contains("none.ply"), "{text}");
+    let splats = root.join("bad.ply");
+    std::fs::write(
+        &splats,
+        "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n",
+    )
+    .unwrap();
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--splats",
+        s(&splats),
+        "--camera",
+        "x.json",
+        "--out",
+        s(&root),
+    ]);
+    assert!(
+        !ok && text.contains("bad.ply") && text.contains("missing"),
+        "{text}"
+    );
+    let good = root.join("good.ply");
+    ply::write(
+        &good,
+        &Surfels::random(&mut Pcg32::new(1), 3, &RandomSurfels::default()),
+    )
+    .unwrap();
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--splats",
+        s(&good),
+        "--camera",
+        "/nonexistent/cam.json",
+        "--out",
+        s(&root),
+    ]);
+    assert!(!ok && text.contains("/nonexistent/cam.json"), "{text}");
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--splats",
+        s(&good),
+        "--dataset",
+        s(&root),
+        "--out",
+        s(&root),
+    ]);
+    assert!(!ok && text.contains("not a D-NeRF"), "{text}");
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--splats",
+        s(&good),
+        "--camera",
+        "c.json",
+        "--background",
+        "pink",
+        "--out",
+        s(&root),
+    ]);
+    assert!(!ok && text.contains("--background"), "{text}");
+}
