@@ -342,8 +342,8 @@ pub fn write(path: &Path, s: &Surfels) -> Result<(), PlyError> {
         match s.color_model {
             ColorModel::Sh => sh.copy_from_slice(&s.colors[SH_FLOATS * i..SH_FLOATS * (i + 1)]),
             ColorModel::Rgb => {
-                for c in 0..3 {
-                    sh[c] = ((s.colors[3 * i + c] as f64 - 0.5) / SH_C0) as f32;
+                for (dc, rgb) in sh.iter_mut().zip(&s.colors[3 * i..3 * i + 3]) {
+                    *dc = ((*rgb as f64 - 0.5) / SH_C0) as f32;
                 }
             }
         }
