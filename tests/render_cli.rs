@@ -3,7 +3,7 @@
 use st2dgs_vk::data::{camera_json, load_views, Split};
 use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::{ply, RandomSurfels, Surfels};
-use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
+use st2dgs_vk::synth::{write_dataset, SynthOptions};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
