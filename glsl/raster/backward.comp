@@ -30,17 +30,12 @@ shared Projected batch[BATCH];
 shared uint batch_ids[BATCH];
 shared uint max_last;
 
-void add(uint base, uint at, float v) {
-    float sum = subgroupAdd(v);
-    if (subgroupElect()) atomicAdd(v_projected[base + at], sum);
-}
-
-void add3(uint base, uint at, vec3 v) {
-    vec3 sum = subgroupAdd(v);
+// Sums a vec4 of gradients over the subgroup; one lane adds the first
+// `n` components to v_projected[base + at ..].
+void add4(uint base, uint at, vec4 v, uint n) {
+    vec4 sum = subgroupAdd(v);
     if (subgroupElect()) {
-        atomicAdd(v_projected[base + at], sum.x);
-        atomicAdd(v_projected[base + at + 1u], sum.y);
-        atomicAdd(v_projected[base + at + 2u], sum.z);
+        for (uint c = 0u; c < n; ++c) atomicAdd(v_projected[base + at + c], sum[c]);
     }
 }
 
@@ -145,14 +140,12 @@ void main() {
                 v_tw += pixf.x * v_k + pixf.y * v_l;
             }
             uint base = batch_ids[j] * V_PROJECTED;
-            add3(base, 0u, v_tu);
-            add3(base, 3u, v_tv);
-            add3(base, 6u, v_tw);
-            add(base, 9u, v_centre.x);
-            add(base, 10u, v_centre.y);
-            add(base, 11u, v_opacity);
-            add3(base, 12u, w * v_color);
-            add3(base, 15u, w * v_normal);
+            vec3 v_col = w * v_color, v_nrm = w * v_normal;
+            add4(base, 0u, vec4(v_tu, v_tv.x), 4u);
+            add4(base, 4u, vec4(v_tv.yz, v_tw.xy), 4u);
+            add4(base, 8u, vec4(v_tw.z, v_centre, v_opacity), 4u);
+            add4(base, 12u, vec4(v_col, v_nrm.x), 4u);
+            add4(base, 16u, vec4(v_nrm.yz, 0.0, 0.0), 2u);
         }
         barrier();
         batch_end = batch_start;

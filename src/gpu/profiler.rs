@@ -4,6 +4,8 @@ use super::recorder::ScopeTime;
 #[derive(Clone, Debug, Default)]
 pub struct ScopeStats {
     pub name: String,
+    /// Names of the enclosing scopes and this one, joined by '/'.
+    pub path: String,
     pub depth: u32,
     pub samples_ns: Vec<f64>,
 }
@@ -23,7 +25,7 @@ impl ScopeStats {
     }
 }
 
-/// Scopes in first-seen order; the same name at the same depth is one row.
+/// Scopes in first-seen (tree) order; the same path of scope names is one row.
 #[derive(Clone, Debug, Default)]
 pub struct Profile {
     pub scopes: Vec<ScopeStats>,
@@ -33,15 +35,17 @@ pub struct Profile {
 impl Profile {
     pub fn add_frame(&mut self, times: &[ScopeTime]) {
         self.frames += 1;
+        // Scopes arrive in start order, so enclosing scopes come first.
+        let mut stack: Vec<&str> = Vec::new();
         for t in times {
-            match self
-                .scopes
-                .iter_mut()
-                .find(|s| s.name == t.name && s.depth == t.depth)
-            {
+            stack.truncate(t.depth as usize);
+            stack.push(&t.name);
+            let path = stack.join("/");
+            match self.scopes.iter_mut().find(|s| s.path == path) {
                 Some(s) => s.samples_ns.push(t.ns),
                 None => self.scopes.push(ScopeStats {
                     name: t.name.clone(),
+                    path,
                     depth: t.depth,
                     samples_ns: vec![t.ns],
                 }),
