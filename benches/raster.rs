@@ -66,14 +66,14 @@ fn main() -> Result<()> {
         let grads = SurfelBuffers::new(&ctx, "grads", n, scene.color_model)?;
         let stats = Buffer::<f32>::new(&ctx, "stats", STATS_FLOATS * n)?;
         let mut raster = Rasterizer::new(&ctx)?;
-        raster.render(&mut rec, &surfels, &camera, &settings)?; // sizes the pair buffers
+        raster.render(&mut rec, &surfels.set(), &camera, &settings)?; // sizes the pair buffers
         let mut forward = Vec::new();
         let mut both = Vec::new();
         let mut profile = Profile::default();
         let mut pairs = 0;
         for _ in 0..REPEATS {
             rec.begin_scope("frame");
-            raster.record_forward(&mut rec, &surfels, &camera, &settings)?;
+            raster.record_forward(&mut rec, &surfels.set(), &camera, &settings)?;
             rec.end_scope();
             let t = rec.submit()?;
             pairs = raster.finish_frame()?.pairs;
@@ -83,8 +83,8 @@ fn main() -> Result<()> {
             rec.fill(&stats, 0);
             rec.barrier();
             rec.begin_scope("frame");
-            raster.record_forward(&mut rec, &surfels, &camera, &settings)?;
-            raster.record_backward(&mut rec, &surfels, &v_maps, &grads, &stats)?;
+            raster.record_forward(&mut rec, &surfels.set(), &camera, &settings)?;
+            raster.record_backward(&mut rec, &surfels.set(), &v_maps, &grads.set(), &stats)?;
             rec.end_scope();
             let t = rec.submit()?;
             raster.finish_frame()?;

@@ -1,5 +1,6 @@
 //! Every kernel with the host struct of its push constants: the test suite
 //! checks each against the SPIR-V and that no kernel is missing here.
+use crate::deform::{DeformPush, RegularisePush};
 use crate::gpu::{check_layout, Reflected, Result};
 use crate::prims::{DispatchArgsPush, RadixPush, ScanBlockPush, ScanReducePush, ScanSetupPush};
 use crate::splat::{EmitPush, GatherPush, PreprocessPush, RasterPush};
@@ -21,4 +22,7 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("raster/forward", check_layout::<RasterPush>),
     ("raster/backward", check_layout::<RasterPush>),
     ("raster/preprocess_backward", check_layout::<PreprocessPush>),
+    ("deform/forward", check_layout::<DeformPush>),
+    ("deform/backward", check_layout::<DeformPush>),
+    ("deform/regularise", check_layout::<RegularisePush>),
 ];

@@ -5,6 +5,7 @@
 //! kernels are tested against.
 pub mod camera;
 pub mod data;
+pub mod deform;
 pub mod fsutil;
 pub mod gpu;
 pub mod layouts;

@@ -263,7 +263,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 let cam = cam.scaled(scale);
                 let start = std::time::Instant::now();
                 let maps = raster
-                    .render(&mut rec, &buffers, &cam, &settings)
+                    .render(&mut rec, &buffers.set(), &cam, &settings)
                     .map_err(|e| e.to_string())?;
                 let ms = start.elapsed().as_secs_f64() * 1e3;
                 let image = RenderedImage {

@@ -142,15 +142,15 @@ fn gpu_run(
         grads.upload(grad_offset).unwrap();
         stats.upload(stats_offset).unwrap();
         raster
-            .record_forward(&mut rec, &params, cam, settings)
+            .record_forward(&mut rec, &params.set(), cam, settings)
             .unwrap();
         rec.fill(raster.maps().unwrap(), POISON); // overwritten only by the forward below
         rec.barrier();
         raster
-            .record_forward(&mut rec, &params, cam, settings)
+            .record_forward(&mut rec, &params.set(), cam, settings)
             .unwrap();
         raster
-            .record_backward(&mut rec, &params, &v_maps, &grads, &stats)
+            .record_backward(&mut rec, &params.set(), &v_maps, &grads.set(), &stats)
             .unwrap();
         rec.submit().unwrap();
         if !raster.finish_frame().unwrap().overflowed {
@@ -549,7 +549,7 @@ fn pair_buffers_grow_when_a_frame_overflows() {
     let surfels = SurfelBuffers::from_surfels(&ctx, "surfels", &scene).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
     raster
-        .record_forward(&mut rec, &surfels, &cam, &settings())
+        .record_forward(&mut rec, &surfels.set(), &cam, &settings())
         .unwrap();
     rec.submit().unwrap();
     let frame = raster.finish_frame().unwrap();
@@ -559,7 +559,7 @@ fn pair_buffers_grow_when_a_frame_overflows() {
     );
     assert!(raster.pair_capacity() >= frame.pairs as usize);
     let maps = raster
-        .render(&mut rec, &surfels, &cam, &settings())
+        .render(&mut rec, &surfels.set(), &cam, &settings())
         .unwrap();
     let reference = cpu::forward(
         &Params::from_surfels(&scene),
@@ -577,4 +577,28 @@ fn pair_buffers_grow_when_a_frame_overflows() {
             );
         }
     }
+}
+
+#[test]
+fn tile_lists_past_the_loop_budget_are_an_error_not_a_cut_image() {
+    let ctx = common::context();
+    let Some(budget) = ctx.info().loop_budget() else {
+        eprintln!("skipped: {} has no loop budget", ctx.info().name);
+        return;
+    };
+    let cam = camera([0.0, -3.0, 0.0], 16, 16);
+    let spec = RandomSurfels {
+        half_extent: 0.01,
+        scale: (0.01, 0.02),
+        opacity: (0.001, 0.002),
+        ..Default::default()
+    };
+    let scene = Surfels::random(&mut Pcg32::new(3), budget as usize, &spec);
+    let surfels = SurfelBuffers::from_surfels(&ctx, "surfels", &scene).unwrap();
+    let mut raster = Rasterizer::new(&ctx).unwrap();
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let err = raster
+        .render(&mut rec, &surfels.set(), &cam, &settings())
+        .unwrap_err();
+    assert!(err.to_string().contains("stops shader loops"), "{err}");
 }

@@ -5,7 +5,8 @@
 // front to back until its transmittance would drop below T_MIN. Writes every
 // output plane for in-image pixels plus the last and median contributor.
 // The workgroup stops once all its pixels are done (counted in shared memory,
-// read only after the batch's closing barrier).
+// read only after the batch's closing barrier). Also records the longest
+// tile list in counts[2] (the host checks it against loop budgets).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "surfel.glsl"
@@ -16,6 +17,7 @@ layout(set = 0, binding = 1) readonly buffer EntrySurfels { uint surfel_from_ent
 layout(set = 0, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
 layout(set = 0, binding = 3) writeonly buffer Maps { float maps[]; };
 layout(set = 0, binding = 4) writeonly buffer Contributors { uint contributors[]; };
+layout(set = 0, binding = 5) buffer Counts { uint counts[]; };  // [2]: longest tile list
 #include "raster_push.glsl"
 
 const uint BATCH = 256u;
@@ -28,7 +30,10 @@ void main() {
     bool inside = pix.x < pc.width && pix.y < pc.height;
     vec2 pixf = vec2(pix);
     uvec2 range = ranges[tile];
-    if (gl_LocalInvocationID.x == 0u) pixels_done = 0u;
+    if (gl_LocalInvocationID.x == 0u) {
+        pixels_done = 0u;
+        if (range.y > range.x) atomicMax(counts[2], range.y - range.x);
+    }
     barrier();
     bool done = !inside;
     if (done) atomicAdd(pixels_done, 1u);

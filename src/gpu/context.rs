@@ -78,6 +78,13 @@ impl DeviceInfo {
         }
     }
 
+    /// Loop iterations one shader invocation may run in total, if the driver
+    /// caps them: Mesa's llvmpipe (lavapipe) silently leaves any loop after
+    /// 65535 iterations summed over the invocation (gallivm's loop limiter).
+    pub fn loop_budget(&self) -> Option<u32> {
+        self.name.contains("llvmpipe").then_some(65_535)
+    }
+
     pub fn api_version_string(&self) -> String {
         let v = self.api_version;
         format!(

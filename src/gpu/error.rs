@@ -53,6 +53,8 @@ pub enum GpuError {
     Reflection { kernel: String, problem: String },
     #[error("waiting for the GPU timed out after {0:?} (a hung kernel or a far too large job)")]
     Timeout(std::time::Duration),
+    #[error("{0}")]
+    DeviceLimit(String),
 }
 
 pub type Result<T, E = GpuError> = std::result::Result<T, E>;

@@ -1,4 +1,6 @@
 //! Plain CPU versions of the GPU kernels: short, obviously right, the oracles
-//! the GPU is tested against.
+//! the GPU is tested against. Index loops mirror the maths (and the kernels).
+#![allow(clippy::needless_range_loop)]
+pub mod deform;
 pub mod prims;
 pub mod raster;

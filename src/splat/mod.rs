@@ -18,7 +18,7 @@ mod surfels;
 
 pub use raster::{
     EmitPush, FrameSize, GatherPush, PreprocessPush, RasterPush, Rasterizer, RenderSettings,
-    RenderedFrame, SurfelBuffers, STATS_FLOATS,
+    RenderedFrame, SurfelBuffers, SurfelSet, STATS_FLOATS,
 };
 pub use surfels::{ColorModel, RandomSurfels, SurfelError, Surfels, SH_C0, SH_COEFFS, SH_FLOATS};
 

@@ -149,6 +149,33 @@ impl SurfelBuffers {
     }
 }
 
+/// Borrowed surfel arrays as the kernels read them: e.g. deformed geometry
+/// with canonical colours.
+#[derive(Clone, Copy)]
+pub struct SurfelSet<'a> {
+    pub means: &'a Buffer<f32>,
+    pub quats: &'a Buffer<f32>,
+    pub log_scales: &'a Buffer<f32>,
+    pub opacity_logits: &'a Buffer<f32>,
+    pub colors: &'a Buffer<f32>,
+    pub count: usize,
+    pub color_model: ColorModel,
+}
+
+impl SurfelBuffers {
+    pub fn set(&self) -> SurfelSet<'_> {
+        SurfelSet {
+            means: &self.means,
+            quats: &self.quats,
+            log_scales: &self.log_scales,
+            opacity_logits: &self.opacity_logits,
+            colors: &self.colors,
+            count: self.count,
+            color_model: self.color_model,
+        }
+    }
+}
+
 /// Image size of a recorded frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FrameSize {
@@ -163,6 +190,8 @@ pub struct RenderedFrame {
     pub pairs: u32,
     /// True when they did not fit: the buffers have grown, record again.
     pub overflowed: bool,
+    /// Surfels in the longest tile list.
+    pub longest_tile: u32,
 }
 
 /// Per-surfel working buffers, sized for `capacity` surfels.
@@ -231,7 +260,7 @@ impl Rasterizer {
             forward: Pipeline::new(ctx, "raster/forward", &spec)?,
             backward: Pipeline::new(ctx, "raster/backward", &spec)?,
             preprocess_backward: Pipeline::new(ctx, "raster/preprocess_backward", &spec)?,
-            counts: Buffer::new(ctx, "raster pair counts", 2)?,
+            counts: Buffer::new(ctx, "raster pair counts", 3)?,
             surfels: None,
             pairs: Self::pair_stage(ctx, 1 << 16)?,
             image: None,
@@ -324,7 +353,7 @@ impl Rasterizer {
     pub fn record_forward(
         &mut self,
         rec: &mut Recorder,
-        surfels: &SurfelBuffers,
+        surfels: &SurfelSet,
         camera: &Camera,
         settings: &RenderSettings,
     ) -> gpu::Result<()> {
@@ -488,6 +517,7 @@ impl Rasterizer {
                 img.ranges.binding(),
                 img.maps.binding(),
                 img.contributors.binding(),
+                self.counts.binding(),
             ],
             &raster,
             Grid::Groups((tiles_x * tiles_y) as u64),
@@ -503,9 +533,9 @@ impl Rasterizer {
     pub fn record_backward(
         &mut self,
         rec: &mut Recorder,
-        surfels: &SurfelBuffers,
+        surfels: &SurfelSet,
         v_maps: &Buffer<f32>,
-        grads: &SurfelBuffers,
+        grads: &SurfelSet,
         stats: &Buffer<f32>,
     ) -> gpu::Result<()> {
         let Some((pre, raster)) = self.last else {
@@ -582,15 +612,32 @@ impl Rasterizer {
 
     /// Call after the submit of a recorded frame: frees replaced buffers,
     /// reads the pair count and grows the pair buffers if it overflowed.
+    /// Fails when a tile's list is longer than the device's loop budget lets
+    /// a pixel walk (lavapipe), rather than returning a silently cut image.
     pub fn finish_frame(&mut self) -> gpu::Result<RenderedFrame> {
         self.retired.clear();
-        let pairs = self.counts.download()?[0];
+        let counts = self.counts.download()?;
+        let (pairs, longest_tile) = (counts[0], counts[2]);
+        if let Some(budget) = self.ctx.info().loop_budget() {
+            // A pixel runs about one loop iteration per list entry, plus batches.
+            let limit = budget - budget / 8;
+            if longest_tile > limit {
+                return Err(gpu::GpuError::DeviceLimit(format!(
+                    "a 16x16 tile holds {longest_tile} surfels; {} stops shader loops after {budget} iterations, so the image would be cut short (at most {limit} per tile here): use fewer or smaller surfels or a lower resolution",
+                    self.ctx.info().name
+                )));
+            }
+        }
         let overflowed = pairs as usize > self.pairs.capacity;
         if overflowed {
             self.reserve_pairs(pairs as usize)?;
             self.retired.clear();
         }
-        Ok(RenderedFrame { pairs, overflowed })
+        Ok(RenderedFrame {
+            pairs,
+            overflowed,
+            longest_tile,
+        })
     }
 
     /// Renders one view and waits: the output planes, re-recording once the
@@ -598,7 +645,7 @@ impl Rasterizer {
     pub fn render(
         &mut self,
         rec: &mut Recorder,
-        surfels: &SurfelBuffers,
+        surfels: &SurfelSet,
         camera: &Camera,
         settings: &RenderSettings,
     ) -> gpu::Result<Vec<f32>> {

@@ -1,0 +1,69 @@
+#version 450
+// One invocation per surfel: samples the six planes of every level at the
+// canonical mean and time t, multiplies them per level into the feature
+// vector, runs the MLP (trunk, then four ReLU heads) and writes the deformed
+// mean, quaternion, log-scales and opacity logit. MLP weights are read from a
+// storage buffer at uniform addresses (all invocations read the same weight
+// at once: a broadcast on GPUs, one load per SIMD row on lavapipe); they do
+// not fit the 32 KiB of shared memory lavapipe offers.
+#extension GL_GOOGLE_include_directive : require
+#include "common.glsl"
+#include "field.glsl"
+layout(local_size_x_id = 0) in;
+
+layout(set = 0, binding = 0) readonly buffer Planes { float planes[]; };
+layout(set = 0, binding = 1) readonly buffer Mlp { float mlp[]; };
+layout(set = 0, binding = 2) readonly buffer Means { float means[]; };
+layout(set = 0, binding = 3) readonly buffer Quats { vec4 quats[]; };
+layout(set = 0, binding = 4) readonly buffer LogScales { vec2 log_scales[]; };
+layout(set = 0, binding = 5) readonly buffer OpacityLogits { float opacity_logits[]; };
+layout(set = 0, binding = 6) writeonly buffer OutMeans { float out_means[]; };
+layout(set = 0, binding = 7) writeonly buffer OutQuats { vec4 out_quats[]; };
+layout(set = 0, binding = 8) writeonly buffer OutLogScales { vec2 out_log_scales[]; };
+layout(set = 0, binding = 9) writeonly buffer OutOpacityLogits { float out_opacity_logits[]; };
+
+float feat[MAX_WIDTH];
+float h0[MAX_WIDTH];
+
+void main() {
+    uint n = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+    if (n >= pc.count) return;
+    vec3 mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
+    vec4 g = field_coords(mean);
+    uint c = pc.channels, w = pc.width, f = feature_width();
+    for (uint k = 0u; k < f; ++k) feat[k] = 1.0;
+    for (uint level = 0u; level < pc.levels; ++level) {
+        for (uint p = 0u; p < 6u; ++p) {
+            Sample s = plane_sample(level, p, g);
+            for (uint k = 0u; k < c; ++k) {
+                vec4 v = vec4(planes[s.corner.x + k], planes[s.corner.y + k], planes[s.corner.z + k], planes[s.corner.w + k]);
+                feat[level * c + k] *= dot(s.weight, v);
+            }
+        }
+    }
+    for (uint o = 0u; o < w; ++o) {
+        float z = mlp[trunk_b() + o];
+        for (uint k = 0u; k < f; k += 4u) z += DOT4(mlp, o * f + k, feat, k);
+        h0[o] = max(z, 0.0);  // only relu(h0) is used
+    }
+    vec4 out_head[4];
+    for (uint h = 0u; h < 4u; ++h) {
+        uint w1 = head_w1(h), b1 = head_b1(h), w2 = head_w2(h), b2 = head_b2(h);
+        vec4 acc = vec4(0.0);
+        for (uint j = 0u; j < HEAD_OUT[h]; ++j) acc[j] = mlp[b2 + j];
+        for (uint k = 0u; k < w; ++k) {
+            float z = mlp[b1 + k];
+            for (uint i = 0u; i < w; i += 4u) z += DOT4(mlp, w1 + k * w + i, h0, i);
+            float a2 = max(z, 0.0);
+            acc.x += mlp[w2 + k] * a2;
+            if (HEAD_OUT[h] > 1u) acc.y += mlp[w2 + w + k] * a2;
+            if (HEAD_OUT[h] > 2u) acc.z += mlp[w2 + 2u * w + k] * a2;
+            if (HEAD_OUT[h] > 3u) acc.w += mlp[w2 + 3u * w + k] * a2;
+        }
+        out_head[h] = acc;
+    }
+    for (uint k = 0u; k < 3u; ++k) out_means[3u * n + k] = mean[k] + out_head[0][k];
+    out_quats[n] = quats[n] + out_head[1];
+    out_log_scales[n] = log_scales[n] + out_head[2].xy;
+    out_opacity_logits[n] = apply_opacity(opacity_logits[n], out_head[3].x).x;
+}

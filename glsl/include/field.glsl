@@ -1,0 +1,129 @@
+// The deformation field's layout and sampling (NOTES §3), mirrored by
+// src/deform/mod.rs (FieldConfig::plane_layout, mlp_layout) and
+// src/reference/deform.rs.
+#ifndef FIELD_GLSL
+#define FIELD_GLSL
+
+const uint MAX_WIDTH = 128u;
+const uint OPACITY_NONE = 0u;
+const uint OPACITY_ADDITION = 1u;
+const uint OPACITY_MULTIPLICATION = 2u;
+const uint OPACITY_COMPOSITION = 3u;
+const uint HEAD_OUT[4] = uint[4](3u, 4u, 2u, 1u);
+
+layout(push_constant) uniform Push {
+    vec4 aabb_min;      // xyz; w = the time t in [0, 1]
+    vec4 aabb_max;
+    uvec4 spatial_res;  // per level
+    uint time_res;
+    uint channels;
+    uint levels;
+    uint width;         // MLP width W
+    uint count;
+    uint opacity_mode;
+    uint part;          // backward only: head 0..3, or 4 = trunk, planes, canonical
+} pc;
+
+// Dot product of 4 consecutive floats of two float arrays (callers keep
+// loops short: lavapipe ends any loop after 65535 total iterations per
+// invocation, so inner products advance 4 elements per iteration).
+#define DOT4(A, a, B, b) (A[(a)] * B[(b)] + A[(a) + 1u] * B[(b) + 1u] + A[(a) + 2u] * B[(b) + 2u] + A[(a) + 3u] * B[(b) + 3u])
+
+// Plane p's axes: (width axis, height axis), 3 = time.
+uvec2 plane_axes(uint p) {
+    const uvec2 axes[6] = uvec2[6](uvec2(0, 1), uvec2(0, 2), uvec2(0, 3), uvec2(1, 2), uvec2(1, 3), uvec2(2, 3));
+    return axes[p];
+}
+
+uint axis_res(uint level, uint axis) {
+    return axis == 3u ? pc.time_res : pc.spatial_res[level];
+}
+
+// (offset in floats, width, height) of plane p of a level.
+uvec3 plane_layout(uint level, uint p) {
+    uint offset = 0u;
+    for (uint l = 0u; l < pc.levels; ++l) {
+        for (uint q = 0u; q < 6u; ++q) {
+            uvec2 ax = plane_axes(q);
+            uint w = axis_res(l, ax.x), h = axis_res(l, ax.y);
+            if (l == level && q == p) return uvec3(offset, w, h);
+            offset += w * h * pc.channels;
+        }
+    }
+    return uvec3(0u);
+}
+
+uint feature_width() { return pc.channels * pc.levels; }
+
+// MLP offsets: trunk (W x F) + bias, then per head W1 (W x W), b1, W2 (out x W), b2.
+uint trunk_b() { return pc.width * feature_width(); }
+uint head_w1(uint h) {
+    uint w = pc.width;
+    uint at = w * feature_width() + w;
+    for (uint k = 0u; k < h; ++k) at += w * w + w + HEAD_OUT[k] * w + HEAD_OUT[k];
+    return at;
+}
+uint head_b1(uint h) { return head_w1(h) + pc.width * pc.width; }
+uint head_w2(uint h) { return head_b1(h) + pc.width; }
+uint head_b2(uint h) { return head_w2(h) + HEAD_OUT[h] * pc.width; }
+
+// Normalised coordinates: xyz by the box, t from [0, 1] to [-1, 1].
+vec4 field_coords(vec3 mean) {
+    vec3 xyz = 2.0 * (mean - pc.aabb_min.xyz) / (pc.aabb_max.xyz - pc.aabb_min.xyz) - 1.0;
+    return vec4(xyz, 2.0 * pc.aabb_min.w - 1.0);
+}
+
+// Corner-aligned, border-clamped texel position: (i0, fraction, d(position)/d(coordinate)).
+vec3 texel(float g, uint res) {
+    float scale = 0.5 * float(res - 1u);
+    float u = (g + 1.0) * scale;
+    float du = scale;
+    if (u <= 0.0) { u = 0.0; du = 0.0; }
+    if (u >= float(res - 1u)) { u = float(res - 1u); du = 0.0; }
+    float i0 = min(floor(u), float(res - 2u));
+    return vec3(i0, u - i0, du);
+}
+
+// One bilinear sample of a plane: corner offsets (channel 0) and weights, and
+// the weights' derivatives along the plane's two coordinates.
+struct Sample {
+    uvec4 corner;
+    vec4 weight;
+    vec4 dweight_a;
+    vec4 dweight_b;
+};
+
+Sample plane_sample(uint level, uint p, vec4 g) {
+    uvec3 lay = plane_layout(level, p);
+    uvec2 ax = plane_axes(p);
+    vec3 ta = texel(g[ax.x], lay.y);
+    vec3 tb = texel(g[ax.y], lay.z);
+    uint ia = uint(ta.x), ib = uint(tb.x);
+    float fa = ta.y, fb = tb.y;
+    Sample s;
+    uint c = pc.channels;
+    s.corner = lay.x + c * uvec4(ib * lay.y + ia, ib * lay.y + ia + 1u, (ib + 1u) * lay.y + ia, (ib + 1u) * lay.y + ia + 1u);
+    s.weight = vec4((1.0 - fa) * (1.0 - fb), fa * (1.0 - fb), (1.0 - fa) * fb, fa * fb);
+    s.dweight_a = ta.z * vec4(-(1.0 - fb), 1.0 - fb, -fb, fb);
+    s.dweight_b = tb.z * vec4(-(1.0 - fa), -fa, 1.0 - fa, fa);
+    return s;
+}
+
+float sigmoid(float x) { return 1.0 / (1.0 + exp(-x)); }
+
+// Deformed logit and its derivatives with respect to o and Θ.
+vec3 apply_opacity(float o, float theta) {
+    if (pc.opacity_mode == OPACITY_ADDITION) return vec3(o + theta, 1.0, 1.0);
+    if (pc.opacity_mode == OPACITY_COMPOSITION) {
+        float s = sigmoid(theta);
+        return vec3(o * s, s, o * s * (1.0 - s));
+    }
+    if (pc.opacity_mode == OPACITY_MULTIPLICATION) {
+        float so = sigmoid(o), st = sigmoid(theta);
+        float p = so * st;
+        return vec3(log(p) - log(1.0 - p), (1.0 - so) / (1.0 - p), (1.0 - st) / (1.0 - p));
+    }
+    return vec3(o, 1.0, 0.0);
+}
+
+#endif

@@ -1,0 +1,292 @@
+//! Host side of the field kernels (glsl/deform/).
+use super::{FieldConfig, MAX_LEVELS};
+use crate::gpu::{self, Buffer, Context, GpuError, Grid, Pipeline, Recorder, Specialization};
+use crate::splat::SurfelSet;
+
+const WORKGROUP: u32 = 64;
+/// Shared floats the backward stages per layer (STAGE in glsl/deform/backward.comp).
+const STAGE: usize = 8192;
+
+crate::shader_struct! {
+    /// glsl/include/field.glsl
+    pub struct DeformPush {
+        pub aabb_min: [f32; 4],
+        pub aabb_max: [f32; 4],
+        pub spatial_res: [u32; 4],
+        pub time_res: u32,
+        pub channels: u32,
+        pub levels: u32,
+        pub width: u32,
+        pub count: u32,
+        pub opacity_mode: u32,
+        // Backward only: head 0..3, or 4 = trunk, planes and canonical gradients.
+        pub part: u32,
+    }
+}
+
+crate::shader_struct! {
+    /// glsl/deform/regularise.comp
+    pub struct RegularisePush {
+        pub spatial_res: [u32; 4],
+        pub time_res: u32,
+        pub channels: u32,
+        pub levels: u32,
+        pub total: u32,
+        pub spatial_weight: f32,
+        pub time_weight: f32,
+        pub l1_weight: f32,
+    }
+}
+
+/// The field's parameters (or their gradients) on the GPU.
+pub struct FieldBuffers {
+    pub planes: Buffer<f32>,
+    pub mlp: Buffer<f32>,
+}
+
+impl FieldBuffers {
+    pub fn new(ctx: &Context, name: &str, config: &FieldConfig) -> gpu::Result<Self> {
+        Ok(Self {
+            planes: Buffer::new(ctx, &format!("{name} planes"), config.plane_floats())?,
+            mlp: Buffer::new(ctx, &format!("{name} mlp"), config.mlp_layout().len)?,
+        })
+    }
+
+    pub fn record_zero(&self, rec: &mut Recorder) {
+        rec.fill(&self.planes, 0);
+        rec.fill(&self.mlp, 0);
+    }
+}
+
+/// Weights of the plane regularisers (NOTES §3 defaults: 1e-4, 1e-2, 1e-4).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RegulariserWeights {
+    pub spatial_smoothness: f32,
+    pub time_smoothness: f32,
+    pub time_l1: f32,
+}
+
+impl Default for RegulariserWeights {
+    fn default() -> Self {
+        Self {
+            spatial_smoothness: 1e-4,
+            time_smoothness: 1e-2,
+            time_l1: 1e-4,
+        }
+    }
+}
+
+pub struct Field {
+    config: FieldConfig,
+    forward: Pipeline<DeformPush>,
+    backward: Pipeline<DeformPush>,
+    regularise: Pipeline<RegularisePush>,
+    backward_group: u32,
+}
+
+impl Field {
+    pub fn new(ctx: &Context, config: &FieldConfig) -> gpu::Result<Self> {
+        config.validate().map_err(|problem| GpuError::Reflection {
+            kernel: "deform/forward".into(),
+            problem,
+        })?;
+        let (w, f) = (config.width as usize, config.feature_width());
+        let stride = (2 * w).max(w + f);
+        let mut group = 64u32;
+        while group as usize * stride > STAGE {
+            group /= 2;
+        }
+        let spec = Specialization::workgroup(WORKGROUP);
+        Ok(Self {
+            config: config.clone(),
+            forward: Pipeline::new(ctx, "deform/forward", &spec)?,
+            backward: Pipeline::new(ctx, "deform/backward", &Specialization::workgroup(group))?,
+            regularise: Pipeline::new(ctx, "deform/regularise", &Specialization::workgroup(256))?,
+            backward_group: group,
+        })
+    }
+
+    pub fn config(&self) -> &FieldConfig {
+        &self.config
+    }
+
+    fn push(&self, count: usize, time: f32) -> DeformPush {
+        let c = &self.config;
+        let mut spatial_res = [0u32; MAX_LEVELS];
+        for (l, m) in c.multires.iter().enumerate() {
+            spatial_res[l] = c.spatial_resolution * m;
+        }
+        let (lo, hi) = c.aabb;
+        DeformPush {
+            aabb_min: [lo[0], lo[1], lo[2], time],
+            aabb_max: [hi[0], hi[1], hi[2], 0.0],
+            spatial_res,
+            time_res: c.time_resolution,
+            channels: c.channels,
+            levels: c.levels() as u32,
+            width: c.width,
+            count: count as u32,
+            opacity_mode: c.opacity_mode.code(),
+            part: 0,
+        }
+    }
+
+    fn check(&self, params: &FieldBuffers, sets: &[(&str, &SurfelSet)]) -> gpu::Result<()> {
+        let need = [
+            (
+                params.planes.name(),
+                params.planes.len(),
+                self.config.plane_floats(),
+            ),
+            (
+                params.mlp.name(),
+                params.mlp.len(),
+                self.config.mlp_layout().len,
+            ),
+        ];
+        for (name, len, want) in need {
+            if len < want {
+                return Err(GpuError::BufferSize {
+                    name: name.into(),
+                    problem: format!("{len} floats, the field needs {want}"),
+                });
+            }
+        }
+        let count = sets[0].1.count;
+        for (what, s) in sets {
+            if s.count != count || s.opacity_logits.len() < count || s.means.len() < 3 * count {
+                return Err(GpuError::BufferSize {
+                    name: (*what).into(),
+                    problem: format!("{} surfels, {count} expected", s.count),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Records deforming `canonical` to time `t` into `deformed` (geometry only).
+    pub fn record_forward(
+        &self,
+        rec: &mut Recorder,
+        params: &FieldBuffers,
+        canonical: &SurfelSet,
+        deformed: &SurfelSet,
+        time: f32,
+    ) -> gpu::Result<()> {
+        self.check(params, &[("canonical", canonical), ("deformed", deformed)])?;
+        let n = canonical.count;
+        rec.begin_scope("field forward");
+        rec.run(
+            &self.forward,
+            &[
+                params.planes.binding(),
+                params.mlp.binding(),
+                canonical.means.binding(),
+                canonical.quats.binding(),
+                canonical.log_scales.binding(),
+                canonical.opacity_logits.binding(),
+                deformed.means.binding(),
+                deformed.quats.binding(),
+                deformed.log_scales.binding(),
+                deformed.opacity_logits.binding(),
+            ],
+            &self.push(n, time),
+            Grid::Groups((n as u64).div_ceil(WORKGROUP as u64)),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+        Ok(())
+    }
+
+    /// Records the backward: from dL/d(deformed geometry) `v_deformed`,
+    /// ADDS gradients to the canonical geometry (`v_canonical`) and to the
+    /// planes and MLP (`v_params`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_backward(
+        &self,
+        rec: &mut Recorder,
+        params: &FieldBuffers,
+        canonical: &SurfelSet,
+        v_deformed: &SurfelSet,
+        v_canonical: &SurfelSet,
+        v_params: &FieldBuffers,
+        time: f32,
+    ) -> gpu::Result<()> {
+        self.check(
+            params,
+            &[
+                ("canonical", canonical),
+                ("v_deformed", v_deformed),
+                ("v_canonical", v_canonical),
+            ],
+        )?;
+        self.check(v_params, &[("canonical", canonical)])?;
+        let n = canonical.count;
+        rec.begin_scope("field backward");
+        let bindings = [
+            params.planes.binding(),
+            params.mlp.binding(),
+            canonical.means.binding(),
+            canonical.opacity_logits.binding(),
+            v_deformed.means.binding(),
+            v_deformed.quats.binding(),
+            v_deformed.log_scales.binding(),
+            v_deformed.opacity_logits.binding(),
+            v_canonical.means.binding(),
+            v_canonical.quats.binding(),
+            v_canonical.log_scales.binding(),
+            v_canonical.opacity_logits.binding(),
+            v_params.planes.binding(),
+            v_params.mlp.binding(),
+        ];
+        // The parts write disjoint gradients (or add atomically): no barriers between.
+        for part in 0..5 {
+            let push = DeformPush {
+                part,
+                ..self.push(n, time)
+            };
+            let groups = (n as u64).div_ceil(self.backward_group as u64);
+            rec.run(&self.backward, &bindings, &push, Grid::Groups(groups))?;
+        }
+        rec.barrier();
+        rec.end_scope();
+        Ok(())
+    }
+
+    /// Records the plane regularisers: gradients ADDED to `v_params.planes`,
+    /// the loss ADDED to `loss[0]`.
+    pub fn record_regularise(
+        &self,
+        rec: &mut Recorder,
+        params: &FieldBuffers,
+        v_params: &FieldBuffers,
+        loss: &Buffer<f32>,
+        weights: RegulariserWeights,
+    ) -> gpu::Result<()> {
+        let p = self.push(0, 0.0);
+        let total = self.config.plane_floats();
+        rec.begin_scope("field regularisers");
+        rec.run(
+            &self.regularise,
+            &[
+                params.planes.binding(),
+                v_params.planes.binding(),
+                loss.binding(),
+            ],
+            &RegularisePush {
+                spatial_res: p.spatial_res,
+                time_res: p.time_res,
+                channels: p.channels,
+                levels: p.levels,
+                total: total as u32,
+                spatial_weight: weights.spatial_smoothness,
+                time_weight: weights.time_smoothness,
+                l1_weight: weights.time_l1,
+            },
+            Grid::Groups((total as u64).div_ceil(256)),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+        Ok(())
+    }
+}
