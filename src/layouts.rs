@@ -2,6 +2,7 @@
 //! checks each against the SPIR-V and that no kernel is missing here.
 use crate::deform::{DeformPush, RegularisePush};
 use crate::gpu::{check_layout, Reflected, Result};
+use crate::optim::AdamPush;
 use crate::prims::{DispatchArgsPush, RadixPush, ScanBlockPush, ScanReducePush, ScanSetupPush};
 use crate::splat::{EmitPush, GatherPush, PreprocessPush, RasterPush};
 
@@ -25,4 +26,5 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("deform/forward", check_layout::<DeformPush>),
     ("deform/backward", check_layout::<DeformPush>),
     ("deform/regularise", check_layout::<RegularisePush>),
+    ("optim/adam", check_layout::<AdamPush>),
 ];

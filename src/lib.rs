@@ -9,6 +9,7 @@ pub mod deform;
 pub mod fsutil;
 pub mod gpu;
 pub mod layouts;
+pub mod optim;
 pub mod prims;
 pub mod reference;
 pub mod render;

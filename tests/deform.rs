@@ -412,3 +412,148 @@ fn gpu_regulariser_matches_reference() {
         .collect();
     check_close("regulariser gradient", &g, &grad, 1e-3);
 }
+
+use st2dgs_vk::optim::{Adam, AdamGroup, AdamSettings, ParamGroup};
+
+/// Points on a ring in the xy plane that turns a quarter turn about z over
+/// t in [0, 1]: the field alone (no rasterizer) must learn the motion.
+#[test]
+fn field_learns_a_rotating_ring() {
+    let ctx = common::context();
+    let config = FieldConfig {
+        channels: 8,
+        spatial_resolution: 16,
+        multires: vec![1, 2],
+        time_resolution: 16,
+        width: 32,
+        opacity_mode: OpacityMode::Composition,
+        aabb: ([-1.0; 3], [1.0; 3]),
+    };
+    let n = 256;
+    let mut canonical = Surfels::empty(ColorModel::Rgb);
+    for i in 0..n {
+        let a = i as f32 / n as f32 * std::f32::consts::TAU;
+        canonical.push(
+            [0.6 * a.cos(), 0.6 * a.sin(), 0.1],
+            [1.0, 0.0, 0.0, 0.0],
+            [-3.0, -3.0],
+            0.0,
+            &[0.5; 3],
+        );
+    }
+    let target = |t: f32, i: usize| {
+        let (x, y) = (canonical.means[3 * i], canonical.means[3 * i + 1]);
+        let th = t * std::f32::consts::FRAC_PI_2;
+        [
+            x * th.cos() - y * th.sin(),
+            x * th.sin() + y * th.cos(),
+            0.1,
+        ]
+    };
+    let mut rng = Pcg32::new(1);
+    let (planes, mlp) = init_params(&config, &mut rng);
+    let field = Field::new(&ctx, &config).unwrap();
+    let params = FieldBuffers::new(&ctx, "field", &config).unwrap();
+    params.planes.upload(&planes).unwrap();
+    params.mlp.upload(&mlp).unwrap();
+    let grads = FieldBuffers::new(&ctx, "v_field", &config).unwrap();
+    let canon = SurfelBuffers::from_surfels(&ctx, "canonical", &canonical).unwrap();
+    let deformed = SurfelBuffers::new(&ctx, "deformed", n, ColorModel::Rgb).unwrap();
+    let v_deformed = SurfelBuffers::new(&ctx, "v_deformed", n, ColorModel::Rgb).unwrap();
+    let v_canonical = SurfelBuffers::new(&ctx, "v_canonical", n, ColorModel::Rgb).unwrap();
+    let adam = Adam::new(&ctx, AdamSettings::default()).unwrap();
+    let mut plane_state = AdamGroup::new(&ctx, "planes", config.plane_floats()).unwrap();
+    let mut mlp_state = AdamGroup::new(&ctx, "mlp", config.mlp_layout().len).unwrap();
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let zeros = Surfels {
+        means: vec![0.0; 3 * n],
+        quats: vec![0.0; 4 * n],
+        log_scales: vec![0.0; 2 * n],
+        opacity_logits: vec![0.0; n],
+        colors: vec![0.0; 3 * n],
+        color_model: ColorModel::Rgb,
+    };
+    grads.record_zero(&mut rec);
+    rec.submit().unwrap();
+    let rms_error = |rec: &mut Recorder| -> f32 {
+        let mut sum = 0.0;
+        for k in 0..5 {
+            let t = k as f32 / 4.0;
+            field
+                .record_forward(rec, &params, &canon.set(), &deformed.set(), t)
+                .unwrap();
+            rec.submit().unwrap();
+            let got = deformed.means.download().unwrap();
+            for i in 0..n {
+                let want = target(t, i);
+                sum += (0..3)
+                    .map(|c| (got[3 * i + c] - want[c]).powi(2))
+                    .sum::<f32>();
+            }
+        }
+        (sum / (5 * n) as f32).sqrt()
+    };
+    let before = rms_error(&mut rec);
+    for step in 0..500 {
+        let t = rng.next_f32();
+        field
+            .record_forward(&mut rec, &params, &canon.set(), &deformed.set(), t)
+            .unwrap();
+        rec.submit().unwrap();
+        let got = deformed.means.download().unwrap();
+        let mut v = zeros.clone();
+        for i in 0..n {
+            let want = target(t, i);
+            for c in 0..3 {
+                v.means[3 * i + c] = 2.0 * (got[3 * i + c] - want[c]) / n as f32;
+            }
+        }
+        v_deformed.upload(&v).unwrap();
+        v_canonical.upload(&zeros).unwrap();
+        field
+            .record_backward(
+                &mut rec,
+                &params,
+                &canon.set(),
+                &v_deformed.set(),
+                &v_canonical.set(),
+                &grads,
+                t,
+            )
+            .unwrap();
+        let lr = st2dgs_vk::optim::log_linear(3e-2, 1e-3, step, 500);
+        adam.record(
+            &mut rec,
+            &mut [
+                ParamGroup {
+                    params: &params.planes,
+                    grads: &grads.planes,
+                    state: &mut plane_state,
+                    per_item: 1,
+                    first_count: 1,
+                    lr_first: lr,
+                    lr_rest: lr,
+                    mask: None,
+                },
+                ParamGroup {
+                    params: &params.mlp,
+                    grads: &grads.mlp,
+                    state: &mut mlp_state,
+                    per_item: 1,
+                    first_count: 1,
+                    lr_first: lr,
+                    lr_rest: lr,
+                    mask: None,
+                },
+            ],
+        )
+        .unwrap();
+        rec.submit().unwrap();
+    }
+    let after = rms_error(&mut rec);
+    eprintln!("rotating ring: RMS position error {before:.4} -> {after:.4}");
+    assert!(
+        after < 0.04 && after < before / 10.0,
+        "RMS position error {before} -> {after}"
+    );
+}

@@ -2,5 +2,6 @@
 //! the GPU is tested against. Index loops mirror the maths (and the kernels).
 #![allow(clippy::needless_range_loop)]
 pub mod deform;
+pub mod optim;
 pub mod prims;
 pub mod raster;
