@@ -1,5 +1,6 @@
 //! Every kernel with the host struct of its push constants: the test suite
 //! checks each against the SPIR-V and that no kernel is missing here.
+use crate::bench::FmaPush;
 use crate::deform::{DeformPush, RegularisePush};
 use crate::gpu::{check_layout, Reflected, Result};
 use crate::optim::AdamPush;
@@ -27,4 +28,5 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("deform/backward", check_layout::<DeformPush>),
     ("deform/regularise", check_layout::<RegularisePush>),
     ("optim/adam", check_layout::<AdamPush>),
+    ("bench/fma_peak", check_layout::<FmaPush>),
 ];

@@ -3,6 +3,7 @@
 //! Layers, bottom up: `gpu` (the only code that touches ash), `prims` (scan,
 //! radix sort, compaction on the GPU), and the CPU `reference` oracles the GPU
 //! kernels are tested against.
+pub mod bench;
 pub mod camera;
 pub mod data;
 pub mod deform;
