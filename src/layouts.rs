@@ -3,6 +3,7 @@
 use crate::bench::FmaPush;
 use crate::deform::{DeformPush, RegularisePush};
 use crate::gpu::{check_layout, Reflected, Result};
+use crate::loss::LossPush;
 use crate::optim::AdamPush;
 use crate::prims::{DispatchArgsPush, RadixPush, ScanBlockPush, ScanReducePush, ScanSetupPush};
 use crate::splat::{EmitPush, GatherPush, PreprocessPush, RasterPush};
@@ -29,4 +30,10 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("deform/regularise", check_layout::<RegularisePush>),
     ("optim/adam", check_layout::<AdamPush>),
     ("bench/fma_peak", check_layout::<FmaPush>),
+    ("loss/ssim_prepare", check_layout::<LossPush>),
+    ("loss/blur", check_layout::<LossPush>),
+    ("loss/ssim_partials", check_layout::<LossPush>),
+    ("loss/photometric_grad", check_layout::<LossPush>),
+    ("loss/geometry", check_layout::<LossPush>),
+    ("loss/depth_grad", check_layout::<LossPush>),
 ];

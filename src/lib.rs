@@ -10,6 +10,7 @@ pub mod deform;
 pub mod fsutil;
 pub mod gpu;
 pub mod layouts;
+pub mod loss;
 pub mod optim;
 pub mod prims;
 pub mod reference;

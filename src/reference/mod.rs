@@ -2,6 +2,7 @@
 //! the GPU is tested against. Index loops mirror the maths (and the kernels).
 #![allow(clippy::needless_range_loop)]
 pub mod deform;
+pub mod loss;
 pub mod optim;
 pub mod prims;
 pub mod raster;

@@ -1,0 +1,35 @@
+#version 450
+// One invocation per pixel: dL/d(render colour) = the L1 term plus the
+// filtered SSIM partials (blur(a) + 2x·blur(b) + y·blur(c)) into
+// v_maps[0..3); also adds the L1 part of the loss to loss[0].
+#extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_basic : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_EXT_shader_atomic_float : require
+#include "common.glsl"
+layout(local_size_x_id = 0) in;
+
+layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };
+layout(set = 0, binding = 1) readonly buffer Target { float target[]; };
+layout(set = 0, binding = 2) readonly buffer Blurred { float blurred[]; };
+layout(set = 0, binding = 3) writeonly buffer VMaps { float v_maps[]; };
+layout(set = 0, binding = 4) buffer Loss { float loss[]; };
+#include "loss_push.glsl"
+
+void main() {
+    uint p = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+    uint n = pixel_count();
+    float mine = 0.0;
+    if (p < n) {
+        float count = 3.0 * float(n);
+        float l1 = 1.0 - pc.ssim_weight;
+        for (uint c = 0u; c < 3u; ++c) {
+            float x = maps[c * n + p], y = target[c * n + p];
+            uint at = 3u * c * n + p;
+            mine += l1 * abs(x - y) / count;
+            v_maps[c * n + p] = l1 * sign(x - y) / count + blurred[at] + 2.0 * x * blurred[at + n] + y * blurred[at + 2u * n];
+        }
+    }
+    float sum = subgroupAdd(mine);
+    if (subgroupElect() && sum != 0.0) atomicAdd(loss[0], sum);
+}

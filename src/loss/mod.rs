@@ -1,0 +1,256 @@
+//! Training losses on the GPU (NOTES §2), each with its gradient image:
+//! photometric (1 - λ)·L1 + λ·(1 - SSIM) with the 11x11 Gaussian window,
+//! normal consistency against normals of the rendered depth, the alpha-mask
+//! L1, and the depth distortion. One `record` writes dL/d(plane) for every
+//! rasterizer output plane, ready for `Rasterizer::record_backward`.
+use crate::camera::Camera;
+use crate::gpu::{self, Buffer, Context, GpuError, Grid, Pipeline, Recorder, Specialization};
+use crate::splat::channel;
+
+const WORKGROUP: u32 = 256;
+
+crate::shader_struct! {
+    /// glsl/include/loss_push.glsl
+    pub struct LossPush {
+        pub intrinsics: [f32; 4],
+        pub width: u32,
+        pub height: u32,
+        pub planes: u32,
+        pub direction: u32,
+        pub ssim_weight: f32,
+        pub normal_weight: f32,
+        pub mask_weight: f32,
+        pub distortion_weight: f32,
+        pub median_depth: u32,
+        pub use_mask: u32,
+    }
+}
+
+/// Where the loss values land (means, unweighted except the photometric term).
+pub mod slot {
+    pub const PHOTOMETRIC: usize = 0;
+    pub const NORMAL: usize = 1;
+    pub const MASK: usize = 2;
+    pub const DISTORTION: usize = 3;
+    pub const COUNT: usize = 4;
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LossWeights {
+    /// λ of (1 - λ)·L1 + λ·(1 - SSIM).
+    pub ssim: f32,
+    pub normal: f32,
+    /// 0 turns the mask loss off.
+    pub mask: f32,
+    pub distortion: f32,
+}
+
+impl Default for LossWeights {
+    /// The paper's weights (NOTES §2).
+    fn default() -> Self {
+        Self {
+            ssim: 0.2,
+            normal: 0.05,
+            mask: 1.0,
+            distortion: 1000.0,
+        }
+    }
+}
+
+/// Which depth the normal-consistency term differentiates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DepthSource {
+    Median,
+    Expected,
+}
+
+struct Scratch {
+    pixels: usize,
+    stats: Buffer<f32>,
+    blur_tmp: Buffer<f32>,
+    partials: Buffer<f32>,
+    dpoints: Buffer<f32>,
+}
+
+pub struct Losses {
+    ctx: Context,
+    prepare: Pipeline<LossPush>,
+    blur: Pipeline<LossPush>,
+    partials: Pipeline<LossPush>,
+    photometric: Pipeline<LossPush>,
+    geometry: Pipeline<LossPush>,
+    depth_grad: Pipeline<LossPush>,
+    scratch: Option<Scratch>,
+}
+
+impl Losses {
+    pub fn new(ctx: &Context) -> gpu::Result<Self> {
+        let spec = Specialization::workgroup(WORKGROUP);
+        let p = |name: &str| Pipeline::new(ctx, name, &spec);
+        Ok(Self {
+            ctx: ctx.clone(),
+            prepare: p("loss/ssim_prepare")?,
+            blur: p("loss/blur")?,
+            partials: p("loss/ssim_partials")?,
+            photometric: p("loss/photometric_grad")?,
+            geometry: p("loss/geometry")?,
+            depth_grad: p("loss/depth_grad")?,
+            scratch: None,
+        })
+    }
+
+    fn scratch(&mut self, pixels: usize) -> gpu::Result<()> {
+        if self.scratch.as_ref().is_none_or(|s| s.pixels != pixels) {
+            let b = |name: &str, planes: usize| Buffer::new(&self.ctx, name, planes * pixels);
+            self.scratch = Some(Scratch {
+                pixels,
+                stats: b("ssim statistics", 15)?,
+                blur_tmp: b("ssim blur (x pass)", 15)?,
+                partials: b("ssim partials", 9)?,
+                dpoints: b("normal point gradients", 6)?,
+            });
+        }
+        Ok(())
+    }
+
+    /// Records every loss of one rendered view. `maps` are the rasterizer's
+    /// planes, `target` holds RGB and the mask (4 planes), `v_maps` receives
+    /// dL/d(plane) for the first `channel::OUTPUTS` planes and `loss` (at
+    /// least `slot::COUNT` floats, zeroed by the caller) the loss values.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(
+        &mut self,
+        rec: &mut Recorder,
+        camera: &Camera,
+        maps: &Buffer<f32>,
+        target: &Buffer<f32>,
+        weights: LossWeights,
+        depth: DepthSource,
+        v_maps: &Buffer<f32>,
+        loss: &Buffer<f32>,
+    ) -> gpu::Result<()> {
+        let pixels = (camera.width * camera.height) as usize;
+        let need = [
+            (maps, channel::ALL * pixels),
+            (target, 4 * pixels),
+            (v_maps, channel::OUTPUTS * pixels),
+            (loss, slot::COUNT),
+        ];
+        for (b, n) in need {
+            if b.len() < n {
+                return Err(GpuError::BufferSize {
+                    name: b.name().into(),
+                    problem: format!(
+                        "{} floats, {n} needed for a {}x{} view",
+                        b.len(),
+                        camera.width,
+                        camera.height
+                    ),
+                });
+            }
+        }
+        let base = LossPush {
+            intrinsics: [
+                camera.fx as f32,
+                camera.fy as f32,
+                camera.cx as f32,
+                camera.cy as f32,
+            ],
+            width: camera.width,
+            height: camera.height,
+            planes: 0,
+            direction: 0,
+            ssim_weight: weights.ssim,
+            normal_weight: weights.normal,
+            mask_weight: weights.mask,
+            distortion_weight: weights.distortion,
+            median_depth: (depth == DepthSource::Median) as u32,
+            use_mask: (weights.mask != 0.0) as u32,
+        };
+        let groups = |n: usize| Grid::Groups((n as u64).div_ceil(WORKGROUP as u64));
+        self.scratch(pixels)?;
+        let s = self.scratch.as_ref().unwrap();
+        let (prepare, blur, partials, photometric, geometry, depth_grad) = (
+            &self.prepare,
+            &self.blur,
+            &self.partials,
+            &self.photometric,
+            &self.geometry,
+            &self.depth_grad,
+        );
+        let blur_pass = |rec: &mut Recorder,
+                         src: &Buffer<f32>,
+                         dst: &Buffer<f32>,
+                         planes: usize,
+                         direction: u32| {
+            let push = LossPush {
+                planes: planes as u32,
+                direction,
+                ..base
+            };
+            rec.run(
+                blur,
+                &[src.binding(), dst.binding()],
+                &push,
+                groups(planes * pixels),
+            )
+        };
+        rec.begin_scope("losses");
+        rec.run(
+            prepare,
+            &[maps.binding(), target.binding(), s.stats.binding()],
+            &base,
+            groups(pixels),
+        )?;
+        rec.barrier();
+        blur_pass(rec, &s.stats, &s.blur_tmp, 15, 0)?;
+        rec.barrier();
+        blur_pass(rec, &s.blur_tmp, &s.stats, 15, 1)?;
+        rec.barrier();
+        rec.run(
+            partials,
+            &[s.stats.binding(), s.partials.binding(), loss.binding()],
+            &base,
+            groups(pixels),
+        )?;
+        rec.barrier();
+        blur_pass(rec, &s.partials, &s.blur_tmp, 9, 0)?;
+        rec.barrier();
+        blur_pass(rec, &s.blur_tmp, &s.partials, 9, 1)?;
+        rec.barrier();
+        rec.run(
+            photometric,
+            &[
+                maps.binding(),
+                target.binding(),
+                s.partials.binding(),
+                v_maps.binding(),
+                loss.binding(),
+            ],
+            &base,
+            groups(pixels),
+        )?;
+        rec.run(
+            geometry,
+            &[
+                maps.binding(),
+                target.binding(),
+                v_maps.binding(),
+                s.dpoints.binding(),
+                loss.binding(),
+            ],
+            &base,
+            groups(pixels),
+        )?;
+        rec.barrier();
+        rec.run(
+            depth_grad,
+            &[maps.binding(), s.dpoints.binding(), v_maps.binding()],
+            &base,
+            groups(pixels),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+        Ok(())
+    }
+}
