@@ -169,3 +169,49 @@ fn bad_datasets_fail_naming_file_and_field() {
     let e = data::read_camera(&cam).unwrap_err().to_string();
     assert!(e.contains("cam.json") && e.contains("intrinsics"), "{e}");
 }
+
+use st2dgs_vk::data::{load_images, point_cloud, scale_views};
+
+#[test]
+fn images_decode_with_masks_and_scale_with_their_cameras() {
+    let dir = synth("images-dnerf", Format::DNerf);
+    let mut views = load_views(&dir, Split::Train).unwrap();
+    scale_views(&mut views, 0.5);
+    let images = load_images(&views).unwrap();
+    assert_eq!(images.len(), views.len());
+    for (v, img) in views.iter().zip(&images) {
+        assert_eq!((img.width, img.height), (v.camera.width, v.camera.height));
+        assert_eq!((img.width, img.height), (24, 20));
+        assert!(img.has_mask);
+        let planes = img.planes([1.0, 1.0, 1.0]);
+        let n = (img.width * img.height) as usize;
+        // Background pixels (mask 0) are the background colour.
+        for p in 0..n {
+            if planes[3 * n + p] == 0.0 {
+                assert!((0..3).all(|c| planes[c * n + p] == 1.0));
+            }
+        }
+        assert!(planes[3 * n..].iter().any(|&m| m > 0.5), "no foreground");
+    }
+    let dir = synth("images-panoptic", Format::Panoptic);
+    let views = load_views(&dir, Split::Test).unwrap();
+    let images = load_images(&views).unwrap();
+    assert!(images.iter().all(|i| i.has_mask));
+    let cloud = point_cloud(&dir)
+        .unwrap()
+        .expect("the synthetic Panoptic set has init_pt_cld.npz");
+    assert!(cloud.len() > 10 && cloud.iter().all(|p| p.iter().all(|v| v.is_finite())));
+    // Corrupt files name themselves.
+    std::fs::write(&views[0].image, b"not a jpeg").unwrap();
+    let e = load_images(&views).unwrap_err().to_string();
+    assert!(
+        e.contains(views[0].image.to_str().unwrap()) && e.contains("decode"),
+        "{e}"
+    );
+    std::fs::write(dir.join("init_pt_cld.npz"), b"PK\x03\x04short").unwrap();
+    let e = point_cloud(&dir).unwrap_err().to_string();
+    assert!(
+        e.contains("init_pt_cld.npz") && e.contains("truncated"),
+        "{e}"
+    );
+}

@@ -3,10 +3,14 @@
 //! Formats: D-NeRF (monocular) and the Dynamic 3D Gaussians / CMU Panoptic
 //! layout (multi-view), NOTES §5; plus single camera files.
 mod dnerf;
+mod images;
 pub mod json;
+mod npz;
 mod panoptic;
 
 pub use dnerf::load_dnerf;
+pub use images::{load_image, load_images, TargetImage};
+pub use npz::{read_npz_f32, NpzArray};
 pub use panoptic::load_panoptic;
 
 use crate::camera::Camera;
@@ -86,6 +90,45 @@ pub fn detect_format(dir: &Path) -> Result<Format, DataError> {
     } else {
         Err(DataError::UnknownFormat { path: dir.into() })
     }
+}
+
+/// The views of one split at `scale` times their resolution.
+pub fn scale_views(views: &mut [View], scale: f64) {
+    if scale != 1.0 {
+        for v in views {
+            v.camera = v.camera.scaled(scale);
+        }
+    }
+}
+
+/// Points of the dataset's initial point cloud (Panoptic init_pt_cld.npz,
+/// N x 7: xyz, rgb, seg), if it has one.
+pub fn point_cloud(dir: &Path) -> Result<Option<Vec<[f32; 6]>>, DataError> {
+    let path = dir.join("init_pt_cld.npz");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let arrays = read_npz_f32(&path)?;
+    let a = arrays.first().ok_or_else(|| DataError::Invalid {
+        path: path.clone(),
+        problem: "no arrays".into(),
+    })?;
+    if a.shape.len() != 2 || a.shape[1] < 6 {
+        return Err(DataError::Invalid {
+            path,
+            problem: format!(
+                "array {} has shape {:?}, N x 7 (xyz, rgb, seg) expected",
+                a.name, a.shape
+            ),
+        });
+    }
+    let cols = a.shape[1];
+    Ok(Some(
+        a.data
+            .chunks(cols)
+            .map(|r| [r[0], r[1], r[2], r[3], r[4], r[5]])
+            .collect(),
+    ))
 }
 
 /// The views of one split of a dataset folder of either format.
