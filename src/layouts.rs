@@ -7,6 +7,7 @@ use crate::loss::LossPush;
 use crate::optim::AdamPush;
 use crate::prims::{DispatchArgsPush, RadixPush, ScanBlockPush, ScanReducePush, ScanSetupPush};
 use crate::splat::{EmitPush, GatherPush, PreprocessPush, RasterPush};
+use crate::train::{ClassifyPush, DensifyGatherPush, ExpandPush, ResetPush, SplitPush};
 
 pub type LayoutCheck = fn(&str, &Reflected) -> Result<()>;
 
@@ -31,6 +32,11 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("optim/adam", check_layout::<AdamPush>),
     ("bench/fma_peak", check_layout::<FmaPush>),
     ("loss/ssim_prepare", check_layout::<LossPush>),
+    ("densify/classify", check_layout::<ClassifyPush>),
+    ("densify/expand", check_layout::<ExpandPush>),
+    ("densify/gather", check_layout::<DensifyGatherPush>),
+    ("densify/split", check_layout::<SplitPush>),
+    ("densify/reset_opacity", check_layout::<ResetPush>),
     ("loss/blur", check_layout::<LossPush>),
     ("loss/ssim_partials", check_layout::<LossPush>),
     ("loss/photometric_grad", check_layout::<LossPush>),

@@ -19,3 +19,4 @@ pub mod rng;
 pub mod selftest;
 pub mod splat;
 pub mod synth;
+pub mod train;

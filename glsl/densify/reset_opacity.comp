@@ -1,0 +1,20 @@
+#version 450
+// One invocation per surfel: opacity logits above logit(max_opacity) are set
+// to it (2DGS's opacity reset to min(o, 0.01)) and the opacity group's Adam
+// moments are zeroed, as replacing the tensor does in 2DGS.
+#extension GL_GOOGLE_include_directive : require
+#include "common.glsl"
+layout(local_size_x_id = 0) in;
+
+layout(set = 0, binding = 0) buffer OpacityLogits { float opacity_logits[]; };
+layout(set = 0, binding = 1) buffer Moment1 { float m1[]; };
+layout(set = 0, binding = 2) buffer Moment2 { float m2[]; };
+layout(push_constant) uniform Push { uint count; float max_logit; } pc;
+
+void main() {
+    uint i = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+    if (i >= pc.count) return;
+    opacity_logits[i] = min(opacity_logits[i], pc.max_logit);
+    m1[i] = 0.0;
+    m2[i] = 0.0;
+}

@@ -1,0 +1,248 @@
+//! Densification on the GPU (2DGS, NOTES §2): classify every surfel (keep,
+//! clone, split, prune), scan the output counts, expand into (source, kind)
+//! per new slot, gather every parameter and optimiser array into new
+//! buffers (moments of new surfels zeroed), move split children. No
+//! per-surfel host loop; the host reads the new count once.
+use super::SurfelState;
+use crate::gpu::{self, Buffer, Context, Grid, Pipeline, Recorder, Specialization};
+use crate::prims::{Count, Scan, ScanConfig};
+use crate::splat::SurfelBuffers;
+
+const WORKGROUP: u32 = 256;
+
+crate::shader_struct! {
+    pub struct ClassifyPush {
+        pub count: u32,
+        pub grad_threshold: f32,
+        pub clone_max_scale: f32,
+        pub max_world_scale: f32,
+        pub max_screen: f32,
+        pub min_opacity: f32,
+        pub split_shrink: f32,
+    }
+}
+crate::shader_struct! { pub struct ExpandPush { pub count: u32 } }
+crate::shader_struct! { pub struct GatherPush { pub per: u32, pub zero_new: u32 } }
+crate::shader_struct! { pub struct SplitPush { pub seed: u32, pub split_shrink: f32 } }
+crate::shader_struct! { pub struct ResetPush { pub count: u32, pub max_logit: f32 } }
+
+/// NOTES §2 defaults; sizes are fractions of the scene extent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DensifySettings {
+    /// Mean NDC centre-gradient norm from which a surfel densifies.
+    pub grad_threshold: f32,
+    /// Clone when the larger scale is at most this fraction of the extent, else split.
+    pub clone_fraction: f32,
+    /// Prune surfels larger than this fraction of the extent.
+    pub world_fraction: f32,
+    /// Prune kept surfels whose screen radius exceeds this many pixels (when screen pruning is on).
+    pub max_screen_radius: f32,
+    pub min_opacity: f32,
+    pub split_shrink: f32,
+}
+
+impl Default for DensifySettings {
+    fn default() -> Self {
+        Self {
+            grad_threshold: 2e-4,
+            clone_fraction: 0.01,
+            world_fraction: 0.1,
+            max_screen_radius: 20.0,
+            min_opacity: 0.05,
+            split_shrink: 1.6,
+        }
+    }
+}
+
+pub struct Densifier {
+    ctx: Context,
+    classify: Pipeline<ClassifyPush>,
+    expand: Pipeline<ExpandPush>,
+    gather: Pipeline<GatherPush>,
+    split: Pipeline<SplitPush>,
+    reset: Pipeline<ResetPush>,
+    capacity: usize,
+    scan: Scan,
+    out_counts: Buffer<u32>,
+    actions: Buffer<u32>,
+    offsets: Buffer<u32>,
+    new_count: Buffer<u32>,
+}
+
+impl Densifier {
+    pub fn new(ctx: &Context) -> gpu::Result<Self> {
+        let spec = Specialization::workgroup(WORKGROUP);
+        let capacity = 1024;
+        Ok(Self {
+            ctx: ctx.clone(),
+            classify: Pipeline::new(ctx, "densify/classify", &spec)?,
+            expand: Pipeline::new(ctx, "densify/expand", &spec)?,
+            gather: Pipeline::new(ctx, "densify/gather", &spec)?,
+            split: Pipeline::new(ctx, "densify/split", &spec)?,
+            reset: Pipeline::new(ctx, "densify/reset_opacity", &spec)?,
+            capacity,
+            scan: Scan::new(ctx, capacity, ScanConfig::default())?,
+            out_counts: Buffer::new(ctx, "densify out counts", capacity)?,
+            actions: Buffer::new(ctx, "densify actions", capacity)?,
+            offsets: Buffer::new(ctx, "densify offsets", capacity)?,
+            new_count: Buffer::new(ctx, "densify new count", 1)?,
+        })
+    }
+
+    fn reserve(&mut self, n: usize) -> gpu::Result<()> {
+        if n > self.capacity {
+            let c = n.next_power_of_two();
+            self.scan = Scan::new(&self.ctx, c, ScanConfig::default())?;
+            self.out_counts = Buffer::new(&self.ctx, "densify out counts", c)?;
+            self.actions = Buffer::new(&self.ctx, "densify actions", c)?;
+            self.offsets = Buffer::new(&self.ctx, "densify offsets", c)?;
+            self.capacity = c;
+        }
+        Ok(())
+    }
+
+    /// Clones, splits and prunes; returns the new state (statistics reset,
+    /// gradients zero, moments carried for kept surfels and zero for new ones).
+    pub fn densify(
+        &mut self,
+        rec: &mut Recorder,
+        state: SurfelState,
+        extent: f32,
+        settings: &DensifySettings,
+        screen_pruning: bool,
+        seed: u32,
+    ) -> gpu::Result<SurfelState> {
+        let n = state.count();
+        self.reserve(n)?;
+        let groups = |k: usize| Grid::Groups((k as u64).div_ceil(WORKGROUP as u64));
+        let p = &state.params;
+        rec.begin_scope("densify");
+        rec.fill(&self.new_count, 0);
+        rec.run(
+            &self.classify,
+            &[
+                p.log_scales.binding(),
+                p.opacity_logits.binding(),
+                state.stats.binding(),
+                self.out_counts.binding(),
+                self.actions.binding(),
+            ],
+            &ClassifyPush {
+                count: n as u32,
+                grad_threshold: settings.grad_threshold,
+                clone_max_scale: settings.clone_fraction * extent,
+                max_world_scale: settings.world_fraction * extent,
+                max_screen: if screen_pruning {
+                    settings.max_screen_radius
+                } else {
+                    0.0
+                },
+                min_opacity: settings.min_opacity,
+                split_shrink: settings.split_shrink,
+            },
+            groups(n),
+        )?;
+        rec.barrier();
+        self.scan
+            .record(rec, &self.out_counts, &self.offsets, Count::Host(n as u32))?;
+        let sources = Buffer::<u32>::new(&self.ctx, "densify sources", 2 * n)?;
+        let kinds = Buffer::<u32>::new(&self.ctx, "densify kinds", 2 * n)?;
+        rec.run(
+            &self.expand,
+            &[
+                self.actions.binding(),
+                self.out_counts.binding(),
+                self.offsets.binding(),
+                sources.binding(),
+                kinds.binding(),
+                self.new_count.binding(),
+            ],
+            &ExpandPush { count: n as u32 },
+            groups(n),
+        )?;
+        rec.end_scope();
+        rec.submit()?;
+        let m = self.new_count.download()?[0] as usize;
+
+        let params = SurfelBuffers::new(&self.ctx, "surfels", m, p.color_model)?;
+        let next = SurfelState::with_params(&self.ctx, params, state.steps())?;
+        rec.begin_scope("densify gather");
+        let gather = |rec: &mut Recorder,
+                      old: &Buffer<f32>,
+                      new: &Buffer<f32>,
+                      per: usize,
+                      zero_new: bool| {
+            rec.run(
+                &self.gather,
+                &[
+                    old.binding(),
+                    new.binding(),
+                    sources.binding(),
+                    kinds.binding(),
+                    self.new_count.binding(),
+                ],
+                &GatherPush {
+                    per: per as u32,
+                    zero_new: zero_new as u32,
+                },
+                groups(m * per),
+            )
+        };
+        let pers = [3, 4, 2, 1, p.color_model.stride()];
+        for (k, (old, new)) in p.all().into_iter().zip(next.params.all()).enumerate() {
+            gather(rec, old, new, pers[k], false)?;
+            gather(rec, &state.adam[k].m1, &next.adam[k].m1, pers[k], true)?;
+            gather(rec, &state.adam[k].m2, &next.adam[k].m2, pers[k], true)?;
+        }
+        rec.barrier();
+        rec.run(
+            &self.split,
+            &[
+                p.means.binding(),
+                p.quats.binding(),
+                p.log_scales.binding(),
+                next.params.means.binding(),
+                next.params.log_scales.binding(),
+                sources.binding(),
+                kinds.binding(),
+                self.new_count.binding(),
+            ],
+            &SplitPush {
+                seed,
+                split_shrink: settings.split_shrink,
+            },
+            groups(m),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+        rec.submit()?;
+        Ok(next)
+    }
+
+    /// Records 2DGS's opacity reset: opacities to at most `max_opacity`,
+    /// their Adam moments zeroed.
+    pub fn record_opacity_reset(
+        &self,
+        rec: &mut Recorder,
+        state: &SurfelState,
+        max_opacity: f32,
+    ) -> gpu::Result<()> {
+        let n = state.count();
+        let o = &state.adam[3];
+        rec.run(
+            &self.reset,
+            &[
+                state.params.opacity_logits.binding(),
+                o.m1.binding(),
+                o.m2.binding(),
+            ],
+            &ResetPush {
+                count: n as u32,
+                max_logit: (max_opacity / (1.0 - max_opacity)).ln(),
+            },
+            Grid::Groups((n as u64).div_ceil(WORKGROUP as u64)),
+        )?;
+        rec.barrier();
+        Ok(())
+    }
+}

@@ -1,0 +1,12 @@
+//! Training: surfel optimisation state, densification, initialisation and
+//! the static (one timestamp) fit.
+mod densify;
+mod init;
+mod state;
+
+pub use densify::{
+    ClassifyPush, Densifier, DensifySettings, ExpandPush, GatherPush as DensifyGatherPush,
+    ResetPush, SplitPush,
+};
+pub use init::{init_from_points, random_init, visual_hull, InitError};
+pub use state::SurfelState;
