@@ -222,10 +222,7 @@ pub fn visual_hull(
     };
     let mut points = Vec::new();
     let (mut lo, mut hi) = ([f32::MAX; 3], [f32::MIN; 3]);
-    for idx in 0..r * r * r {
-        if !inside[idx] {
-            continue;
-        }
+    for (idx, _) in inside.iter().enumerate().filter(|(_, &kept)| kept) {
         let (i, j, k) = (
             (idx % r) as isize,
             ((idx / r) % r) as isize,
@@ -255,8 +252,8 @@ pub fn visual_hull(
             if let Some((u, v, _)) = c.project(p) {
                 if u >= 0.0 && v >= 0.0 && u < c.width as f64 && v < c.height as f64 {
                     let o = 4 * (v as usize * img.width as usize + u as usize);
-                    for q in 0..3 {
-                        col[q] += img.rgba[o + q] as f32 / 255.0;
+                    for (q, cv) in col.iter_mut().enumerate() {
+                        *cv += img.rgba[o + q] as f32 / 255.0;
                     }
                     count += 1;
                 }
