@@ -1,7 +1,6 @@
 //! Densification on the GPU keeps every parameter and optimiser array in step.
 mod common;
 use st2dgs_vk::gpu::Recorder;
-use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::{ColorModel, Surfels};
 use st2dgs_vk::train::{Densifier, DensifySettings, SurfelState};
 
@@ -14,7 +13,6 @@ fn clones_splits_and_prunes_known_surfels() {
     let ctx = common::context();
     let extent = 2.0f32;
     let mut s = Surfels::empty(ColorModel::Sh);
-    let mut rng = Pcg32::new(1);
     let quat = [0.9f32, 0.1, -0.3, 0.2];
     // (log scale, opacity, mean grad, screen radius): what each surfel tests.
     let cases = [
@@ -37,7 +35,6 @@ fn clones_splits_and_prunes_known_surfels() {
     }
     let mut state = SurfelState::new(&ctx, &s).unwrap();
     // Known moments and statistics.
-    let n = s.len();
     for (k, g) in state.adam.iter().enumerate() {
         let len = g.m1.len();
         g.m1.upload(
@@ -87,8 +84,8 @@ fn clones_splits_and_prunes_known_surfels() {
         }
         if kind >= 2 {
             let ls = &got.log_scales[2 * slot..2 * slot + 2];
-            for k in 0..2 {
-                assert!((ls[k] - (s.log_scales[2 * src + k] - 1.6f32.ln())).abs() < 1e-6);
+            for (k, l) in ls.iter().enumerate() {
+                assert!((l - (s.log_scales[2 * src + k] - 1.6f32.ln())).abs() < 1e-6);
             }
             // The child moved within the parent's tangent plane.
             let q = glam::Quat::from_xyzw(quat[1], quat[2], quat[3], quat[0]).normalize();
@@ -130,10 +127,9 @@ fn clones_splits_and_prunes_known_surfels() {
         .arrays()
         .iter()
         .all(|(_, v, _)| v.iter().all(|&x| x == 0.0)));
-    let _ = n;
 
     // Without screen pruning the screen-big surfel stays.
-    let mut again = SurfelState::new(&ctx, &s).unwrap();
+    let again = SurfelState::new(&ctx, &s).unwrap();
     again.stats.upload(&stats).unwrap();
     let next = densifier
         .densify(&mut rec, again, extent, &settings, false, 9)
@@ -146,5 +142,4 @@ fn clones_splits_and_prunes_known_surfels() {
     rec.submit().unwrap();
     let o = next.params.opacity_logits.download().unwrap();
     assert!(o.iter().all(|&l| l <= logit(0.01) + 1e-6));
-    let _ = rng.next_u32();
 }
