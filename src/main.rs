@@ -75,6 +75,40 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         scale: f64,
     },
+    /// Fit surfels to a dataset. With --static: 2DGS on one timestamp of a
+    /// multi-view set (--frame) or on all images of a monocular set as one
+    /// static scene; writes surfels.ply, log.jsonl, test renders and metrics.json.
+    Train {
+        /// A D-NeRF or Panoptic (Dynamic 3D Gaussians layout) dataset folder.
+        #[arg(long)]
+        data: PathBuf,
+        /// Run folder (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// Static fit (the space-time trainer is not built yet).
+        #[arg(long = "static")]
+        static_fit: bool,
+        /// Timestamp index of a multi-view set to fit.
+        #[arg(long, default_value_t = 0)]
+        frame: usize,
+        /// Resolution factor for every view (e.g. 0.5).
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
+        /// Iterations (default 3000, the paper's canonical warm-up).
+        #[arg(long, default_value_t = 3000)]
+        iterations: u64,
+        /// auto (white for D-NeRF, black otherwise), black, white or r,g,b.
+        #[arg(long, default_value = "auto")]
+        background: String,
+        /// auto (dataset point cloud, else visual hull from masks, else random), points, hull or random.
+        #[arg(long, default_value = "auto")]
+        init: String,
+        /// Surfels for random initialisation.
+        #[arg(long, default_value_t = 20_000)]
+        random_points: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Write a built-in synthetic dynamic scene as a dataset (D-NeRF or the
     /// Dynamic 3D Gaussians / CMU Panoptic layout) with per-timestamp
     /// ground-truth surface points and normals under gt/.
@@ -287,6 +321,41 @@ fn run(cli: Cli) -> Result<(), String> {
                 );
             }
             Ok(())
+        }
+        Command::Train {
+            ref data,
+            ref out,
+            static_fit,
+            frame,
+            scale,
+            iterations,
+            ref background,
+            ref init,
+            random_points,
+            seed,
+        } => {
+            if !static_fit {
+                return Err(
+                    "only --static is available so far: the space-time trainer is the next issue"
+                        .into(),
+                );
+            }
+            if !(scale > 0.0 && scale <= 4.0) {
+                return Err(format!("--scale {scale}: in (0, 4]"));
+            }
+            let options = st2dgs_vk::cli::StaticRun {
+                data: data.clone(),
+                out: out.clone(),
+                frame,
+                scale,
+                iterations,
+                background: background.clone(),
+                init: init.clone(),
+                random_points,
+                seed,
+            };
+            let ctx = open(&cli)?;
+            st2dgs_vk::cli::train_static(&ctx, &options)
         }
         Command::Selftest { elements } => {
             let ctx = open(&cli)?;
