@@ -1,0 +1,83 @@
+//! The static fit end to end on a tiny synthetic multi-view scene.
+mod common;
+use st2dgs_vk::data::{load_images, load_views, point_cloud, Split};
+use st2dgs_vk::gpu::Recorder;
+use st2dgs_vk::rng::Pcg32;
+use st2dgs_vk::splat::{Rasterizer, RenderSettings};
+use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
+use st2dgs_vk::train::{fit_static, init_from_points, psnr, rgb_mse, StaticConfig};
+
+#[test]
+fn static_fit_raises_test_psnr() {
+    let ctx = common::context();
+    let dir = std::env::temp_dir().join(format!("st2dgs-train-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let opts = SynthOptions {
+        format: Format::Panoptic,
+        width: 64,
+        height: 48,
+        frames: 1,
+        cameras: 10,
+        test_views: 2,
+        gt_points: 3000,
+        ..SynthOptions::default()
+    };
+    write_dataset(&dir, &opts, &mut |_| {}).unwrap();
+    let train = load_views(&dir, Split::Train).unwrap();
+    let test = load_views(&dir, Split::Test).unwrap();
+    let (train_images, test_images) = (load_images(&train).unwrap(), load_images(&test).unwrap());
+    let cameras: Vec<_> = train.iter().map(|v| v.camera.clone()).collect();
+    let initial =
+        init_from_points(&point_cloud(&dir).unwrap().unwrap(), &mut Pcg32::new(1)).unwrap();
+    let config = StaticConfig {
+        iterations: 400,
+        densify_from: 100,
+        densify_every: 50,
+        ..StaticConfig::default()
+    };
+    let mut raster = Rasterizer::new(&ctx).unwrap();
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let settings = RenderSettings {
+        background: [0.0; 3],
+        sh_degree: 3,
+    };
+    let test_psnr =
+        |raster: &mut Rasterizer, rec: &mut Recorder, s: &st2dgs_vk::splat::SurfelBuffers| {
+            let mut sum = 0.0;
+            for (v, img) in test.iter().zip(&test_images) {
+                let maps = raster.render(rec, &s.set(), &v.camera, &settings).unwrap();
+                sum += psnr(rgb_mse(
+                    &maps,
+                    &img.planes([0.0; 3]),
+                    (v.camera.width * v.camera.height) as usize,
+                ));
+            }
+            sum / test.len() as f64
+        };
+    let start = st2dgs_vk::splat::SurfelBuffers::from_surfels(&ctx, "initial", &initial).unwrap();
+    let before = test_psnr(&mut raster, &mut rec, &start);
+    let fit = fit_static(
+        &ctx,
+        &cameras,
+        &train_images,
+        &initial,
+        &config,
+        &mut |_| {},
+    )
+    .unwrap();
+    let after = test_psnr(&mut raster, &mut rec, &fit.state.params);
+    eprintln!(
+        "static fit: test PSNR {before:.2} -> {after:.2} dB, {} -> {} surfels",
+        initial.len(),
+        fit.state.count()
+    );
+    assert!(
+        after > before + 3.0 && after > 25.0,
+        "test PSNR {before:.2} -> {after:.2}"
+    );
+    assert!(
+        fit.state.count() != initial.len(),
+        "densification never changed the surfels"
+    );
+    assert!(fit.log.iter().all(|l| l.loss.is_finite()));
+}
