@@ -22,6 +22,9 @@ pub struct StaticRun {
     pub init: String,
     pub random_points: usize,
     pub seed: u64,
+    /// Evaluate on this many training cameras held out of training instead
+    /// of the test split (for test views without foreground masks).
+    pub holdout: usize,
 }
 
 pub fn parse_background(s: &str, format: Format) -> Result<[f32; 3], String> {
@@ -78,6 +81,16 @@ pub fn train_static(ctx: &Context, run: &StaticRun) -> Result<(), String> {
         format,
         run.frame,
     )?;
+    if run.holdout > 0 {
+        if run.holdout >= train.len() {
+            return Err(format!("--holdout {}: only {} training views", run.holdout, train.len()));
+        }
+        // Every k-th view, spread over the rig.
+        let step = train.len() / run.holdout;
+        let held: Vec<usize> = (0..run.holdout).map(|i| i * step + step / 2).collect();
+        test = held.iter().map(|&i| train[i].clone()).collect();
+        train = train.into_iter().enumerate().filter(|(i, _)| !held.contains(i)).map(|(_, v)| v).collect();
+    }
     scale_views(&mut train, run.scale);
     scale_views(&mut test, run.scale);
     eprintln!(
@@ -87,6 +100,13 @@ pub fn train_static(ctx: &Context, run: &StaticRun) -> Result<(), String> {
     );
     let train_images = load_images(&train).map_err(|e| e.to_string())?;
     let test_images = load_images(&test).map_err(|e| e.to_string())?;
+    let masked_training = train_images.iter().all(|i| i.has_mask);
+    if masked_training && test_images.iter().any(|i| !i.has_mask) {
+        eprintln!(
+            "warning: training targets are masked foregrounds but some test views have no mask, so their \
+             PSNR compares against the full image; --holdout N evaluates on masked training views instead"
+        );
+    }
     let cameras: Vec<_> = train.iter().map(|v| v.camera.clone()).collect();
     let mut rng = Pcg32::new(run.seed);
     let cloud = point_cloud(&run.data).map_err(|e| e.to_string())?;
@@ -190,8 +210,9 @@ pub fn train_static(ctx: &Context, run: &StaticRun) -> Result<(), String> {
     let mean = scores.iter().sum::<f64>() / scores.len().max(1) as f64;
     let per_view: Vec<String> = scores.iter().map(|p| format!("{p:.4}")).collect();
     let metrics = format!(
-        "{{\"test_psnr\": {mean:.4}, \"test_psnr_per_view\": [{}], \"iterations\": {}, \"surfels\": {}, \"wall_seconds\": {:.1}, \"device\": {}}}\n",
+        "{{\"test_psnr\": {mean:.4}, \"test_psnr_per_view\": [{}], \"evaluated_on\": \"{}\", \"iterations\": {}, \"surfels\": {}, \"wall_seconds\": {:.1}, \"device\": {}}}\n",
         per_view.join(", "),
+        if run.holdout > 0 { "held-out training views" } else { "test split" },
         run.iterations,
         surfels.len(),
         started.elapsed().as_secs_f64(),

@@ -108,6 +108,10 @@ enum Command {
         random_points: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Evaluate on N training views held out of training (their masks
+        /// make the PSNR meaningful when test views have none).
+        #[arg(long, default_value_t = 0)]
+        holdout: usize,
     },
     /// Write a built-in synthetic dynamic scene as a dataset (D-NeRF or the
     /// Dynamic 3D Gaussians / CMU Panoptic layout) with per-timestamp
@@ -333,6 +337,7 @@ fn run(cli: Cli) -> Result<(), String> {
             ref init,
             random_points,
             seed,
+            holdout,
         } => {
             if !static_fit {
                 return Err(
@@ -353,6 +358,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 init: init.clone(),
                 random_points,
                 seed,
+                holdout,
             };
             let ctx = open(&cli)?;
             st2dgs_vk::cli::train_static(&ctx, &options)
