@@ -83,13 +83,22 @@ pub fn train_static(ctx: &Context, run: &StaticRun) -> Result<(), String> {
     )?;
     if run.holdout > 0 {
         if run.holdout >= train.len() {
-            return Err(format!("--holdout {}: only {} training views", run.holdout, train.len()));
+            return Err(format!(
+                "--holdout {}: only {} training views",
+                run.holdout,
+                train.len()
+            ));
         }
         // Every k-th view, spread over the rig.
         let step = train.len() / run.holdout;
         let held: Vec<usize> = (0..run.holdout).map(|i| i * step + step / 2).collect();
         test = held.iter().map(|&i| train[i].clone()).collect();
-        train = train.into_iter().enumerate().filter(|(i, _)| !held.contains(i)).map(|(_, v)| v).collect();
+        train = train
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| !held.contains(i))
+            .map(|(_, v)| v)
+            .collect();
     }
     scale_views(&mut train, run.scale);
     scale_views(&mut test, run.scale);
