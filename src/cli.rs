@@ -187,7 +187,12 @@ pub fn train_static(ctx: &Context, run: &StaticRun) -> Result<(), String> {
         eprintln!();
     }
     write_atomic(&run.out.join("log.jsonl"), log_lines.as_bytes()).map_err(|e| e.to_string())?;
-    let surfels = fit.state.params.download().map_err(|e| e.to_string())?;
+    let surfels = fit
+        .trainer
+        .state
+        .params
+        .download()
+        .map_err(|e| e.to_string())?;
     ply::write(&run.out.join("surfels.ply"), &surfels).map_err(|e| e.to_string())?;
     // Test renders and PSNR.
     let mut raster = Rasterizer::new(ctx).map_err(|e| e.to_string())?;
@@ -199,7 +204,12 @@ pub fn train_static(ctx: &Context, run: &StaticRun) -> Result<(), String> {
     let mut scores = Vec::new();
     for (i, (view, img)) in test.iter().zip(&test_images).enumerate() {
         let maps = raster
-            .render(&mut rec, &fit.state.params.set(), &view.camera, &settings)
+            .render(
+                &mut rec,
+                &fit.trainer.state.params.set(),
+                &view.camera,
+                &settings,
+            )
             .map_err(|e| e.to_string())?;
         let pixels = (view.camera.width * view.camera.height) as usize;
         let target: Vec<f32> = TargetImage::planes(img, background);

@@ -3,7 +3,7 @@
 mod densify;
 mod init;
 mod state;
-mod static_fit;
+mod trainer;
 
 pub use densify::{
     ClassifyPush, Densifier, DensifySettings, ExpandPush, GatherPush as DensifyGatherPush,
@@ -11,4 +11,7 @@ pub use densify::{
 };
 pub use init::{init_from_points, random_init, visual_hull, InitError};
 pub use state::SurfelState;
-pub use static_fit::{camera_extent, fit_static, psnr, rgb_mse, StaticConfig, StaticFit, StepLog};
+pub use trainer::{
+    camera_extent, fit_dynamic, fit_static, psnr, rgb_mse, FieldStage, Fit, StaticConfig, StepLog,
+    Trainer,
+};

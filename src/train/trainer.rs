@@ -1,0 +1,502 @@
+//! The training step shared by the static fit (2DGS, the paper's canonical
+//! warm-up) and the space-time fit: (field forward →) render → losses →
+//! backward (→ field backward, plane regularisers) → fused Adam, then
+//! densification and opacity resets on schedule. All on the GPU with one
+//! host wait per step.
+use super::{Densifier, DensifySettings, SurfelState};
+use crate::camera::Camera;
+use crate::data::TargetImage;
+use crate::deform::{init_params, Field, FieldBuffers, FieldConfig, RegulariserWeights};
+use crate::gpu::{self, Buffer, Context, Recorder};
+use crate::loss::{slot, DepthSource, LossWeights, Losses};
+use crate::optim::{log_linear, Adam, AdamGroup, AdamSettings, ParamGroup};
+use crate::rng::Pcg32;
+use crate::splat::{channel, Rasterizer, RenderSettings, SurfelBuffers, SurfelSet, Surfels};
+
+/// Schedule and weights; defaults are 2DGS's and the paper's (NOTES §2).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StaticConfig {
+    pub iterations: u64,
+    pub background: [f32; 3],
+    pub weights: LossWeights,
+    /// Distortion and normal consistency switch on at these iterations.
+    pub distortion_from: u64,
+    pub normal_from: u64,
+    /// The mask weight decays linearly to 0 by the end.
+    pub mask_decay: bool,
+    pub depth: DepthSource,
+    pub densify_from: u64,
+    pub densify_until: u64,
+    pub densify_every: u64,
+    pub opacity_reset_every: u64,
+    pub sh_degree_every: u64,
+    pub densify: DensifySettings,
+    /// Learning rates (position ones are multiplied by the scene extent).
+    pub lr_position: (f64, f64),
+    pub lr_sh_dc: f64,
+    pub lr_opacity: f64,
+    pub lr_scaling: f64,
+    pub lr_rotation: f64,
+    /// Field learning rates, start → end, multiplied by the scene extent.
+    pub lr_planes: (f64, f64),
+    pub lr_mlp: (f64, f64),
+    pub regularisers: RegulariserWeights,
+    pub seed: u64,
+}
+
+impl Default for StaticConfig {
+    fn default() -> Self {
+        Self {
+            iterations: 30_000,
+            background: [0.0; 3],
+            weights: LossWeights::default(),
+            distortion_from: 3_000,
+            normal_from: 7_000,
+            mask_decay: true,
+            depth: DepthSource::Median,
+            densify_from: 500,
+            densify_until: 15_000,
+            densify_every: 100,
+            opacity_reset_every: 3_000,
+            sh_degree_every: 1_000,
+            densify: DensifySettings::default(),
+            lr_position: (1.6e-4, 1.6e-6),
+            lr_sh_dc: 2.5e-3,
+            lr_opacity: 0.05,
+            lr_scaling: 5e-3,
+            lr_rotation: 1e-3,
+            lr_planes: (1.6e-3, 1.6e-4),
+            lr_mlp: (1.6e-4, 1.6e-5),
+            regularisers: RegulariserWeights::default(),
+            seed: 0,
+        }
+    }
+}
+
+/// One line of the training log.
+#[derive(Clone, Debug)]
+pub struct StepLog {
+    pub iteration: u64,
+    pub loss: f64,
+    pub photometric: f64,
+    pub psnr: f64,
+    pub surfels: usize,
+    pub step_ms: f64,
+}
+
+/// 2DGS's scene extent: 1.1 x the largest camera distance from their mean.
+pub fn camera_extent(cameras: &[Camera]) -> f64 {
+    let centres: Vec<_> = cameras.iter().map(|c| c.centre()).collect();
+    let mean = centres.iter().fold(glam::DVec3::ZERO, |a, c| a + *c) / centres.len().max(1) as f64;
+    1.1 * centres
+        .iter()
+        .map(|c| (*c - mean).length())
+        .fold(0.0, f64::max)
+        .max(1e-6)
+}
+
+pub fn psnr(mse: f64) -> f64 {
+    -10.0 * mse.max(1e-20).log10()
+}
+
+/// Mean squared error of the RGB planes of `maps` against `target` planes.
+pub fn rgb_mse(maps: &[f32], target: &[f32], pixels: usize) -> f64 {
+    let mut s = 0.0;
+    for i in 0..3 * pixels {
+        let d = (maps[i] - target[i]) as f64;
+        s += d * d;
+    }
+    s / (3 * pixels) as f64
+}
+
+/// The field, its optimiser state and the per-surfel deformed buffers.
+pub struct FieldStage {
+    pub field: Field,
+    pub params: FieldBuffers,
+    grads: FieldBuffers,
+    adam_planes: AdamGroup,
+    adam_mlp: AdamGroup,
+    deformed: SurfelBuffers,
+    v_deformed: SurfelBuffers,
+}
+
+pub struct Trainer {
+    ctx: Context,
+    pub config: StaticConfig,
+    pub state: SurfelState,
+    pub field: Option<FieldStage>,
+    pub extent: f64,
+    raster: Rasterizer,
+    losses: Losses,
+    adam: Adam,
+    densifier: Densifier,
+    rec: Recorder,
+    target: Buffer<f32>,
+    v_maps: Buffer<f32>,
+    loss_buf: Buffer<f32>,
+    /// The plane regularisers' loss (glsl/deform/regularise.comp adds to [0]).
+    reg_loss: Buffer<f32>,
+    planes_cache: Vec<Option<Vec<f32>>>,
+    /// Iterations done (of the current stage).
+    pub iteration: u64,
+}
+
+impl Trainer {
+    pub fn new(
+        ctx: &Context,
+        cameras: &[Camera],
+        initial: &Surfels,
+        config: &StaticConfig,
+    ) -> gpu::Result<Self> {
+        let max_pixels = cameras
+            .iter()
+            .map(|c| (c.width * c.height) as usize)
+            .max()
+            .unwrap_or(1);
+        Ok(Self {
+            ctx: ctx.clone(),
+            config: config.clone(),
+            state: SurfelState::new(ctx, initial)?,
+            field: None,
+            extent: camera_extent(cameras),
+            raster: Rasterizer::new(ctx)?,
+            losses: Losses::new(ctx)?,
+            adam: Adam::new(ctx, AdamSettings::default())?,
+            densifier: Densifier::new(ctx)?,
+            rec: Recorder::new(ctx)?,
+            target: Buffer::new(ctx, "target", 4 * max_pixels)?,
+            v_maps: Buffer::new(ctx, "v_maps", channel::OUTPUTS * max_pixels)?,
+            loss_buf: Buffer::new(ctx, "losses", slot::COUNT)?,
+            reg_loss: Buffer::new(ctx, "regulariser loss", 1)?,
+            planes_cache: Vec::new(),
+            iteration: 0,
+        })
+    }
+
+    /// Switches the deformation field on (the joint stage) and restarts the schedule.
+    pub fn enable_field(&mut self, config: &FieldConfig, seed: u64) -> gpu::Result<()> {
+        let field = Field::new(&self.ctx, config)?;
+        let params = FieldBuffers::new(&self.ctx, "field", config)?;
+        let (planes, mlp) = init_params(config, &mut Pcg32::new(seed));
+        params.planes.upload(&planes)?;
+        params.mlp.upload(&mlp)?;
+        let grads = FieldBuffers::new(&self.ctx, "field grads", config)?;
+        grads.record_zero(&mut self.rec);
+        self.rec.submit()?;
+        let n = self.state.count();
+        let model = self.state.params.color_model;
+        self.field = Some(FieldStage {
+            field,
+            adam_planes: AdamGroup::new(&self.ctx, "planes", params.planes.len())?,
+            adam_mlp: AdamGroup::new(&self.ctx, "mlp", params.mlp.len())?,
+            params,
+            grads,
+            deformed: SurfelBuffers::new(&self.ctx, "deformed", n, model)?,
+            v_deformed: SurfelBuffers::new(&self.ctx, "v_deformed", n, model)?,
+        });
+        self.iteration = 0;
+        Ok(())
+    }
+
+    fn resize_field_buffers(&mut self) -> gpu::Result<()> {
+        let n = self.state.count();
+        let model = self.state.params.color_model;
+        if let Some(f) = &mut self.field {
+            if f.deformed.count != n {
+                f.deformed = SurfelBuffers::new(&self.ctx, "deformed", n, model)?;
+                f.v_deformed = SurfelBuffers::new(&self.ctx, "v_deformed", n, model)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// One step on view `v` (its camera, image and time).
+    pub fn step(
+        &mut self,
+        camera: &Camera,
+        image: &TargetImage,
+        time: f32,
+        cache_key: usize,
+    ) -> gpu::Result<StepLog> {
+        let start = std::time::Instant::now();
+        self.iteration += 1;
+        let it = self.iteration;
+        let c = self.config.clone();
+        let pixels = (camera.width * camera.height) as usize;
+        if self.planes_cache.len() <= cache_key {
+            self.planes_cache.resize(cache_key + 1, None);
+        }
+        let planes = self.planes_cache[cache_key]
+            .get_or_insert_with(|| image.planes(c.background))
+            .clone();
+        self.target.upload(&planes)?;
+        let settings = RenderSettings {
+            background: c.background,
+            sh_degree: ((it - 1) / c.sh_degree_every.max(1)).min(3) as u32,
+        };
+        let mut weights = c.weights;
+        if it < c.distortion_from {
+            weights.distortion = 0.0;
+        }
+        if it < c.normal_from {
+            weights.normal = 0.0;
+        }
+        if c.mask_decay {
+            weights.mask *= 1.0 - (it as f32 / c.iterations as f32);
+        }
+        if !image.has_mask {
+            weights.mask = 0.0;
+        }
+        let extent = self.extent;
+        let lr_pos = log_linear(c.lr_position.0, c.lr_position.1, it, c.iterations) * extent;
+        let rec = &mut self.rec;
+        rec.fill(&self.loss_buf, 0);
+        rec.fill(&self.reg_loss, 0);
+        let canonical = self.state.params.set();
+        // What the rasterizer sees and where its gradients go: the deformed
+        // geometry when the field runs, with the canonical colours either way.
+        let (render_set, grad_set) = match &self.field {
+            Some(f) => {
+                f.v_deformed.record_zero(rec);
+                rec.barrier();
+                f.field
+                    .record_forward(rec, &f.params, &canonical, &f.deformed.set(), time)?;
+                (
+                    SurfelSet {
+                        colors: canonical.colors,
+                        ..f.deformed.set()
+                    },
+                    SurfelSet {
+                        colors: &self.state.grads.colors,
+                        ..f.v_deformed.set()
+                    },
+                )
+            }
+            None => {
+                rec.barrier();
+                (canonical, self.state.grads.set())
+            }
+        };
+        self.raster
+            .record_forward(rec, &render_set, camera, &settings)?;
+        self.losses.record(
+            rec,
+            camera,
+            self.raster.maps().unwrap(),
+            &self.target,
+            weights,
+            c.depth,
+            &self.v_maps,
+            &self.loss_buf,
+        )?;
+        self.raster.record_backward(
+            rec,
+            &render_set,
+            &self.v_maps,
+            &grad_set,
+            &self.state.stats,
+        )?;
+        let g = &self.state.grads;
+        let p = &self.state.params;
+        let [a0, a1, a2, a3, a4] = &mut self.state.adam;
+        let group =
+            |params, grads, state, per: u32, first: u32, lr_first: f64, lr_rest: f64| ParamGroup {
+                params,
+                grads,
+                state,
+                per_item: per,
+                first_count: first,
+                lr_first,
+                lr_rest,
+                mask: None,
+            };
+        let stride = p.color_model.stride() as u32;
+        let mut groups = vec![
+            group(&p.means, &g.means, a0, 3, 3, lr_pos, lr_pos),
+            group(&p.quats, &g.quats, a1, 4, 4, c.lr_rotation, c.lr_rotation),
+            group(
+                &p.log_scales,
+                &g.log_scales,
+                a2,
+                2,
+                2,
+                c.lr_scaling,
+                c.lr_scaling,
+            ),
+            group(
+                &p.opacity_logits,
+                &g.opacity_logits,
+                a3,
+                1,
+                1,
+                c.lr_opacity,
+                c.lr_opacity,
+            ),
+            group(
+                &p.colors,
+                &g.colors,
+                a4,
+                stride,
+                3.min(stride),
+                c.lr_sh_dc,
+                c.lr_sh_dc / 20.0,
+            ),
+        ];
+        if let Some(f) = &mut self.field {
+            f.field.record_backward(
+                rec,
+                &f.params,
+                &canonical,
+                &f.v_deformed.set(),
+                &g.set(),
+                &f.grads,
+                time,
+            )?;
+            f.field
+                .record_regularise(rec, &f.params, &f.grads, &self.reg_loss, c.regularisers)?;
+            let lr_planes = log_linear(c.lr_planes.0, c.lr_planes.1, it, c.iterations) * extent;
+            let lr_mlp = log_linear(c.lr_mlp.0, c.lr_mlp.1, it, c.iterations) * extent;
+            groups.push(group(
+                &f.params.planes,
+                &f.grads.planes,
+                &mut f.adam_planes,
+                1,
+                1,
+                lr_planes,
+                lr_planes,
+            ));
+            groups.push(group(
+                &f.params.mlp,
+                &f.grads.mlp,
+                &mut f.adam_mlp,
+                1,
+                1,
+                lr_mlp,
+                lr_mlp,
+            ));
+        }
+        self.adam.record(rec, &mut groups)?;
+        drop(groups);
+        rec.submit()?;
+        self.raster.finish_frame()?;
+        let l = self.loss_buf.download()?;
+        let reg = if self.field.is_some() {
+            self.reg_loss.download()?[0] as f64
+        } else {
+            0.0
+        };
+        let rgb = self.raster.maps().unwrap().download_prefix(3 * pixels)?;
+        let mse = rgb_mse(&rgb, &planes, pixels);
+        let photometric = l[slot::PHOTOMETRIC] as f64;
+        let loss = photometric
+            + weights.normal as f64 * l[slot::NORMAL] as f64
+            + weights.mask as f64 * l[slot::MASK] as f64
+            + weights.distortion as f64 * l[slot::DISTORTION] as f64
+            + reg;
+        if !loss.is_finite() {
+            return Err(gpu::GpuError::DeviceLimit(format!(
+                "the loss became {loss} at iteration {it} (photometric {photometric}): training diverged"
+            )));
+        }
+        if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
+            let screen = it > c.opacity_reset_every;
+            let placeholder =
+                SurfelState::new(&self.ctx, &Surfels::empty(self.state.params.color_model))?;
+            let state = std::mem::replace(&mut self.state, placeholder);
+            self.state = self.densifier.densify(
+                &mut self.rec,
+                state,
+                extent as f32,
+                &c.densify,
+                screen,
+                it as u32,
+            )?;
+            self.resize_field_buffers()?;
+        }
+        if c.opacity_reset_every > 0
+            && it.is_multiple_of(c.opacity_reset_every)
+            && it <= c.densify_until
+            && it < c.iterations
+        {
+            self.densifier
+                .record_opacity_reset(&mut self.rec, &self.state, 0.01)?;
+            self.rec.submit()?;
+        }
+        Ok(StepLog {
+            iteration: it,
+            loss,
+            photometric,
+            psnr: psnr(mse),
+            surfels: self.state.count(),
+            step_ms: start.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+}
+
+/// Result of a fit.
+pub struct Fit {
+    pub trainer: Trainer,
+    pub log: Vec<StepLog>,
+}
+
+/// 2DGS on `cameras`/`images` as one static scene: the static fit and the
+/// canonical warm-up.
+pub fn fit_static(
+    ctx: &Context,
+    cameras: &[Camera],
+    images: &[TargetImage],
+    initial: &Surfels,
+    config: &StaticConfig,
+    progress: &mut dyn FnMut(&StepLog),
+) -> gpu::Result<Fit> {
+    let mut trainer = Trainer::new(ctx, cameras, initial, config)?;
+    let mut rng = Pcg32::new(config.seed ^ 0x5eed);
+    let mut log = Vec::new();
+    for _ in 0..config.iterations {
+        let v = rng.below(cameras.len() as u32) as usize;
+        let entry = trainer.step(&cameras[v], &images[v], 0.0, v)?;
+        progress(&entry);
+        log.push(entry);
+    }
+    Ok(Fit { trainer, log })
+}
+
+/// The space-time fit (paper §3): `warmup` static iterations on the
+/// canonical surfels, then `config.iterations` joint iterations with the
+/// deformation field, each on a random (camera, time) view.
+#[allow(clippy::too_many_arguments)]
+pub fn fit_dynamic(
+    ctx: &Context,
+    cameras: &[Camera],
+    times: &[f32],
+    images: &[TargetImage],
+    initial: &Surfels,
+    config: &StaticConfig,
+    warmup: u64,
+    field: &FieldConfig,
+    progress: &mut dyn FnMut(&StepLog),
+) -> gpu::Result<Fit> {
+    let warm = StaticConfig {
+        iterations: warmup,
+        ..config.clone()
+    };
+    let mut trainer = Trainer::new(ctx, cameras, initial, &warm)?;
+    let mut rng = Pcg32::new(config.seed ^ 0x5eed);
+    let mut log = Vec::new();
+    for _ in 0..warmup {
+        let v = rng.below(cameras.len() as u32) as usize;
+        let entry = trainer.step(&cameras[v], &images[v], times[v], v)?;
+        progress(&entry);
+        log.push(entry);
+    }
+    trainer.config = config.clone();
+    trainer.enable_field(field, config.seed)?;
+    for _ in 0..config.iterations {
+        let v = rng.below(cameras.len() as u32) as usize;
+        let mut entry = trainer.step(&cameras[v], &images[v], times[v], v)?;
+        entry.iteration += warmup;
+        progress(&entry);
+        log.push(entry);
+    }
+    Ok(Fit { trainer, log })
+}
