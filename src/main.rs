@@ -113,6 +113,28 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         holdout: usize,
     },
+    /// Time training steps on the GPU: per-pass times (mean, min, max, share
+    /// of the step) from timestamp queries, host time, surfel and pair counts;
+    /// with --out also profile.json and a Chrome trace (trace.json).
+    Profile {
+        /// A D-NeRF or Panoptic dataset folder.
+        #[arg(long)]
+        data: PathBuf,
+        /// Folder for profile.json and trace.json.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Timestamp index of a multi-view set.
+        #[arg(long, default_value_t = 0)]
+        frame: usize,
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
+        /// Measured steps.
+        #[arg(long, default_value_t = 20)]
+        steps: u64,
+        /// Steps run first and not measured.
+        #[arg(long, default_value_t = 3)]
+        warmup: u64,
+    },
     /// Write a built-in synthetic dynamic scene as a dataset (D-NeRF or the
     /// Dynamic 3D Gaussians / CMU Panoptic layout) with per-timestamp
     /// ground-truth surface points and normals under gt/.
@@ -362,6 +384,31 @@ fn run(cli: Cli) -> Result<(), String> {
             };
             let ctx = open(&cli)?;
             st2dgs_vk::cli::train_static(&ctx, &options)
+        }
+        Command::Profile {
+            ref data,
+            ref out,
+            frame,
+            scale,
+            steps,
+            warmup,
+        } => {
+            if steps == 0 {
+                return Err("--steps must be at least 1".into());
+            }
+            if !(scale > 0.0 && scale <= 4.0) {
+                return Err(format!("--scale {scale}: in (0, 4]"));
+            }
+            let ctx = open(&cli)?;
+            let run = st2dgs_vk::cli::ProfileRun {
+                data: data.clone(),
+                out: out.clone(),
+                frame,
+                scale,
+                steps,
+                warmup,
+            };
+            st2dgs_vk::cli::profile_static(&ctx, &run)
         }
         Command::Selftest { elements } => {
             let ctx = open(&cli)?;

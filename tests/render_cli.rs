@@ -204,3 +204,54 @@ fn render_errors_name_the_problem() {
     ]);
     assert!(!ok && text.contains("--background"), "{text}");
 }
+
+#[test]
+fn profile_prints_every_pass_and_writes_a_chrome_trace() {
+    let root = temp("profile");
+    let data = root.join("data");
+    let opts = SynthOptions {
+        format: st2dgs_vk::synth::Format::Panoptic,
+        width: 48,
+        height: 32,
+        frames: 1,
+        cameras: 6,
+        gt_points: 500,
+        ..SynthOptions::default()
+    };
+    write_dataset(&data, &opts, &mut |_| {}).unwrap();
+    let out = root.join("prof");
+    let (ok, text) = st2dgs(&[
+        "profile",
+        "--data",
+        s(&data),
+        "--steps",
+        "3",
+        "--warmup",
+        "1",
+        "--out",
+        s(&out),
+    ]);
+    assert!(ok, "{text}");
+    for pass in [
+        "step",
+        "preprocess",
+        "depth sort",
+        "tile sort",
+        "raster forward",
+        "losses",
+        "raster backward",
+        "adam",
+    ] {
+        assert!(text.contains(pass), "no {pass} row:\n{text}");
+    }
+    let trace: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("trace.json")).unwrap()).unwrap();
+    let events = trace["traceEvents"].as_array().unwrap();
+    assert!(events.iter().filter(|e| e["name"] == "step").count() == 3);
+    assert!(events.iter().all(|e| e["dur"].as_f64().unwrap() >= 0.0));
+    let profile: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("profile.json")).unwrap()).unwrap();
+    assert_eq!(profile["steps"], 3);
+    let (ok, text) = st2dgs(&["profile", "--data", s(&root), "--steps", "2"]);
+    assert!(!ok && text.contains("not a D-NeRF"), "{text}");
+}

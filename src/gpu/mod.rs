@@ -14,6 +14,6 @@ pub use error::{GpuError, Result};
 pub use pipeline::{
     check_layout, kernel, reflect, Kernel, Pipeline, ShaderStruct, Specialization, KERNELS,
 };
-pub use profiler::{json_string, Profile, ScopeStats};
+pub use profiler::{chrome_trace, json_string, Profile, ScopeStats};
 pub use recorder::{split_groups, Grid, Recorder, ScopeTime};
 pub use reflect::{reflect_spirv, BufferBinding, Reflected};

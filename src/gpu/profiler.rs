@@ -113,6 +113,28 @@ impl Profile {
     }
 }
 
+/// Chrome trace (about://tracing, Perfetto) of frames: one complete event
+/// per scope, frames laid end to end, the nesting depth as the thread.
+pub fn chrome_trace(frames: &[Vec<ScopeTime>]) -> String {
+    let mut events = Vec::new();
+    let mut offset_us = 0.0;
+    for frame in frames {
+        let mut end: f64 = 0.0;
+        for t in frame {
+            events.push(format!(
+                "{{\"name\":{},\"ph\":\"X\",\"pid\":0,\"tid\":{},\"ts\":{:.3},\"dur\":{:.3}}}",
+                json_string(&t.name),
+                t.depth,
+                offset_us + t.start_ns / 1e3,
+                t.ns / 1e3
+            ));
+            end = end.max((t.start_ns + t.ns) / 1e3);
+        }
+        offset_us += end;
+    }
+    format!("{{\"traceEvents\":[{}]}}", events.join(","))
+}
+
 pub fn json_string(s: &str) -> String {
     let mut out = String::with_capacity(s.len() + 2);
     out.push('"');

@@ -26,6 +26,8 @@ pub struct ScopeTime {
     pub name: String,
     pub depth: u32,
     pub ns: f64,
+    /// Start, relative to the frame's first timestamp.
+    pub start_ns: f64,
 }
 
 /// Splits a group count over x and y (mirrors `split_groups` in common.glsl).
@@ -388,6 +390,9 @@ impl Recorder {
         let mut out: Vec<ScopeTime> = Vec::with_capacity(self.closed.len());
         let mut sorted: Vec<_> = self.closed.iter().collect();
         sorted.sort_by_key(|(_, start, _)| *start);
+        let first = sorted
+            .first()
+            .map_or(0, |(_, s, _)| ticks[*s as usize] & mask);
         for (name, start, end) in sorted {
             let depth = self
                 .closed
@@ -400,6 +405,7 @@ impl Recorder {
                 name: name.clone(),
                 depth,
                 ns: t1.wrapping_sub(t0) as f64 * period,
+                start_ns: t0.wrapping_sub(first) as f64 * period,
             });
         }
         Ok(out)

@@ -139,6 +139,10 @@ pub struct Trainer {
     planes_cache: Vec<Option<Vec<f32>>>,
     /// Iterations done (of the current stage).
     pub iteration: u64,
+    /// GPU scope times of the last step's submit.
+    pub last_times: Vec<crate::gpu::ScopeTime>,
+    /// Surfel-tile pairs of the last frame.
+    pub last_pairs: u32,
 }
 
 impl Trainer {
@@ -170,6 +174,8 @@ impl Trainer {
             reg_loss: Buffer::new(ctx, "regulariser loss", 1)?,
             planes_cache: Vec::new(),
             iteration: 0,
+            last_times: Vec::new(),
+            last_pairs: 0,
         })
     }
 
@@ -250,6 +256,7 @@ impl Trainer {
         let extent = self.extent;
         let lr_pos = log_linear(c.lr_position.0, c.lr_position.1, it, c.iterations) * extent;
         let rec = &mut self.rec;
+        rec.begin_scope("step");
         rec.fill(&self.loss_buf, 0);
         rec.fill(&self.reg_loss, 0);
         let canonical = self.state.params.set();
@@ -377,8 +384,9 @@ impl Trainer {
         }
         self.adam.record(rec, &mut groups)?;
         drop(groups);
-        rec.submit()?;
-        self.raster.finish_frame()?;
+        rec.end_scope();
+        self.last_times = rec.submit()?;
+        self.last_pairs = self.raster.finish_frame()?.pairs;
         let l = self.loss_buf.download()?;
         let reg = if self.field.is_some() {
             self.reg_loss.download()?[0] as f64
