@@ -292,7 +292,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err(format!("--scale {scale}: in (0, 16]"));
             }
             let settings = RenderSettings {
-                background: parse_background(background)?,
+                background: st2dgs_vk::cli::parse_color(background)?,
                 sh_degree,
             };
             let surfels = ply::read(splats).map_err(|e| e.to_string())?;
@@ -436,24 +436,6 @@ fn run(cli: Cli) -> Result<(), String> {
                 ));
             }
             Ok(())
-        }
-    }
-}
-
-fn parse_background(s: &str) -> Result<[f32; 3], String> {
-    match s {
-        "black" => Ok([0.0; 3]),
-        "white" => Ok([1.0; 3]),
-        _ => {
-            let v: Vec<f32> = s
-                .split(',')
-                .map(|x| x.trim().parse::<f32>())
-                .collect::<Result<_, _>>()
-                .map_err(|_| format!("--background {s:?}: black, white or r,g,b"))?;
-            match v.as_slice() {
-                [r, g, b] if v.iter().all(|x| (0.0..=1.0).contains(x)) => Ok([*r, *g, *b]),
-                _ => Err(format!("--background {s:?}: three values in [0, 1]")),
-            }
         }
     }
 }

@@ -62,7 +62,7 @@ fn clones_splits_and_prunes_known_surfels() {
     let mut rec = Recorder::new(&ctx).unwrap();
     let settings = DensifySettings::default();
     let next = densifier
-        .densify(&mut rec, state, extent, &settings, true, 9)
+        .densify(&mut rec, &state, extent, &settings, true, 9)
         .unwrap();
     // 0 → copy + clone, 1 → two children, 3 → copy.
     assert_eq!(next.count(), 5);
@@ -132,7 +132,7 @@ fn clones_splits_and_prunes_known_surfels() {
     let again = SurfelState::new(&ctx, &s).unwrap();
     again.stats.upload(&stats).unwrap();
     let next = densifier
-        .densify(&mut rec, again, extent, &settings, false, 9)
+        .densify(&mut rec, &again, extent, &settings, false, 9)
         .unwrap();
     assert_eq!(next.count(), 6);
     // Opacity reset caps opacities at 0.01 and zeroes their moments.

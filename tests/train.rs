@@ -7,28 +7,57 @@ use st2dgs_vk::splat::{Rasterizer, RenderSettings};
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
 use st2dgs_vk::train::{fit_static, init_from_points, psnr, rgb_mse, StaticConfig};
 
-#[test]
-fn static_fit_raises_test_psnr() {
-    let ctx = common::context();
-    let dir = std::env::temp_dir().join(format!("st2dgs-train-{}", std::process::id()));
+/// A synthetic multi-view scene: its views, decoded images and the surfels
+/// initialised from its point cloud.
+struct Scene {
+    train: Vec<st2dgs_vk::data::View>,
+    test: Vec<st2dgs_vk::data::View>,
+    train_images: Vec<st2dgs_vk::data::TargetImage>,
+    test_images: Vec<st2dgs_vk::data::TargetImage>,
+    initial: st2dgs_vk::splat::Surfels,
+}
+
+fn scene(name: &str, opts: SynthOptions) -> Scene {
+    let dir = std::env::temp_dir().join(format!("st2dgs-train-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let opts = SynthOptions {
-        format: Format::Panoptic,
-        width: 64,
-        height: 48,
-        frames: 1,
-        cameras: 10,
-        test_views: 2,
-        gt_points: 3000,
-        ..SynthOptions::default()
-    };
     write_dataset(&dir, &opts, &mut |_| {}).unwrap();
     let train = load_views(&dir, Split::Train).unwrap();
     let test = load_views(&dir, Split::Test).unwrap();
     let (train_images, test_images) = (load_images(&train).unwrap(), load_images(&test).unwrap());
-    let cameras: Vec<_> = train.iter().map(|v| v.camera.clone()).collect();
     let initial =
         init_from_points(&point_cloud(&dir).unwrap().unwrap(), &mut Pcg32::new(1)).unwrap();
+    Scene {
+        train,
+        test,
+        train_images,
+        test_images,
+        initial,
+    }
+}
+
+#[test]
+fn static_fit_raises_test_psnr() {
+    let ctx = common::context();
+    let Scene {
+        train,
+        test,
+        train_images,
+        test_images,
+        initial,
+    } = scene(
+        "static",
+        SynthOptions {
+            format: Format::Panoptic,
+            width: 64,
+            height: 48,
+            frames: 1,
+            cameras: 10,
+            test_views: 2,
+            gt_points: 3000,
+            ..SynthOptions::default()
+        },
+    );
+    let cameras: Vec<_> = train.iter().map(|v| v.camera.clone()).collect();
     let config = StaticConfig {
         iterations: 400,
         densify_from: 100,
@@ -90,26 +119,27 @@ use st2dgs_vk::train::fit_dynamic;
 #[test]
 fn dynamic_fit_beats_a_static_fit_of_equal_length() {
     let ctx = common::context();
-    let dir = std::env::temp_dir().join(format!("st2dgs-train-dyn-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let opts = SynthOptions {
-        format: Format::Panoptic,
-        width: 48,
-        height: 36,
-        frames: 3,
-        cameras: 8,
-        test_views: 2,
-        gt_points: 2000,
-        ..SynthOptions::default()
-    };
-    write_dataset(&dir, &opts, &mut |_| {}).unwrap();
-    let train = load_views(&dir, Split::Train).unwrap();
-    let test = load_views(&dir, Split::Test).unwrap();
-    let (train_images, test_images) = (load_images(&train).unwrap(), load_images(&test).unwrap());
+    let Scene {
+        train,
+        test,
+        train_images,
+        test_images,
+        initial,
+    } = scene(
+        "dynamic",
+        SynthOptions {
+            format: Format::Panoptic,
+            width: 48,
+            height: 36,
+            frames: 3,
+            cameras: 8,
+            test_views: 2,
+            gt_points: 2000,
+            ..SynthOptions::default()
+        },
+    );
     let cameras: Vec<_> = train.iter().map(|v| v.camera.clone()).collect();
     let times: Vec<f32> = train.iter().map(|v| v.time as f32).collect();
-    let initial =
-        init_from_points(&point_cloud(&dir).unwrap().unwrap(), &mut Pcg32::new(1)).unwrap();
     let config = StaticConfig {
         iterations: 250,
         densify_from: 50,

@@ -106,7 +106,7 @@ impl Densifier {
     pub fn densify(
         &mut self,
         rec: &mut Recorder,
-        state: SurfelState,
+        state: &SurfelState,
         extent: f32,
         settings: &DensifySettings,
         screen_pruning: bool,

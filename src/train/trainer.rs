@@ -232,10 +232,8 @@ impl Trainer {
         if self.planes_cache.len() <= cache_key {
             self.planes_cache.resize(cache_key + 1, None);
         }
-        let planes = self.planes_cache[cache_key]
-            .get_or_insert_with(|| image.planes(c.background))
-            .clone();
-        self.target.upload(&planes)?;
+        let planes = self.planes_cache[cache_key].get_or_insert_with(|| image.planes(c.background));
+        self.target.upload(planes)?;
         let settings = RenderSettings {
             background: c.background,
             sh_degree: ((it - 1) / c.sh_degree_every.max(1)).min(3) as u32,
@@ -394,7 +392,7 @@ impl Trainer {
             0.0
         };
         let rgb = self.raster.maps().unwrap().download_prefix(3 * pixels)?;
-        let mse = rgb_mse(&rgb, &planes, pixels);
+        let mse = rgb_mse(&rgb, planes, pixels);
         let photometric = l[slot::PHOTOMETRIC] as f64;
         let loss = photometric
             + weights.normal as f64 * l[slot::NORMAL] as f64
@@ -408,12 +406,9 @@ impl Trainer {
         }
         if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
             let screen = it > c.opacity_reset_every;
-            let placeholder =
-                SurfelState::new(&self.ctx, &Surfels::empty(self.state.params.color_model))?;
-            let state = std::mem::replace(&mut self.state, placeholder);
             self.state = self.densifier.densify(
                 &mut self.rec,
-                state,
+                &self.state,
                 extent as f32,
                 &c.densify,
                 screen,
