@@ -66,6 +66,18 @@ impl Camera {
         }
     }
 
+    /// This camera turned by `angle` (radians) about the axis through
+    /// `centre` along `up`.
+    pub fn orbited(&self, centre: DVec3, up: DVec3, angle: f64) -> Self {
+        let turn = DMat4::from_translation(centre)
+            * DMat4::from_axis_angle(up.normalize(), angle)
+            * DMat4::from_translation(-centre);
+        Self {
+            world_to_camera: self.world_to_camera * turn.inverse(),
+            ..self.clone()
+        }
+    }
+
     pub fn camera_to_world(&self) -> DMat4 {
         self.world_to_camera.inverse()
     }

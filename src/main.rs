@@ -2,9 +2,10 @@
 use clap::{Parser, Subcommand};
 use st2dgs_vk::camera::Camera;
 use st2dgs_vk::data::{self, Split};
-use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo, Recorder};
+use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo};
+use st2dgs_vk::model::Model;
 use st2dgs_vk::render::{write_images, DepthKind, RenderedImage};
-use st2dgs_vk::splat::{ply, Rasterizer, RenderSettings, SurfelBuffers};
+use st2dgs_vk::splat::ply;
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -40,17 +41,23 @@ enum Command {
         #[arg(long, default_value_t = 1 << 20)]
         elements: usize,
     },
-    /// Render 2DGS surfels from a PLY: RGB, alpha, normal and depth images
-    /// (16-bit PNG + raw f32) for a camera file or views of a dataset.
+    /// Render a trained run (at any time) or 2DGS surfels from a PLY: RGB,
+    /// alpha, normal and depth images (16-bit PNG + raw f32) for a camera
+    /// file or views of a dataset; --frames N renders a sequence (time sweep
+    /// and/or orbit) as numbered PNG frames.
     Render {
+        /// A training run folder (its checkpoint: canonical surfels and field).
+        #[arg(long, conflicts_with = "splats", required_unless_present = "splats")]
+        run: Option<PathBuf>,
         /// Surfels in the 2DGS PLY layout (e.g. written by training or by 2DGS).
         #[arg(long)]
-        splats: PathBuf,
+        splats: Option<PathBuf>,
         /// A camera file: {"width", "height", "fx", "fy", "cx", "cy",
         /// "world_to_camera": 4x4 rows}, OpenCV axes.
-        #[arg(long, conflicts_with = "dataset", required_unless_present = "dataset")]
+        #[arg(long, conflicts_with = "dataset")]
         camera: Option<PathBuf>,
-        /// A D-NeRF or Panoptic dataset folder whose cameras to use.
+        /// A D-NeRF or Panoptic dataset folder whose cameras to use (with
+        /// --run, the run's dataset when neither --camera nor --dataset is given).
         #[arg(long)]
         dataset: Option<PathBuf>,
         /// Dataset split: train, test or val (D-NeRF).
@@ -62,9 +69,22 @@ enum Command {
         /// Output folder (created).
         #[arg(long)]
         out: PathBuf,
-        /// black, white, or r,g,b in [0, 1].
-        #[arg(long, default_value = "black")]
-        background: String,
+        /// Time in [0, 1] at which a run's surfels are deformed.
+        #[arg(long, default_value_t = 0.0)]
+        time: f64,
+        /// Frames of a sequence per camera (numbered <view>_<frame>_rgb.png ...).
+        #[arg(long, default_value_t = 1)]
+        frames: u32,
+        /// With --frames: time goes from 0 to 1 over the sequence.
+        #[arg(long)]
+        sweep: bool,
+        /// With --frames: the camera turns once around the scene's up axis
+        /// (through the point the training cameras look at).
+        #[arg(long)]
+        orbit: bool,
+        /// black, white, or r,g,b in [0, 1] (default: the run's, else black).
+        #[arg(long)]
+        background: Option<String>,
         /// Active SH degree, 0..=3.
         #[arg(long, default_value_t = 3)]
         sh_degree: u32,
@@ -75,43 +95,40 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         scale: f64,
     },
-    /// Fit surfels to a dataset. With --static: 2DGS on one timestamp of a
-    /// multi-view set (--frame) or on all images of a monocular set as one
-    /// static scene; writes surfels.ply, log.jsonl, test renders and metrics.json.
+    /// Train a space-time surfel model: canonical warm-up, then surfels and
+    /// deformation field jointly. Writes into --out: config.json (resolved),
+    /// checkpoint.bin, log.jsonl, surfels.ply (canonical), test/ renders,
+    /// metrics.json (PSNR, SSIM) and with --export-frames frames/*.ply.
+    /// Ctrl-C saves a checkpoint; --resume continues exactly.
+    #[command(after_long_help = config_keys_help())]
     Train {
-        /// A D-NeRF or Panoptic (Dynamic 3D Gaussians layout) dataset folder.
+        /// A D-NeRF or Panoptic (Dynamic 3D Gaussians layout) dataset folder;
+        /// without it, the built-in synthetic multi-view scene (written to OUT/scene).
         #[arg(long)]
-        data: PathBuf,
+        data: Option<PathBuf>,
         /// Run folder (created).
         #[arg(long)]
         out: PathBuf,
-        /// Static fit (the space-time trainer is not built yet).
-        #[arg(long = "static")]
-        static_fit: bool,
-        /// Timestamp index of a multi-view set to fit.
-        #[arg(long, default_value_t = 0)]
-        frame: usize,
-        /// Resolution factor for every view (e.g. 0.5).
-        #[arg(long, default_value_t = 1.0)]
-        scale: f64,
-        /// Iterations (default 3000, the paper's canonical warm-up).
-        #[arg(long, default_value_t = 3000)]
-        iterations: u64,
-        /// auto (white for D-NeRF, black otherwise), black, white or r,g,b.
-        #[arg(long, default_value = "auto")]
-        background: String,
-        /// auto (dataset point cloud, else visual hull from masks, else random), points, hull or random.
-        #[arg(long, default_value = "auto")]
-        init: String,
-        /// Surfels for random initialisation.
-        #[arg(long, default_value_t = 20_000)]
-        random_points: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Evaluate on N training views held out of training (their masks
-        /// make the PSNR meaningful when test views have none).
-        #[arg(long, default_value_t = 0)]
-        holdout: usize,
+        /// quick (sized for lavapipe) or paper (the paper's settings). Default:
+        /// the config file's, else quick on CPU devices and paper on GPUs.
+        #[arg(long)]
+        preset: Option<String>,
+        /// A JSON object of config keys (listed below); unknown keys are errors.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override one config key, e.g. --set iterations=500 --set opacity_mode=addition
+        /// (repeatable; applied after the preset and the file).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Continue the run in --out from its checkpoint, with its config.
+        #[arg(long)]
+        resume: bool,
+        /// Also write the deformed surfels of every training timestamp as 2DGS PLY (frames/).
+        #[arg(long)]
+        export_frames: bool,
+        /// Stop after iteration N with a checkpoint (continue with --resume).
+        #[arg(long, value_name = "N")]
+        pause_at: Option<u64>,
     },
     /// Time training steps on the GPU: per-pass times (mean, min, max, share
     /// of the step) from timestamp queries, host time, surfel and pair counts;
@@ -272,12 +289,17 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Render {
+            ref run,
             ref splats,
             ref camera,
             ref dataset,
             ref split,
             ref views,
             ref out,
+            time,
+            frames,
+            sweep,
+            orbit,
             ref background,
             sh_degree,
             ref depth,
@@ -291,99 +313,124 @@ fn run(cli: Cli) -> Result<(), String> {
             if !(scale > 0.0 && scale <= 16.0) {
                 return Err(format!("--scale {scale}: in (0, 16]"));
             }
-            let settings = RenderSettings {
-                background: st2dgs_vk::cli::parse_color(background)?,
-                sh_degree,
-            };
-            let surfels = ply::read(splats).map_err(|e| e.to_string())?;
-            let targets: Vec<(String, Camera)> = match (camera, dataset) {
-                (Some(path), _) => {
-                    vec![(
-                        String::new(),
-                        data::read_camera(path).map_err(|e| e.to_string())?,
-                    )]
-                }
-                (None, Some(dir)) => {
-                    let split = Split::parse(split)
-                        .ok_or_else(|| format!("--split {split:?}: train, test or val"))?;
-                    let all = data::load_views(dir, split).map_err(|e| e.to_string())?;
-                    pick_views(views, all.len())?
-                        .into_iter()
-                        .map(|i| (format!("{}_{i:04}_", split.name()), all[i].camera.clone()))
-                        .collect()
-                }
-                (None, None) => return Err("give --camera or --dataset".into()),
-            };
+            if !(0.0..=1.0).contains(&time) {
+                return Err(format!("--time {time}: in [0, 1]"));
+            }
+            if frames == 0 || (frames > 1 && !sweep && !orbit) {
+                return Err("--frames N > 1 needs --sweep and/or --orbit".into());
+            }
             let ctx = open(&cli)?;
-            let buffers = SurfelBuffers::from_surfels(&ctx, "surfels", &surfels)
-                .map_err(|e| e.to_string())?;
-            let mut raster = Rasterizer::new(&ctx).map_err(|e| e.to_string())?;
-            let mut rec = Recorder::new(&ctx).map_err(|e| e.to_string())?;
+            let (mut model, meta) = match (run, splats) {
+                (Some(dir), _) => Model::load_run(&ctx, dir)?,
+                (None, Some(path)) => {
+                    let surfels = ply::read(path).map_err(|e| e.to_string())?;
+                    let model =
+                        Model::new(&ctx, &surfels, None, [0.0; 3]).map_err(|e| e.to_string())?;
+                    (model, serde_json::Value::Null)
+                }
+                (None, None) => return Err("give --run or --splats".into()),
+            };
+            if let Some(bg) = background {
+                model.settings.background = st2dgs_vk::cli::parse_color(bg)?;
+            }
+            model.settings.sh_degree = sh_degree;
+            let run_data = meta["data"].as_str().map(PathBuf::from);
+            let targets: Vec<(String, Camera)> =
+                match (camera, dataset.as_ref().or(run_data.as_ref())) {
+                    (Some(path), _) => {
+                        vec![(
+                            String::new(),
+                            data::read_camera(path).map_err(|e| e.to_string())?,
+                        )]
+                    }
+                    (None, Some(dir)) => {
+                        let split = Split::parse(split)
+                            .ok_or_else(|| format!("--split {split:?}: train, test or val"))?;
+                        let all = data::load_views(dir, split).map_err(|e| e.to_string())?;
+                        pick_views(views, all.len())?
+                            .into_iter()
+                            .map(|i| (format!("{}_{i:04}_", split.name()), all[i].camera.clone()))
+                            .collect()
+                    }
+                    (None, None) => return Err("give --camera or --dataset".into()),
+                };
+            let vec3 = |key: &str, default: [f64; 3]| -> [f64; 3] {
+                meta[key]
+                    .as_array()
+                    .and_then(|a| a.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
+                    .filter(|v| v.len() == 3)
+                    .map(|v| [v[0], v[1], v[2]])
+                    .unwrap_or(default)
+            };
+            let centre = glam::DVec3::from_array(vec3("orbit_centre", [0.0; 3]));
+            let up = glam::DVec3::from_array(vec3("orbit_up", [0.0, 0.0, 1.0]));
             for (prefix, cam) in targets {
                 let cam = cam.scaled(scale);
-                let start = std::time::Instant::now();
-                let maps = raster
-                    .render(&mut rec, &buffers.set(), &cam, &settings)
-                    .map_err(|e| e.to_string())?;
-                let ms = start.elapsed().as_secs_f64() * 1e3;
-                let image = RenderedImage {
-                    width: cam.width,
-                    height: cam.height,
-                    maps: &maps,
-                };
-                let files = write_images(out, &prefix, &image, depth)?;
-                println!(
-                    "{}{}x{}, {} surfels: {ms:.1} ms -> {} files in {}",
-                    if prefix.is_empty() {
-                        String::new()
+                for k in 0..frames {
+                    let t = if sweep && frames > 1 {
+                        k as f64 / (frames - 1) as f64
                     } else {
-                        format!("view {}: ", prefix.trim_end_matches('_'))
-                    },
-                    cam.width,
-                    cam.height,
-                    surfels.len(),
-                    files.len(),
-                    out.display()
-                );
+                        time
+                    };
+                    let view = if orbit {
+                        cam.orbited(centre, up, std::f64::consts::TAU * k as f64 / frames as f64)
+                    } else {
+                        cam.clone()
+                    };
+                    let start = std::time::Instant::now();
+                    let maps = model.render(&view, t as f32).map_err(|e| e.to_string())?;
+                    let ms = start.elapsed().as_secs_f64() * 1e3;
+                    let image = RenderedImage {
+                        width: view.width,
+                        height: view.height,
+                        maps: &maps,
+                    };
+                    let name = if frames > 1 {
+                        format!("{prefix}{k:04}_")
+                    } else {
+                        prefix.clone()
+                    };
+                    let files = write_images(out, &name, &image, depth)?;
+                    println!(
+                        "{}{}x{} at t = {t:.3}, {} surfels: {ms:.1} ms -> {} files in {}",
+                        if name.is_empty() {
+                            String::new()
+                        } else {
+                            format!("{}: ", name.trim_end_matches('_'))
+                        },
+                        view.width,
+                        view.height,
+                        model.surfel_count(),
+                        files.len(),
+                        out.display()
+                    );
+                }
             }
             Ok(())
         }
         Command::Train {
             ref data,
             ref out,
-            static_fit,
-            frame,
-            scale,
-            iterations,
-            ref background,
-            ref init,
-            random_points,
-            seed,
-            holdout,
+            ref preset,
+            ref config,
+            ref set,
+            resume,
+            export_frames,
+            pause_at,
         } => {
-            if !static_fit {
-                return Err(
-                    "only --static is available so far: the space-time trainer is the next issue"
-                        .into(),
-                );
-            }
-            if !(scale > 0.0 && scale <= 4.0) {
-                return Err(format!("--scale {scale}: in (0, 4]"));
-            }
-            let options = st2dgs_vk::cli::StaticRun {
+            let run = st2dgs_vk::train::run::TrainRun {
                 data: data.clone(),
                 out: out.clone(),
-                frame,
-                scale,
-                iterations,
-                background: background.clone(),
-                init: init.clone(),
-                random_points,
-                seed,
-                holdout,
+                preset: preset.clone(),
+                config_file: config.clone(),
+                overrides: set.clone(),
+                resume,
+                export_frames,
+                pause_at,
+                quiet: false,
             };
             let ctx = open(&cli)?;
-            st2dgs_vk::cli::train_static(&ctx, &options)
+            st2dgs_vk::train::run::train(&ctx, &run).map(|_| ())
         }
         Command::Profile {
             ref data,
@@ -438,6 +485,15 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
     }
+}
+
+/// The config keys and their meaning, for `train --help`.
+fn config_keys_help() -> String {
+    let mut s = String::from("Config keys (for --config files and --set):\n");
+    for (key, what) in st2dgs_vk::train::CONFIG_KEYS {
+        s += &format!("  {key:<26} {what}\n");
+    }
+    s
 }
 
 /// "all" or comma-separated indices below `count`.

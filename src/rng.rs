@@ -18,6 +18,18 @@ impl Pcg32 {
         rng
     }
 
+    /// The generator's state, to continue it later with `from_parts`.
+    pub fn parts(&self) -> [u64; 2] {
+        [self.state, self.inc]
+    }
+
+    pub fn from_parts([state, inc]: [u64; 2]) -> Self {
+        Self {
+            state,
+            inc: inc | 1,
+        }
+    }
+
     pub fn next_u32(&mut self) -> u32 {
         let old = self.state;
         self.state = old

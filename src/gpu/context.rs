@@ -68,6 +68,11 @@ impl DeviceInfo {
             .collect()
     }
 
+    /// A discrete, integrated or virtual GPU (not a CPU driver like lavapipe).
+    pub fn is_gpu(&self) -> bool {
+        self.kind != vk::PhysicalDeviceType::CPU && self.kind != vk::PhysicalDeviceType::OTHER
+    }
+
     pub fn kind_name(&self) -> &'static str {
         match self.kind {
             vk::PhysicalDeviceType::DISCRETE_GPU => "discrete GPU",

@@ -309,6 +309,19 @@ impl Rasterizer {
         self.pairs.capacity
     }
 
+    /// Sets the pair capacity exactly (a resumed run continues with the
+    /// capacity it had, so overflowing frames recur where they did).
+    pub fn set_pair_capacity(&mut self, capacity: usize) -> gpu::Result<()> {
+        if capacity != self.pairs.capacity {
+            let old = std::mem::replace(
+                &mut self.pairs,
+                Self::pair_stage(&self.ctx, capacity.max(1))?,
+            );
+            self.retired.push(Box::new(old));
+        }
+        Ok(())
+    }
+
     fn prepare(&mut self, count: usize, size: FrameSize) -> gpu::Result<()> {
         if self.surfels.as_ref().is_none_or(|s| s.capacity < count) {
             let capacity = count.max(1024).next_power_of_two();

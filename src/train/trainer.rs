@@ -216,7 +216,7 @@ impl Trainer {
         Ok(())
     }
 
-    /// One step on view `v` (its camera, image and time).
+    /// One optimiser step on one view.
     pub fn step(
         &mut self,
         camera: &Camera,
@@ -224,20 +224,23 @@ impl Trainer {
         time: f32,
         cache_key: usize,
     ) -> gpu::Result<StepLog> {
+        self.step_batch(&[StepView {
+            camera,
+            image,
+            time,
+            cache_key,
+        }])
+    }
+
+    /// One optimiser step on the summed gradients of `views`: each view is
+    /// rendered and differentiated in its own submit, the last one also runs
+    /// Adam (one host wait per view).
+    pub fn step_batch(&mut self, views: &[StepView]) -> gpu::Result<StepLog> {
+        assert!(!views.is_empty(), "a step needs at least one view");
         let start = std::time::Instant::now();
         self.iteration += 1;
         let it = self.iteration;
         let c = self.config.clone();
-        let pixels = (camera.width * camera.height) as usize;
-        if self.planes_cache.len() <= cache_key {
-            self.planes_cache.resize(cache_key + 1, None);
-        }
-        let planes = self.planes_cache[cache_key].get_or_insert_with(|| image.planes(c.background));
-        self.target.upload(planes)?;
-        let settings = RenderSettings {
-            background: c.background,
-            sh_degree: ((it - 1) / c.sh_degree_every.max(1)).min(3) as u32,
-        };
         let mut weights = c.weights;
         if it < c.distortion_from {
             weights.distortion = 0.0;
@@ -246,13 +249,100 @@ impl Trainer {
             weights.normal = 0.0;
         }
         if c.mask_decay {
-            weights.mask *= 1.0 - (it as f32 / c.iterations as f32);
+            weights.mask *= 1.0 - (it as f32 / c.iterations.max(1) as f32);
         }
-        if !image.has_mask {
-            weights.mask = 0.0;
+        let settings = RenderSettings {
+            background: c.background,
+            sh_degree: ((it - 1) / c.sh_degree_every.max(1)).min(3) as u32,
+        };
+        let mut loss = 0.0;
+        let mut photometric = 0.0;
+        let mut mse = 0.0;
+        let mut reg = 0.0;
+        self.last_times.clear();
+        for (i, view) in views.iter().enumerate() {
+            let last = i + 1 == views.len();
+            let mut w = weights;
+            if !view.image.has_mask {
+                w.mask = 0.0;
+            }
+            self.record_view(view, &settings, w)?;
+            if last {
+                self.record_adam(it)?;
+            }
+            self.rec.end_scope();
+            let times = self.rec.submit()?;
+            self.last_times.extend(times);
+            self.last_pairs = self.raster.finish_frame()?.pairs;
+            let l = self.loss_buf.download()?;
+            if last && self.field.is_some() {
+                reg = self.reg_loss.download()?[0] as f64;
+            }
+            let pixels = (view.camera.width * view.camera.height) as usize;
+            let rgb = self.raster.maps().unwrap().download_prefix(3 * pixels)?;
+            let target = self.planes_cache[view.cache_key].as_deref().unwrap();
+            mse += rgb_mse(&rgb, target, pixels);
+            let p = l[slot::PHOTOMETRIC] as f64;
+            photometric += p;
+            loss += p
+                + w.normal as f64 * l[slot::NORMAL] as f64
+                + w.mask as f64 * l[slot::MASK] as f64
+                + w.distortion as f64 * l[slot::DISTORTION] as f64;
+        }
+        let n = views.len() as f64;
+        let (loss, photometric, mse) = (loss / n + reg, photometric / n, mse / n);
+        if !loss.is_finite() {
+            return Err(gpu::GpuError::DeviceLimit(format!(
+                "the loss became {loss} at iteration {it} (photometric {photometric}): training diverged"
+            )));
         }
         let extent = self.extent;
-        let lr_pos = log_linear(c.lr_position.0, c.lr_position.1, it, c.iterations) * extent;
+        if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
+            let screen = it > c.opacity_reset_every;
+            self.state = self.densifier.densify(
+                &mut self.rec,
+                &self.state,
+                extent as f32,
+                &c.densify,
+                screen,
+                it as u32,
+            )?;
+            self.resize_field_buffers()?;
+        }
+        if c.opacity_reset_every > 0
+            && it.is_multiple_of(c.opacity_reset_every)
+            && it <= c.densify_until
+            && it < c.iterations
+        {
+            self.densifier
+                .record_opacity_reset(&mut self.rec, &self.state, 0.01)?;
+            self.rec.submit()?;
+        }
+        Ok(StepLog {
+            iteration: it,
+            loss,
+            photometric,
+            psnr: psnr(mse),
+            surfels: self.state.count(),
+            step_ms: start.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+
+    /// Records (field forward →) render → losses → backward (→ field
+    /// backward) of one view, gradients added to the accumulated ones.
+    fn record_view(
+        &mut self,
+        view: &StepView,
+        settings: &RenderSettings,
+        weights: LossWeights,
+    ) -> gpu::Result<()> {
+        let c = &self.config;
+        if self.planes_cache.len() <= view.cache_key {
+            self.planes_cache.resize(view.cache_key + 1, None);
+        }
+        let planes = self.planes_cache[view.cache_key]
+            .get_or_insert_with(|| view.image.planes(c.background));
+        self.target.upload(planes)?;
         let rec = &mut self.rec;
         rec.begin_scope("step");
         rec.fill(&self.loss_buf, 0);
@@ -265,7 +355,7 @@ impl Trainer {
                 f.v_deformed.record_zero(rec);
                 rec.barrier();
                 f.field
-                    .record_forward(rec, &f.params, &canonical, &f.deformed.set(), time)?;
+                    .record_forward(rec, &f.params, &canonical, &f.deformed.set(), view.time)?;
                 (
                     SurfelSet {
                         colors: canonical.colors,
@@ -283,10 +373,10 @@ impl Trainer {
             }
         };
         self.raster
-            .record_forward(rec, &render_set, camera, &settings)?;
+            .record_forward(rec, &render_set, view.camera, settings)?;
         self.losses.record(
             rec,
-            camera,
+            view.camera,
             self.raster.maps().unwrap(),
             &self.target,
             weights,
@@ -301,6 +391,27 @@ impl Trainer {
             &grad_set,
             &self.state.stats,
         )?;
+        if let Some(f) = &self.field {
+            f.field.record_backward(
+                rec,
+                &f.params,
+                &canonical,
+                &f.v_deformed.set(),
+                &self.state.grads.set(),
+                &f.grads,
+                view.time,
+            )?;
+        }
+        rec.barrier();
+        Ok(())
+    }
+
+    /// Records the plane regularisers and Adam over every parameter group.
+    fn record_adam(&mut self, it: u64) -> gpu::Result<()> {
+        let c = &self.config;
+        let extent = self.extent;
+        let lr_pos = log_linear(c.lr_position.0, c.lr_position.1, it, c.iterations) * extent;
+        let rec = &mut self.rec;
         let g = &self.state.grads;
         let p = &self.state.params;
         let [a0, a1, a2, a3, a4] = &mut self.state.adam;
@@ -348,15 +459,6 @@ impl Trainer {
             ),
         ];
         if let Some(f) = &mut self.field {
-            f.field.record_backward(
-                rec,
-                &f.params,
-                &canonical,
-                &f.v_deformed.set(),
-                &g.set(),
-                &f.grads,
-                time,
-            )?;
             f.field
                 .record_regularise(rec, &f.params, &f.grads, &self.reg_loss, c.regularisers)?;
             let lr_planes = log_linear(c.lr_planes.0, c.lr_planes.1, it, c.iterations) * extent;
@@ -380,60 +482,18 @@ impl Trainer {
                 lr_mlp,
             ));
         }
-        self.adam.record(rec, &mut groups)?;
-        drop(groups);
-        rec.end_scope();
-        self.last_times = rec.submit()?;
-        self.last_pairs = self.raster.finish_frame()?.pairs;
-        let l = self.loss_buf.download()?;
-        let reg = if self.field.is_some() {
-            self.reg_loss.download()?[0] as f64
-        } else {
-            0.0
-        };
-        let rgb = self.raster.maps().unwrap().download_prefix(3 * pixels)?;
-        let mse = rgb_mse(&rgb, planes, pixels);
-        let photometric = l[slot::PHOTOMETRIC] as f64;
-        let loss = photometric
-            + weights.normal as f64 * l[slot::NORMAL] as f64
-            + weights.mask as f64 * l[slot::MASK] as f64
-            + weights.distortion as f64 * l[slot::DISTORTION] as f64
-            + reg;
-        if !loss.is_finite() {
-            return Err(gpu::GpuError::DeviceLimit(format!(
-                "the loss became {loss} at iteration {it} (photometric {photometric}): training diverged"
-            )));
-        }
-        if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
-            let screen = it > c.opacity_reset_every;
-            self.state = self.densifier.densify(
-                &mut self.rec,
-                &self.state,
-                extent as f32,
-                &c.densify,
-                screen,
-                it as u32,
-            )?;
-            self.resize_field_buffers()?;
-        }
-        if c.opacity_reset_every > 0
-            && it.is_multiple_of(c.opacity_reset_every)
-            && it <= c.densify_until
-            && it < c.iterations
-        {
-            self.densifier
-                .record_opacity_reset(&mut self.rec, &self.state, 0.01)?;
-            self.rec.submit()?;
-        }
-        Ok(StepLog {
-            iteration: it,
-            loss,
-            photometric,
-            psnr: psnr(mse),
-            surfels: self.state.count(),
-            step_ms: start.elapsed().as_secs_f64() * 1e3,
-        })
+        self.adam.record(rec, &mut groups)
     }
+}
+
+/// One (camera, image, time) sample of a step; `cache_key` identifies the
+/// image for the trainer's cache of its f32 planes.
+#[derive(Clone, Copy)]
+pub struct StepView<'a> {
+    pub camera: &'a Camera,
+    pub image: &'a TargetImage,
+    pub time: f32,
+    pub cache_key: usize,
 }
 
 /// Result of a fit.
@@ -502,4 +562,106 @@ pub fn fit_dynamic(
         log.push(entry);
     }
     Ok(Fit { trainer, log })
+}
+
+/// Adam moments and step count of one parameter array, on the host.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdamSnapshot {
+    pub m1: Vec<f32>,
+    pub m2: Vec<f32>,
+    pub step: u64,
+}
+
+impl AdamSnapshot {
+    fn of(group: &AdamGroup) -> gpu::Result<Self> {
+        Ok(Self {
+            m1: group.m1.download()?,
+            m2: group.m2.download()?,
+            step: group.step,
+        })
+    }
+
+    fn restore(&self, group: &mut AdamGroup) -> gpu::Result<()> {
+        group.m1.upload(&self.m1)?;
+        group.m2.upload(&self.m2)?;
+        group.step = self.step;
+        Ok(())
+    }
+}
+
+/// The field's parameters and optimiser state, on the host.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FieldSnapshot {
+    pub config: FieldConfig,
+    pub planes: Vec<f32>,
+    pub mlp: Vec<f32>,
+    pub adam_planes: AdamSnapshot,
+    pub adam_mlp: AdamSnapshot,
+}
+
+/// Everything that decides a trainer's next steps, on the host: what a
+/// checkpoint holds. Gradients are not included: they are zero between steps.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrainerSnapshot {
+    pub surfels: Surfels,
+    pub adam: [AdamSnapshot; 5],
+    pub stats: Vec<f32>,
+    pub field: Option<FieldSnapshot>,
+    pub iteration: u64,
+    pub pair_capacity: usize,
+}
+
+impl Trainer {
+    pub fn snapshot(&self) -> gpu::Result<TrainerSnapshot> {
+        let a = &self.state.adam;
+        let field = match &self.field {
+            Some(f) => Some(FieldSnapshot {
+                config: f.field.config().clone(),
+                planes: f.params.planes.download()?,
+                mlp: f.params.mlp.download()?,
+                adam_planes: AdamSnapshot::of(&f.adam_planes)?,
+                adam_mlp: AdamSnapshot::of(&f.adam_mlp)?,
+            }),
+            None => None,
+        };
+        Ok(TrainerSnapshot {
+            surfels: self.state.params.download()?,
+            adam: [
+                AdamSnapshot::of(&a[0])?,
+                AdamSnapshot::of(&a[1])?,
+                AdamSnapshot::of(&a[2])?,
+                AdamSnapshot::of(&a[3])?,
+                AdamSnapshot::of(&a[4])?,
+            ],
+            stats: self.state.stats.download()?,
+            field,
+            iteration: self.iteration,
+            pair_capacity: self.raster.pair_capacity(),
+        })
+    }
+
+    /// A trainer that continues exactly where `snapshot` was taken.
+    pub fn restore(
+        ctx: &Context,
+        cameras: &[Camera],
+        config: &StaticConfig,
+        snapshot: &TrainerSnapshot,
+    ) -> gpu::Result<Self> {
+        let mut trainer = Self::new(ctx, cameras, &snapshot.surfels, config)?;
+        for (s, g) in snapshot.adam.iter().zip(trainer.state.adam.iter_mut()) {
+            s.restore(g)?;
+        }
+        trainer.state.stats.upload(&snapshot.stats)?;
+        if let Some(f) = &snapshot.field {
+            trainer.enable_field(&f.config, 0)?;
+            let stage = trainer.field.as_mut().unwrap();
+            stage.params.planes.upload(&f.planes)?;
+            stage.params.mlp.upload(&f.mlp)?;
+            f.adam_planes.restore(&mut stage.adam_planes)?;
+            f.adam_mlp.restore(&mut stage.adam_mlp)?;
+        }
+        trainer.iteration = snapshot.iteration;
+        trainer.raster.set_pair_capacity(snapshot.pair_capacity)?;
+        Ok(trainer)
+    }
 }

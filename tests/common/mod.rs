@@ -1,4 +1,5 @@
 //! Shared by the integration tests: a validated context on the default device.
+pub mod run;
 use st2dgs_vk::gpu::{Context, ContextOptions};
 
 /// Validation is always on in tests; any validation error fails the submit.

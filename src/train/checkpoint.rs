@@ -1,0 +1,297 @@
+//! Checkpoint files: a JSON header (run metadata, the field's shape, array
+//! names and lengths) followed by little-endian f32 arrays. Written
+//! atomically; reading checks every length and names the file and the array
+//! that is wrong.
+//!
+//! Layout: `ST2DGS-CHECKPOINT\n`, u32 version, u64 header length, header
+//! JSON, then the arrays in header order.
+use super::{AdamSnapshot, FieldSnapshot, TrainerSnapshot};
+use crate::deform::{FieldConfig, OpacityMode};
+use crate::fsutil::write_atomic;
+use crate::splat::{ColorModel, Surfels};
+use serde_json::{json, Value};
+use std::path::Path;
+
+const MAGIC: &[u8] = b"ST2DGS-CHECKPOINT\n";
+const VERSION: u32 = 1;
+
+/// A trainer snapshot plus whatever the run keeps beside it (`meta`: stage,
+/// sampler state, config ...).
+pub struct Checkpoint {
+    pub meta: Value,
+    pub trainer: TrainerSnapshot,
+}
+
+pub fn field_config_json(f: &FieldConfig) -> Value {
+    json!({
+        "channels": f.channels,
+        "spatial_resolution": f.spatial_resolution,
+        "multires": f.multires,
+        "time_resolution": f.time_resolution,
+        "width": f.width,
+        "opacity_mode": f.opacity_mode.name(),
+        "aabb_min": f.aabb.0,
+        "aabb_max": f.aabb.1,
+    })
+}
+
+pub fn field_config_from_json(v: &Value) -> Result<FieldConfig, String> {
+    let u = |k: &str| {
+        v.get(k)
+            .and_then(Value::as_u64)
+            .and_then(|x| u32::try_from(x).ok())
+            .ok_or_else(|| format!("field.{k} is missing or not an integer"))
+    };
+    let vec3 = |k: &str| -> Result<[f32; 3], String> {
+        match v.get(k).and_then(Value::as_array).map(|a| a.as_slice()) {
+            Some([a, b, c]) => {
+                let f = |x: &Value| x.as_f64().map(|x| x as f32);
+                match (f(a), f(b), f(c)) {
+                    (Some(a), Some(b), Some(c)) => Ok([a, b, c]),
+                    _ => Err(format!("field.{k} must hold three numbers")),
+                }
+            }
+            _ => Err(format!("field.{k} must hold three numbers")),
+        }
+    };
+    let multires = v
+        .get("multires")
+        .and_then(Value::as_array)
+        .ok_or("field.multires is missing")?
+        .iter()
+        .map(|x| {
+            x.as_u64()
+                .map(|x| x as u32)
+                .ok_or("field.multires: integers")
+        })
+        .collect::<Result<Vec<u32>, _>>()?;
+    let mode = v
+        .get("opacity_mode")
+        .and_then(Value::as_str)
+        .and_then(OpacityMode::parse)
+        .ok_or("field.opacity_mode is missing or unknown")?;
+    let config = FieldConfig {
+        channels: u("channels")?,
+        spatial_resolution: u("spatial_resolution")?,
+        multires,
+        time_resolution: u("time_resolution")?,
+        width: u("width")?,
+        opacity_mode: mode,
+        aabb: (vec3("aabb_min")?, vec3("aabb_max")?),
+    };
+    config.validate()?;
+    Ok(config)
+}
+
+fn color_model_name(m: ColorModel) -> &'static str {
+    match m {
+        ColorModel::Sh => "sh",
+        ColorModel::Rgb => "rgb",
+    }
+}
+
+fn arrays(s: &TrainerSnapshot) -> Vec<(String, &[f32])> {
+    let mut out: Vec<(String, &[f32])> = Vec::new();
+    for (name, data, _) in s.surfels.arrays() {
+        out.push((name.to_string(), data));
+    }
+    for (i, a) in s.adam.iter().enumerate() {
+        out.push((format!("adam{i}.m1"), &a.m1));
+        out.push((format!("adam{i}.m2"), &a.m2));
+    }
+    out.push(("stats".into(), &s.stats));
+    if let Some(f) = &s.field {
+        out.push(("field.planes".into(), &f.planes));
+        out.push(("field.mlp".into(), &f.mlp));
+        out.push(("field.adam_planes.m1".into(), &f.adam_planes.m1));
+        out.push(("field.adam_planes.m2".into(), &f.adam_planes.m2));
+        out.push(("field.adam_mlp.m1".into(), &f.adam_mlp.m1));
+        out.push(("field.adam_mlp.m2".into(), &f.adam_mlp.m2));
+    }
+    out
+}
+
+/// Writes `checkpoint` to `path` atomically.
+pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<(), String> {
+    let s = &checkpoint.trainer;
+    let list = arrays(s);
+    for (name, data) in &list {
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(format!(
+                "{}: not written: {name}[{i}] is {} (training diverged)",
+                path.display(),
+                data[i]
+            ));
+        }
+    }
+    let header = json!({
+        "meta": checkpoint.meta,
+        "surfels": s.surfels.len(),
+        "color_model": color_model_name(s.surfels.color_model),
+        "iteration": s.iteration,
+        "pair_capacity": s.pair_capacity,
+        "adam_steps": s.adam.iter().map(|a| a.step).collect::<Vec<_>>(),
+        "field": s.field.as_ref().map(|f| json!({
+            "config": field_config_json(&f.config),
+            "adam_steps": [f.adam_planes.step, f.adam_mlp.step],
+        })),
+        "arrays": list.iter().map(|(n, d)| json!([n, d.len()])).collect::<Vec<_>>(),
+    });
+    let header = header.to_string();
+    let floats: usize = list.iter().map(|(_, d)| d.len()).sum();
+    let mut bytes = Vec::with_capacity(MAGIC.len() + 12 + header.len() + 4 * floats);
+    bytes.extend_from_slice(MAGIC);
+    bytes.extend_from_slice(&VERSION.to_le_bytes());
+    bytes.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    for (_, data) in &list {
+        for v in *data {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    write_atomic(path, &bytes)
+        .map_err(|e| format!("{}: cannot write the checkpoint: {e}", path.display()))
+}
+
+/// Reads a checkpoint written by `write`.
+pub fn read(path: &Path) -> Result<Checkpoint, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let bad = |problem: String| format!("{}: not a usable checkpoint: {problem}", path.display());
+    if !bytes.starts_with(MAGIC) {
+        return Err(bad("wrong magic bytes".into()));
+    }
+    let mut at = MAGIC.len();
+    let take = |at: &mut usize, n: usize| -> Result<&[u8], String> {
+        let end = at.checked_add(n).filter(|&e| e <= bytes.len());
+        let end = end.ok_or_else(|| bad(format!("truncated at byte {at}")))?;
+        let s = &bytes[*at..end];
+        *at = end;
+        Ok(s)
+    };
+    let version = u32::from_le_bytes(take(&mut at, 4)?.try_into().unwrap());
+    if version != VERSION {
+        return Err(bad(format!(
+            "version {version}, this build reads {VERSION}"
+        )));
+    }
+    let header_len = u64::from_le_bytes(take(&mut at, 8)?.try_into().unwrap()) as usize;
+    let header: Value = serde_json::from_slice(take(&mut at, header_len)?)
+        .map_err(|e| bad(format!("header: {e}")))?;
+    let count = header["surfels"]
+        .as_u64()
+        .ok_or_else(|| bad("header.surfels".into()))? as usize;
+    let color_model = match header["color_model"].as_str() {
+        Some("sh") => ColorModel::Sh,
+        Some("rgb") => ColorModel::Rgb,
+        _ => return Err(bad("header.color_model".into())),
+    };
+    let u64_list = |v: &Value, what: &str| -> Result<Vec<u64>, String> {
+        v.as_array()
+            .and_then(|a| a.iter().map(Value::as_u64).collect::<Option<Vec<_>>>())
+            .ok_or_else(|| bad(format!("header.{what}")))
+    };
+    let adam_steps = u64_list(&header["adam_steps"], "adam_steps")?;
+    if adam_steps.len() != 5 {
+        return Err(bad("header.adam_steps must hold 5 counts".into()));
+    }
+    let field = match &header["field"] {
+        Value::Null => None,
+        f => Some((
+            field_config_from_json(&f["config"]).map_err(bad)?,
+            u64_list(&f["adam_steps"], "field.adam_steps")?,
+        )),
+    };
+    let listed = header["arrays"]
+        .as_array()
+        .ok_or_else(|| bad("header.arrays".into()))?;
+    let mut data = std::collections::HashMap::new();
+    for entry in listed {
+        let (name, len) = match entry.as_array().map(|a| a.as_slice()) {
+            Some([Value::String(n), l]) => (n.clone(), l.as_u64().unwrap_or(u64::MAX) as usize),
+            _ => return Err(bad(format!("header.arrays entry {entry}"))),
+        };
+        let raw = take(&mut at, len.saturating_mul(4))?;
+        let values: Vec<f32> = raw
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("array {name} holds a non-finite value at {i}")));
+        }
+        data.insert(name, values);
+    }
+    if at != bytes.len() {
+        return Err(bad(format!(
+            "{} bytes after the last array",
+            bytes.len() - at
+        )));
+    }
+    let mut get = |name: &str, len: usize| -> Result<Vec<f32>, String> {
+        let v = data
+            .remove(name)
+            .ok_or_else(|| bad(format!("array {name} is missing")))?;
+        if v.len() != len {
+            return Err(bad(format!(
+                "array {name} has {} floats, {len} expected",
+                v.len()
+            )));
+        }
+        Ok(v)
+    };
+    let stride = color_model.stride();
+    let surfels = Surfels {
+        means: get("means", 3 * count)?,
+        quats: get("quats", 4 * count)?,
+        log_scales: get("log_scales", 2 * count)?,
+        opacity_logits: get("opacity_logits", count)?,
+        colors: get("colors", stride * count)?,
+        color_model,
+    };
+    let per = [3, 4, 2, 1, stride];
+    let mut adam = Vec::new();
+    for i in 0..5 {
+        adam.push(AdamSnapshot {
+            m1: get(&format!("adam{i}.m1"), per[i] * count)?,
+            m2: get(&format!("adam{i}.m2"), per[i] * count)?,
+            step: adam_steps[i],
+        });
+    }
+    let stats = get("stats", crate::splat::STATS_FLOATS * count)?;
+    let field = match field {
+        None => None,
+        Some((config, steps)) => {
+            let (planes, mlp) = (config.plane_floats(), config.mlp_layout().len);
+            Some(FieldSnapshot {
+                planes: get("field.planes", planes)?,
+                mlp: get("field.mlp", mlp)?,
+                adam_planes: AdamSnapshot {
+                    m1: get("field.adam_planes.m1", planes)?,
+                    m2: get("field.adam_planes.m2", planes)?,
+                    step: *steps.first().unwrap_or(&0),
+                },
+                adam_mlp: AdamSnapshot {
+                    m1: get("field.adam_mlp.m1", mlp)?,
+                    m2: get("field.adam_mlp.m2", mlp)?,
+                    step: *steps.get(1).unwrap_or(&0),
+                },
+                config,
+            })
+        }
+    };
+    Ok(Checkpoint {
+        meta: header["meta"].clone(),
+        trainer: TrainerSnapshot {
+            surfels,
+            adam: adam.try_into().unwrap(),
+            stats,
+            field,
+            iteration: header["iteration"]
+                .as_u64()
+                .ok_or_else(|| bad("header.iteration".into()))?,
+            pair_capacity: header["pair_capacity"]
+                .as_u64()
+                .ok_or_else(|| bad("header.pair_capacity".into()))?
+                as usize,
+        },
+    })
+}

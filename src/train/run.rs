@@ -1,0 +1,711 @@
+//! `st2dgs-vk train`: a dataset (or the built-in synthetic scene) to a run
+//! folder holding the resolved config, checkpoints, a JSON-lines log, the
+//! canonical surfels, test renders, metrics and optionally per-timestamp
+//! deformed surfels.
+//!
+//! Stages (paper §3, NOTES §2): a canonical warm-up without deformation (all
+//! frames of monocular data, one timestamp of multi-view data), then joint
+//! training of surfels and deformation field on random (camera, time) views.
+use super::checkpoint::{self, Checkpoint};
+use super::{
+    camera_extent, init_from_points, random_init, visual_hull, StepLog, StepView, TrainConfig,
+    Trainer,
+};
+use crate::camera::Camera;
+use crate::cli::parse_background;
+use crate::data::{self, load_images, point_cloud, Format, Split, TargetImage, View};
+use crate::fsutil::write_atomic;
+use crate::gpu::{json_string, Context};
+use crate::model::Model;
+use crate::progress::Progress;
+use crate::render::{write_images, DepthKind, RenderedImage};
+use crate::rng::Pcg32;
+use crate::splat::{ply, Surfels};
+use serde_json::{json, Value};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// What the command line asks for.
+#[derive(Clone, Debug, Default)]
+pub struct TrainRun {
+    /// Dataset folder; `None` trains on the built-in synthetic scene.
+    pub data: Option<PathBuf>,
+    pub out: PathBuf,
+    /// quick or paper; `None`: the config file's, else quick on CPU devices
+    /// and paper on GPUs.
+    pub preset: Option<String>,
+    pub config_file: Option<PathBuf>,
+    /// `key=value` overrides, applied last.
+    pub overrides: Vec<String>,
+    pub resume: bool,
+    pub export_frames: bool,
+    /// Stop after this (total) iteration with a checkpoint, as Ctrl-C does.
+    pub pause_at: Option<u64>,
+    /// Print progress (the tests turn it off).
+    pub quiet: bool,
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug)]
+pub struct RunSummary {
+    pub test_psnr: f64,
+    pub test_ssim: f64,
+    pub surfels: usize,
+    pub iterations: u64,
+    pub wall_seconds: f64,
+    /// Set when the run stopped early on request (Ctrl-C); a checkpoint holds its state.
+    pub interrupted: bool,
+}
+
+pub const CHECKPOINT: &str = "checkpoint.bin";
+pub const CONFIG: &str = "config.json";
+pub const LOG: &str = "log.jsonl";
+
+/// The built-in scene: the synthetic multi-view generator's `simple` preset
+/// (ground-truth surfaces included), written into the run folder.
+fn builtin_scene(out: &Path) -> Result<PathBuf, String> {
+    let dir = out.join("scene");
+    if dir.join("train_meta.json").exists() {
+        return Ok(dir);
+    }
+    let options = crate::synth::SynthOptions {
+        preset: "simple".into(),
+        format: crate::synth::Format::Panoptic,
+        width: 128,
+        height: 96,
+        frames: 8,
+        cameras: 12,
+        test_views: 4,
+        gt_points: 20_000,
+        seed: 0,
+    };
+    crate::synth::write_dataset(&dir, &options, &mut |_| {}).map_err(|e| e.to_string())?;
+    Ok(dir)
+}
+
+/// The resolved config: preset, then the file, then the overrides.
+pub fn resolve_config(
+    run: &TrainRun,
+    format: Format,
+    gpu_device: bool,
+) -> Result<TrainConfig, String> {
+    let default_preset = if gpu_device { "paper" } else { "quick" };
+    let mut config = match &run.config_file {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let value: Value = serde_json::from_str(&text)
+                .map_err(|e| format!("{}: not valid JSON: {e}", path.display()))?;
+            let mut value = value;
+            if let (Some(p), Some(obj)) = (&run.preset, value.as_object_mut()) {
+                obj.insert("preset".into(), Value::String(p.clone()));
+            }
+            TrainConfig::from_json(&value, default_preset, format, &path.display().to_string())?
+        }
+        None => TrainConfig::preset(run.preset.as_deref().unwrap_or(default_preset), format)?,
+    };
+    for o in &run.overrides {
+        config.apply_override(o)?;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// Resolved config as pretty JSON in `KEYS` order.
+pub fn config_text(config: &TrainConfig) -> String {
+    let v = config.to_json();
+    let lines: Vec<String> = super::CONFIG_KEYS
+        .iter()
+        .map(|(k, _)| format!("  {}: {}", json_string(k), v[*k]))
+        .collect();
+    format!("{{\n{}\n}}\n", lines.join(",\n"))
+}
+
+/// Distinct times in increasing order.
+fn distinct_times(views: &[View]) -> Vec<f64> {
+    let mut t: Vec<f64> = views.iter().map(|v| v.time).collect();
+    t.sort_by(f64::total_cmp);
+    t.dedup();
+    t
+}
+
+/// The point nearest to every camera's optical axis (least squares) and the
+/// mean image-up direction: what orbits turn around.
+fn rig_centre_and_up(cameras: &[Camera]) -> ([f64; 3], [f64; 3]) {
+    let mut a = glam::DMat3::ZERO;
+    let mut b = glam::DVec3::ZERO;
+    let mut up = glam::DVec3::ZERO;
+    for c in cameras {
+        let c2w = c.camera_to_world();
+        let d = c2w.z_axis.truncate().normalize();
+        let m = glam::DMat3::IDENTITY - glam::DMat3::from_cols(d * d.x, d * d.y, d * d.z);
+        a += m;
+        b += m * c.centre();
+        up -= c2w.y_axis.truncate();
+    }
+    let centre = if a.determinant().abs() > 1e-9 {
+        a.inverse() * b
+    } else {
+        glam::DVec3::ZERO
+    };
+    let up = up.try_normalize().unwrap_or(glam::DVec3::Z);
+    (centre.to_array(), up.to_array())
+}
+
+/// The initial surfels: `config.init` resolved against what the data offers.
+pub fn initial_surfels(
+    method: &str,
+    random_points: usize,
+    format: Format,
+    dir: &Path,
+    cameras: &[Camera],
+    images: &[TargetImage],
+    rng: &mut Pcg32,
+) -> Result<(Surfels, &'static str), String> {
+    let cloud = point_cloud(dir).map_err(|e| e.to_string())?;
+    let masks = images.iter().all(|i| i.has_mask) && cameras.len() >= 3;
+    let method = match method {
+        "auto" if cloud.is_some() => "points",
+        "auto" if masks && format == Format::Panoptic => "hull",
+        "auto" => "random",
+        "points" => "points",
+        "hull" => "hull",
+        "random" => "random",
+        other => return Err(format!("init {other:?}: auto, points, hull or random")),
+    };
+    let surfels = match method {
+        "points" => {
+            let pts = cloud.ok_or("init points: the dataset has no init_pt_cld.npz")?;
+            init_from_points(&pts, rng).map_err(|e| e.to_string())?
+        }
+        "hull" => {
+            visual_hull(cameras, images, 96, 3, rng)
+                .map_err(|e| e.to_string())?
+                .0
+        }
+        _ => {
+            // D-NeRF's box (NOTES §2), else the region every camera looks at.
+            let (lo, hi) = if format == Format::DNerf {
+                ([-1.3; 3], [1.3; 3])
+            } else {
+                let e = camera_extent(cameras) as f32 * 0.3;
+                ([-e; 3], [e; 3])
+            };
+            random_init(random_points, lo, hi, rng).map_err(|e| e.to_string())?
+        }
+    };
+    Ok((surfels, method))
+}
+
+/// The field's box: the canonical surfel centres' 1st..99th percentiles per
+/// axis, padded by 20% of their span (points outside clamp to the border).
+fn field_box(surfels: &Surfels) -> ([f32; 3], [f32; 3]) {
+    let n = surfels.len();
+    let mut lo = [-1.0f32; 3];
+    let mut hi = [1.0f32; 3];
+    if n == 0 {
+        return (lo, hi);
+    }
+    for axis in 0..3 {
+        let mut v: Vec<f32> = (0..n).map(|i| surfels.means[3 * i + axis]).collect();
+        v.sort_by(f32::total_cmp);
+        let (a, b) = (v[n / 100], v[(n - 1) - n / 100]);
+        let pad = 0.2 * (b - a).max(1e-3);
+        lo[axis] = a - pad;
+        hi[axis] = b + pad;
+    }
+    (lo, hi)
+}
+
+/// Training and evaluation views, scaled, with their images.
+struct Views {
+    train: Vec<View>,
+    test: Vec<View>,
+    train_images: Vec<TargetImage>,
+    test_images: Vec<TargetImage>,
+    evaluated_on: &'static str,
+}
+
+fn load_views(dir: &Path, format: Format, config: &TrainConfig) -> Result<Views, String> {
+    let mut train = data::load_views(dir, Split::Train).map_err(|e| e.to_string())?;
+    let mut test = data::load_views(dir, Split::Test).map_err(|e| e.to_string())?;
+    let mut evaluated_on = "test split";
+    if config.holdout > 0 {
+        // Held-out cameras (multi-view: the whole camera at every timestamp;
+        // monocular: every k-th frame).
+        let ids: Vec<usize> = if format == Format::DNerf {
+            (0..train.len()).collect()
+        } else {
+            let mut ids: Vec<usize> = train.iter().map(|v| v.camera_id).collect();
+            ids.sort();
+            ids.dedup();
+            ids
+        };
+        if config.holdout >= ids.len() {
+            return Err(format!(
+                "holdout {}: only {} training cameras",
+                config.holdout,
+                ids.len()
+            ));
+        }
+        let step = ids.len() / config.holdout;
+        let held: Vec<usize> = (0..config.holdout)
+            .map(|i| ids[i * step + step / 2])
+            .collect();
+        let is_held = |i: usize, v: &View| {
+            if format == Format::DNerf {
+                held.contains(&i)
+            } else {
+                held.contains(&v.camera_id)
+            }
+        };
+        let (a, b): (Vec<_>, Vec<_>) = train
+            .into_iter()
+            .enumerate()
+            .partition(|(i, v)| !is_held(*i, v));
+        train = a.into_iter().map(|x| x.1).collect();
+        test = b.into_iter().map(|x| x.1).collect();
+        evaluated_on = "held-out training cameras";
+    }
+    if train.is_empty() {
+        return Err(format!("{}: no training views", dir.display()));
+    }
+    if config.max_side > 0 {
+        for v in train.iter_mut().chain(test.iter_mut()) {
+            let side = v.camera.width.max(v.camera.height) as f64;
+            if side > config.max_side as f64 {
+                v.camera = v.camera.scaled(config.max_side as f64 / side);
+            }
+        }
+    }
+    let train_images = load_images(&train).map_err(|e| e.to_string())?;
+    let test_images = load_images(&test).map_err(|e| e.to_string())?;
+    Ok(Views {
+        train,
+        test,
+        train_images,
+        test_images,
+        evaluated_on,
+    })
+}
+
+/// Keeps the log's lines up to `iteration` (a resumed run rewrites the rest).
+fn truncate_log(path: &Path, iteration: u64) -> Result<(), String> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: String = text
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<Value>(l)
+                .ok()
+                .and_then(|v| v["iteration"].as_u64())
+                .is_some_and(|i| i <= iteration)
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    write_atomic(path, kept.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+struct Stage {
+    name: &'static str,
+    iterations: u64,
+    views: Vec<usize>,
+}
+
+pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
+    std::fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
+    let ckpt_path = run.out.join(CHECKPOINT);
+    let resumed = if run.resume {
+        if run.config_file.is_some() || !run.overrides.is_empty() || run.preset.is_some() {
+            return Err(
+                "--resume continues a run with its own config: drop --config, --preset and --set"
+                    .into(),
+            );
+        }
+        Some(checkpoint::read(&ckpt_path)?)
+    } else {
+        if ckpt_path.exists() {
+            return Err(format!(
+                "{} already holds a run (checkpoint.bin): continue it with --resume or choose another --out",
+                run.out.display()
+            ));
+        }
+        None
+    };
+    let meta = resumed.as_ref().map(|c| c.meta.clone());
+    let data_dir = match (&run.data, &meta) {
+        (Some(d), _) => d.clone(),
+        (None, Some(m)) => PathBuf::from(m["data"].as_str().ok_or("checkpoint meta lacks data")?),
+        (None, None) => {
+            if !run.quiet {
+                eprintln!("no --data: training on the built-in synthetic scene");
+            }
+            builtin_scene(&run.out)?
+        }
+    };
+    let format = data::detect_format(&data_dir).map_err(|e| e.to_string())?;
+    let config = match &meta {
+        Some(m) => TrainConfig::from_json(
+            &m["config"],
+            "quick",
+            format,
+            &ckpt_path.display().to_string(),
+        )?,
+        None => resolve_config(run, format, ctx.info().is_gpu())?,
+    };
+    let background = parse_background(&config.background, format)?;
+    write_atomic(&run.out.join(CONFIG), config_text(&config).as_bytes())
+        .map_err(|e| format!("{}: {e}", run.out.display()))?;
+    let views = load_views(&data_dir, format, &config)?;
+    let cameras: Vec<Camera> = views.train.iter().map(|v| v.camera.clone()).collect();
+    let times = distinct_times(&views.train);
+    let monocular = format == Format::DNerf;
+    let warmup_views: Vec<usize> = if monocular {
+        (0..views.train.len()).collect()
+    } else {
+        let t = *times.get(config.warmup_frame).ok_or_else(|| {
+            format!(
+                "warmup_frame {}: the dataset has {} timestamps",
+                config.warmup_frame,
+                times.len()
+            )
+        })?;
+        (0..views.train.len())
+            .filter(|&i| views.train[i].time == t)
+            .collect()
+    };
+    let stages = [
+        Stage {
+            name: "warmup",
+            iterations: config.warmup_iterations,
+            views: warmup_views.clone(),
+        },
+        Stage {
+            name: "joint",
+            iterations: config.iterations,
+            views: (0..views.train.len()).collect(),
+        },
+    ];
+    let total = config.warmup_iterations + config.iterations;
+    let (centre, up) = rig_centre_and_up(&cameras);
+    let log_path = run.out.join(LOG);
+
+    // The trainer, the sampler and where they are.
+    let (mut trainer, mut rng, mut stage_index, mut elapsed_before) = match &resumed {
+        Some(c) => {
+            let m = &c.meta;
+            let stage_index = m["stage"].as_u64().unwrap_or(0) as usize;
+            let rng = match m["rng"].as_array().map(|a| a.as_slice()) {
+                Some([a, b]) => Pcg32::from_parts([
+                    a.as_str().and_then(|s| s.parse().ok()).unwrap_or(0),
+                    b.as_str().and_then(|s| s.parse().ok()).unwrap_or(1),
+                ]),
+                _ => return Err(format!("{}: meta.rng is missing", ckpt_path.display())),
+            };
+            let stage = &stages[stage_index.min(1)];
+            let trainer = Trainer::restore(
+                ctx,
+                &cameras,
+                &config.stage(stage.iterations, background),
+                &c.trainer,
+            )
+            .map_err(|e| e.to_string())?;
+            truncate_log(&log_path, m["iteration"].as_u64().unwrap_or(0))?;
+            (
+                trainer,
+                rng,
+                stage_index,
+                m["elapsed_s"].as_f64().unwrap_or(0.0),
+            )
+        }
+        None => {
+            let mut rng = Pcg32::new(config.seed);
+            let warm_cams: Vec<Camera> = warmup_views.iter().map(|&i| cameras[i].clone()).collect();
+            let warm_imgs: Vec<TargetImage> = warmup_views
+                .iter()
+                .map(|&i| views.train_images[i].clone())
+                .collect();
+            let (initial, method) = initial_surfels(
+                &config.init,
+                config.random_points,
+                format,
+                &data_dir,
+                &warm_cams,
+                &warm_imgs,
+                &mut rng,
+            )?;
+            if !run.quiet {
+                eprintln!(
+                    "{} training views ({} timestamps), {} evaluation views; {} initial surfels ({method}); preset {}",
+                    views.train.len(),
+                    times.len(),
+                    views.test.len(),
+                    initial.len(),
+                    config.preset
+                );
+            }
+            let _ = std::fs::remove_file(&log_path);
+            let trainer = Trainer::new(
+                ctx,
+                &cameras,
+                &initial,
+                &config.stage(config.warmup_iterations, background),
+            )
+            .map_err(|e| e.to_string())?;
+            (trainer, rng, 0, 0.0)
+        }
+    };
+    let done_before = match stage_index {
+        0 => trainer.iteration,
+        _ => config.warmup_iterations + trainer.iteration,
+    };
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| format!("{}: {e}", log_path.display()))?;
+    let mut progress = Progress::new(total, done_before);
+    crate::interrupt::install();
+    let session_start = std::time::Instant::now();
+    let mut interrupted = false;
+
+    let save =
+        |trainer: &Trainer, rng: &Pcg32, stage_index: usize, elapsed: f64| -> Result<(), String> {
+            let iteration = match stage_index {
+                0 => trainer.iteration,
+                _ => config.warmup_iterations + trainer.iteration,
+            };
+            let [a, b] = rng.parts();
+            let meta = json!({
+                "data": data_dir.display().to_string(),
+                "format": format!("{format:?}"),
+                "config": config.to_json(),
+                "stage": stage_index,
+                "iteration": iteration,
+                "rng": [a.to_string(), b.to_string()],
+                "elapsed_s": elapsed,
+                "background": background,
+                "orbit_centre": centre,
+                "orbit_up": up,
+            });
+            let snapshot = trainer.snapshot().map_err(|e| e.to_string())?;
+            checkpoint::write(
+                &ckpt_path,
+                &Checkpoint {
+                    meta,
+                    trainer: snapshot,
+                },
+            )
+        };
+
+    'stages: while stage_index < 2 {
+        let stage = &stages[stage_index];
+        if stage_index == 1 && trainer.field.is_none() && stage.iterations > 0 {
+            // Enter the joint stage: the field over the warm-up's surfels.
+            let surfels = trainer.state.params.download().map_err(|e| e.to_string())?;
+            let field = config.field(field_box(&surfels), times.len(), monocular);
+            trainer.config = config.stage(config.iterations, background);
+            trainer
+                .enable_field(&field, config.seed)
+                .map_err(|e| e.to_string())?;
+        }
+        while trainer.iteration < stage.iterations {
+            let batch: Vec<usize> = (0..config.batch)
+                .map(|_| stage.views[rng.below(stage.views.len() as u32) as usize])
+                .collect();
+            let step_views: Vec<StepView> = batch
+                .iter()
+                .map(|&i| StepView {
+                    camera: &cameras[i],
+                    image: &views.train_images[i],
+                    time: views.train[i].time as f32,
+                    cache_key: i,
+                })
+                .collect();
+            let entry: StepLog = match trainer.step_batch(&step_views) {
+                Ok(e) => e,
+                Err(e) => {
+                    progress.finish();
+                    return Err(format!(
+                        "{e}; the last checkpoint ({}) is intact",
+                        ckpt_path.display()
+                    ));
+                }
+            };
+            let iteration = if stage_index == 0 {
+                entry.iteration
+            } else {
+                config.warmup_iterations + entry.iteration
+            };
+            let elapsed = elapsed_before + session_start.elapsed().as_secs_f64();
+            writeln!(
+                log,
+                "{{\"iteration\": {iteration}, \"stage\": \"{}\", \"loss\": {:.6}, \"photometric\": {:.6}, \"psnr\": {:.3}, \"surfels\": {}, \"step_ms\": {:.2}, \"elapsed_s\": {elapsed:.2}}}",
+                stage.name, entry.loss, entry.photometric, entry.psnr, entry.surfels, entry.step_ms
+            )
+            .map_err(|e| format!("{}: {e}", log_path.display()))?;
+            if !run.quiet {
+                progress.update(
+                    iteration,
+                    &format!(
+                        "{}  loss {:.4}  PSNR {:.2}  surfels {}",
+                        stage.name, entry.loss, entry.psnr, entry.surfels
+                    ),
+                );
+            }
+            let periodic =
+                config.checkpoint_every > 0 && iteration.is_multiple_of(config.checkpoint_every);
+            if crate::interrupt::requested() || run.pause_at == Some(iteration) {
+                interrupted = true;
+                save(&trainer, &rng, stage_index, elapsed)?;
+                break 'stages;
+            }
+            if periodic {
+                save(&trainer, &rng, stage_index, elapsed)?;
+            }
+        }
+        stage_index += 1;
+    }
+    progress.finish();
+    let elapsed = elapsed_before + session_start.elapsed().as_secs_f64();
+    elapsed_before = elapsed;
+    if interrupted {
+        if !run.quiet {
+            eprintln!(
+                "interrupted: state saved in {}; continue with --resume",
+                ckpt_path.display()
+            );
+        }
+        return Ok(RunSummary {
+            test_psnr: f64::NAN,
+            test_ssim: f64::NAN,
+            surfels: trainer.state.count(),
+            iterations: done_before,
+            wall_seconds: elapsed,
+            interrupted: true,
+        });
+    }
+    save(&trainer, &rng, 2.min(stage_index), elapsed_before)?;
+    finish_run(
+        ctx,
+        run,
+        &config,
+        &views,
+        &times,
+        &trainer,
+        background,
+        elapsed_before,
+    )
+}
+
+/// Final outputs: canonical surfels, test renders and metrics, exported frames.
+#[allow(clippy::too_many_arguments)]
+fn finish_run(
+    ctx: &Context,
+    run: &TrainRun,
+    config: &TrainConfig,
+    views: &Views,
+    times: &[f64],
+    trainer: &Trainer,
+    background: [f32; 3],
+    train_seconds: f64,
+) -> Result<RunSummary, String> {
+    let snapshot = trainer.snapshot().map_err(|e| e.to_string())?;
+    ply::write(&run.out.join("surfels.ply"), &snapshot.surfels).map_err(|e| e.to_string())?;
+    let mut model = Model::new(ctx, &snapshot.surfels, snapshot.field.as_ref(), background)
+        .map_err(|e| e.to_string())?;
+    if !run.quiet {
+        eprintln!("rendering {} evaluation views", views.test.len());
+    }
+    let mut per_view = Vec::new();
+    let (mut psnr_sum, mut ssim_sum) = (0.0, 0.0);
+    for (i, (view, image)) in views.test.iter().zip(&views.test_images).enumerate() {
+        let maps = model
+            .render(&view.camera, view.time as f32)
+            .map_err(|e| e.to_string())?;
+        let (w, h) = (view.camera.width as usize, view.camera.height as usize);
+        let target = image.planes(background);
+        let p = crate::metrics::psnr(&maps, &target, w * h);
+        let s = crate::metrics::ssim(&maps, &target, w, h);
+        psnr_sum += p;
+        ssim_sum += s;
+        per_view.push(json!({
+            "view": i, "camera": view.camera_id, "time": view.time,
+            "psnr": (p * 1e4).round() / 1e4, "ssim": (s * 1e5).round() / 1e5,
+            "masked": image.has_mask,
+        }));
+        let rendered = RenderedImage {
+            width: view.camera.width,
+            height: view.camera.height,
+            maps: &maps,
+        };
+        write_images(
+            &run.out.join("test"),
+            &format!("{i:03}_"),
+            &rendered,
+            DepthKind::Median,
+        )?;
+    }
+    let n = views.test.len().max(1) as f64;
+    let (test_psnr, test_ssim) = (psnr_sum / n, ssim_sum / n);
+    if views.train_images.iter().all(|i| i.has_mask)
+        && views.test_images.iter().any(|i| !i.has_mask)
+    {
+        eprintln!(
+            "warning: training targets are masked foregrounds but some evaluation views have no mask, so their \
+             PSNR compares against the full image (background included); holdout=N evaluates on masked training cameras"
+        );
+    }
+    let metrics = json!({
+        "test_psnr": test_psnr,
+        "test_ssim": test_ssim,
+        "evaluated_on": views.evaluated_on,
+        "views": views.test.len(),
+        "per_view": per_view,
+        "iterations": config.warmup_iterations + config.iterations,
+        "surfels": snapshot.surfels.len(),
+        "train_seconds": train_seconds,
+        "preset": config.preset,
+        "device": ctx.info().name,
+    });
+    write_atomic(
+        &run.out.join("metrics.json"),
+        format!("{}\n", serde_json::to_string_pretty(&metrics).unwrap()).as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
+    if run.export_frames {
+        let dir = run.out.join("frames");
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let mut list = Vec::new();
+        for (k, &t) in times.iter().enumerate() {
+            let s = model.surfels_at(t as f32).map_err(|e| e.to_string())?;
+            let name = format!("frame_{k:04}.ply");
+            ply::write(&dir.join(&name), &s).map_err(|e| e.to_string())?;
+            list.push(json!({"file": name, "time": t}));
+        }
+        write_atomic(
+            &dir.join("frames.json"),
+            format!("{}\n", Value::Array(list)).as_bytes(),
+        )
+        .map_err(|e| e.to_string())?;
+    }
+    if !run.quiet {
+        println!(
+            "test PSNR {test_psnr:.2} dB, SSIM {test_ssim:.4} over {} views ({}); {} surfels; {} training; results in {}",
+            views.test.len(),
+            views.evaluated_on,
+            snapshot.surfels.len(),
+            crate::progress::format_duration(train_seconds),
+            run.out.display()
+        );
+    }
+    Ok(RunSummary {
+        test_psnr,
+        test_ssim,
+        surfels: snapshot.surfels.len(),
+        iterations: config.warmup_iterations + config.iterations,
+        wall_seconds: train_seconds,
+        interrupted: false,
+    })
+}

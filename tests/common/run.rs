@@ -1,0 +1,51 @@
+//! A tiny synthetic multi-view dataset and train jobs on it.
+#![allow(dead_code)]
+use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
+use st2dgs_vk::train::run::TrainRun;
+use std::path::{Path, PathBuf};
+
+pub fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("st2dgs-run-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// 8 cameras x 4 timestamps at 64x48, 2 test cameras.
+pub fn dataset(name: &str) -> PathBuf {
+    let dir = temp(&format!("data-{name}"));
+    let options = SynthOptions {
+        format: Format::Panoptic,
+        width: 64,
+        height: 48,
+        frames: 4,
+        cameras: 8,
+        test_views: 2,
+        gt_points: 2000,
+        ..SynthOptions::default()
+    };
+    write_dataset(&dir, &options, &mut |_| {}).unwrap();
+    dir
+}
+
+pub fn job(data: &Path, out: &Path, overrides: &[&str]) -> TrainRun {
+    TrainRun {
+        data: Some(data.to_path_buf()),
+        out: out.to_path_buf(),
+        preset: Some("quick".into()),
+        overrides: overrides.iter().map(|s| s.to_string()).collect(),
+        quiet: true,
+        ..TrainRun::default()
+    }
+}
+
+pub const SHORT: &[&str] = &[
+    "warmup_iterations=60",
+    "iterations=60",
+    "densify_from=20",
+    "densify_every=20",
+    "densify_until=50",
+    "opacity_reset_every=0",
+    "distortion_from=30",
+    "normal_from=30",
+    "checkpoint_every=0",
+];

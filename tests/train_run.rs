@@ -1,0 +1,213 @@
+//! `train` end to end on a tiny synthetic multi-view scene: outputs and a
+//! PSNR bar, bad configs and checkpoints are clear errors, divergence keeps
+//! the last checkpoint. (Resume: tests/resume.rs.)
+mod common;
+use common::run::{dataset, job, temp};
+use st2dgs_vk::train::checkpoint;
+use st2dgs_vk::train::run::{train, TrainRun};
+use st2dgs_vk::train::TrainConfig;
+
+#[test]
+fn trains_end_to_end_above_a_psnr_bar() {
+    let ctx = common::context();
+    let data = dataset("e2e");
+    let out = temp("e2e");
+    let mut overrides = vec![
+        "warmup_iterations=100",
+        "iterations=200",
+        "densify_from=50",
+        "densify_until=150",
+        "densify_every=50",
+        "opacity_reset_every=0",
+        "sh_degree_every=100",
+        "distortion_from=100",
+        "normal_from=100",
+        "checkpoint_every=100",
+    ];
+    overrides.push("seed=3");
+    let mut run = job(&data, &out, &overrides);
+    run.export_frames = true;
+    let summary = train(&ctx, &run).unwrap();
+    println!(
+        "e2e: test PSNR {:.2} dB, SSIM {:.3}, {} surfels, {:.0} s",
+        summary.test_psnr, summary.test_ssim, summary.surfels, summary.wall_seconds
+    );
+    assert!(
+        summary.test_psnr > 24.0,
+        "test PSNR {:.2}",
+        summary.test_psnr
+    );
+    assert!(
+        summary.test_ssim > 0.8,
+        "test SSIM {:.3}",
+        summary.test_ssim
+    );
+    // Every output is there and consistent.
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["views"], 8, "2 test cameras x 4 timestamps");
+    let log = std::fs::read_to_string(out.join("log.jsonl")).unwrap();
+    let iterations: Vec<u64> = log
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(iterations, (1..=300).collect::<Vec<_>>());
+    let frames: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("frames/frames.json")).unwrap())
+            .unwrap();
+    assert_eq!(frames.as_array().unwrap().len(), 4);
+    for f in frames.as_array().unwrap() {
+        let s = st2dgs_vk::splat::ply::read(&out.join("frames").join(f["file"].as_str().unwrap()))
+            .unwrap();
+        assert_eq!(s.len(), summary.surfels);
+    }
+    assert!(out.join("test/007_rgb.png").exists());
+    assert!(out.join("surfels.ply").exists());
+    // The resolved config reads back to the same config.
+    let text = std::fs::read_to_string(out.join("config.json")).unwrap();
+    let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let back = TrainConfig::from_json(
+        &value,
+        "paper",
+        st2dgs_vk::data::Format::Panoptic,
+        "config.json",
+    )
+    .unwrap();
+    let mut expected = TrainConfig::quick(st2dgs_vk::data::Format::Panoptic);
+    for o in &overrides {
+        expected.apply_override(o).unwrap();
+    }
+    assert_eq!(back, expected);
+    // The deformed model renders differently at different times.
+    let (mut model, _) = st2dgs_vk::model::Model::load_run(&ctx, &out).unwrap();
+    assert!(model.is_dynamic());
+    let views = st2dgs_vk::data::load_views(&data, st2dgs_vk::data::Split::Test).unwrap();
+    let a = model.render(&views[0].camera, 0.0).unwrap();
+    let b = model.render(&views[0].camera, 1.0).unwrap();
+    assert_ne!(a, b);
+}
+
+fn error_of(ctx: &st2dgs_vk::gpu::Context, run: &TrainRun) -> String {
+    match train(ctx, run) {
+        Ok(_) => panic!("expected an error"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn bad_configs_and_checkpoints_are_clear_errors() {
+    let ctx = common::context();
+    let data = dataset("bad");
+    let out = temp("bad");
+    std::fs::create_dir_all(&out).unwrap();
+    let file = out.join("my.json");
+    let with_file = |text: &str| {
+        std::fs::write(&file, text).unwrap();
+        TrainRun {
+            config_file: Some(file.clone()),
+            preset: None,
+            ..job(&data, &out.join("run"), &[])
+        }
+    };
+    let cases: &[(&str, &[&str])] = &[
+        (
+            "{\"iterations\": 10, \"learning_rate\": 1}",
+            &["my.json", "\"learning_rate\"", "unknown key"],
+        ),
+        (
+            "{\"iterations\": \"many\"}",
+            &["my.json", "\"iterations\"", "integer"],
+        ),
+        (
+            "{\"opacity_mode\": \"sometimes\"}",
+            &["my.json", "opacity_mode"],
+        ),
+        ("{\"field_width\": 30}", &["my.json", "field"]),
+        ("{\"preset\": \"fastest\"}", &["my.json", "fastest"]),
+        ("[1, 2]", &["my.json", "JSON object"]),
+        ("{\"iterations\": 10,", &["my.json", "not valid JSON"]),
+    ];
+    for (text, needles) in cases {
+        let e = error_of(&ctx, &with_file(text));
+        for n in *needles {
+            assert!(e.contains(n), "config {text}: error {e:?} lacks {n:?}");
+        }
+    }
+    for (set, needle) in [
+        ("warmup_iterations=-3", "warmup_iterations"),
+        ("mask_loss=maybe", "mask_loss"),
+        ("batch=0", "batch"),
+        ("colour=red", "unknown key"),
+        ("iterations", "key=value"),
+    ] {
+        let e = error_of(&ctx, &job(&data, &out.join("run"), &[set]));
+        assert!(
+            e.contains(needle),
+            "--set {set}: error {e:?} lacks {needle:?}"
+        );
+    }
+    // Missing data, resume without a checkpoint, a folder that holds a run.
+    let e = error_of(&ctx, &job(&out.join("nowhere"), &out.join("run"), &[]));
+    assert!(e.contains("nowhere"), "{e}");
+    let resume = TrainRun {
+        out: out.join("empty"),
+        resume: true,
+        quiet: true,
+        ..TrainRun::default()
+    };
+    let e = error_of(&ctx, &resume);
+    assert!(e.contains("checkpoint.bin"), "{e}");
+    let done = out.join("done");
+    let mut short = job(&data, &done, &["warmup_iterations=5", "iterations=0"]);
+    train(&ctx, &short).unwrap();
+    let e = error_of(&ctx, &short);
+    assert!(e.contains("--resume"), "{e}");
+    // A truncated or corrupted checkpoint.
+    let path = done.join("checkpoint.bin");
+    let bytes = std::fs::read(&path).unwrap();
+    std::fs::write(&path, &bytes[..bytes.len() - 7]).unwrap();
+    short.resume = true;
+    short.overrides.clear();
+    short.preset = None;
+    let e = error_of(&ctx, &short);
+    assert!(
+        e.contains("checkpoint.bin") && e.contains("truncated"),
+        "{e}"
+    );
+    std::fs::write(&path, b"not a checkpoint").unwrap();
+    let e = error_of(&ctx, &short);
+    assert!(e.contains("magic"), "{e}");
+}
+
+#[test]
+fn divergence_stops_with_the_last_checkpoint_intact() {
+    let ctx = common::context();
+    let data = dataset("nan");
+    let out = temp("nan");
+    // Sane warm-up (checkpointed at 20), then absurd position steps.
+    let mut run = job(
+        &data,
+        &out,
+        &[
+            "warmup_iterations=20",
+            "iterations=50",
+            "checkpoint_every=20",
+            "lr_mlp=[1e30, 1e30]",
+            "lr_planes=[1e30, 1e30]",
+        ],
+    );
+    run.export_frames = false;
+    let e = error_of(&ctx, &run);
+    assert!(
+        e.contains("diverged") && e.contains("checkpoint.bin"),
+        "{e}"
+    );
+    // The checkpoint on disk is a finite, readable state from before the blow-up.
+    let c = checkpoint::read(&out.join("checkpoint.bin")).unwrap();
+    assert!(c.trainer.iteration >= 20 || c.trainer.field.is_none());
+    c.trainer.surfels.validate().unwrap();
+}
