@@ -133,18 +133,26 @@ enum Command {
     /// Time training steps on the GPU: per-pass times (mean, min, max, share
     /// of the step) from timestamp queries, host time, surfel and pair counts;
     /// with --out also profile.json and a Chrome trace (trace.json).
+    /// Densification is off while measuring.
     Profile {
-        /// A D-NeRF or Panoptic dataset folder.
+        /// A run folder: continue from its checkpoint (config, surfels, stage).
+        #[arg(long, conflicts_with = "data", required_unless_present = "data")]
+        run: Option<PathBuf>,
+        /// A D-NeRF or Panoptic dataset folder to start fresh on.
         #[arg(long)]
-        data: PathBuf,
+        data: Option<PathBuf>,
+        /// Preset of a fresh start (as train).
+        #[arg(long)]
+        preset: Option<String>,
+        /// Config overrides of a fresh start (as train).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Fresh start: time joint steps (field on) instead of warm-up steps.
+        #[arg(long)]
+        joint: bool,
         /// Folder for profile.json and trace.json.
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Timestamp index of a multi-view set.
-        #[arg(long, default_value_t = 0)]
-        frame: usize,
-        #[arg(long, default_value_t = 1.0)]
-        scale: f64,
         /// Measured steps.
         #[arg(long, default_value_t = 20)]
         steps: u64,
@@ -433,29 +441,30 @@ fn run(cli: Cli) -> Result<(), String> {
             st2dgs_vk::train::run::train(&ctx, &run).map(|_| ())
         }
         Command::Profile {
+            ref run,
             ref data,
+            ref preset,
+            ref set,
+            joint,
             ref out,
-            frame,
-            scale,
             steps,
             warmup,
         } => {
             if steps == 0 {
                 return Err("--steps must be at least 1".into());
             }
-            if !(scale > 0.0 && scale <= 4.0) {
-                return Err(format!("--scale {scale}: in (0, 4]"));
-            }
             let ctx = open(&cli)?;
-            let run = st2dgs_vk::cli::ProfileRun {
+            let job = st2dgs_vk::train::profile::ProfileRun {
+                run: run.clone(),
                 data: data.clone(),
+                preset: preset.clone(),
+                overrides: set.clone(),
+                joint,
                 out: out.clone(),
-                frame,
-                scale,
                 steps,
                 warmup,
             };
-            st2dgs_vk::cli::profile_static(&ctx, &run)
+            st2dgs_vk::train::profile::profile(&ctx, &job)
         }
         Command::Selftest { elements } => {
             let ctx = open(&cli)?;

@@ -365,6 +365,16 @@ fn gpu_field_matches_reference() {
     let aabb = ([-1.3f32; 3], [1.3f32; 3]);
     gpu_field_case(&ctx, &FieldConfig::dnerf(50, aabb), 70, 50);
     gpu_field_case(&ctx, &FieldConfig::multiview(aabb), 40, 51);
+    // Both backward schedules ran: one fused pass (W 64), five parts (W 128 on lavapipe).
+    let fused = |c: &FieldConfig| {
+        st2dgs_vk::deform::Field::new(&ctx, c)
+            .unwrap()
+            .fused_backward()
+    };
+    assert!(fused(&FieldConfig::dnerf(50, aabb)));
+    if ctx.info().loop_budget().is_some() {
+        assert!(!fused(&FieldConfig::multiview(aabb)));
+    }
 }
 
 #[test]

@@ -252,6 +252,112 @@ fn profile_prints_every_pass_and_writes_a_chrome_trace() {
     let profile: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("profile.json")).unwrap()).unwrap();
     assert_eq!(profile["steps"], 3);
+    // Joint steps time the field too.
+    let (ok, text) = st2dgs(&[
+        "profile",
+        "--data",
+        s(&data),
+        "--joint",
+        "--steps",
+        "2",
+        "--warmup",
+        "0",
+    ]);
+    assert!(ok, "{text}");
+    for pass in [
+        "field forward",
+        "field backward",
+        "field regularisers",
+        "joint",
+    ] {
+        assert!(text.contains(pass), "no {pass}:\n{text}");
+    }
     let (ok, text) = st2dgs(&["profile", "--data", s(&root), "--steps", "2"]);
     assert!(!ok && text.contains("not a D-NeRF"), "{text}");
+}
+
+/// `train` without --data (the built-in scene), then `render --run` of a
+/// time sweep with an orbit, and `profile --run`.
+#[test]
+fn train_builtin_scene_then_render_and_profile_the_run() {
+    let root = temp("train");
+    let run = root.join("run");
+    let (ok, text) = st2dgs(&[
+        "train",
+        "--out",
+        s(&run),
+        "--preset",
+        "quick",
+        "--set",
+        "warmup_iterations=20",
+        "--set",
+        "iterations=20",
+        "--set",
+        "densify_from=10",
+        "--set",
+        "densify_every=10",
+    ]);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("built-in synthetic scene") && text.contains("test PSNR"),
+        "{text}"
+    );
+    for f in [
+        "config.json",
+        "checkpoint.bin",
+        "log.jsonl",
+        "metrics.json",
+        "surfels.ply",
+        "scene/train_meta.json",
+    ] {
+        assert!(run.join(f).exists(), "no {f}");
+    }
+    let seq = root.join("seq");
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--run",
+        s(&run),
+        "--out",
+        s(&seq),
+        "--frames",
+        "3",
+        "--sweep",
+        "--orbit",
+    ]);
+    assert!(ok, "{text}");
+    assert!(
+        text.contains("t = 0.500") && text.contains("t = 1.000"),
+        "{text}"
+    );
+    for k in 0..3 {
+        assert!(seq.join(format!("test_0000_{k:04}_rgb.png")).exists());
+    }
+    // Orbit frames differ from each other.
+    let a = std::fs::read(seq.join("test_0000_0000_rgb.png")).unwrap();
+    let b = std::fs::read(seq.join("test_0000_0001_rgb.png")).unwrap();
+    assert_ne!(a, b);
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--run",
+        s(&run),
+        "--out",
+        s(&seq),
+        "--frames",
+        "3",
+    ]);
+    assert!(!ok && text.contains("--sweep"), "{text}");
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--run",
+        s(&run),
+        "--out",
+        s(&seq),
+        "--time",
+        "1.5",
+    ]);
+    assert!(!ok && text.contains("--time"), "{text}");
+    let (ok, text) = st2dgs(&["profile", "--run", s(&run), "--steps", "1", "--warmup", "0"]);
+    assert!(ok && text.contains("field backward"), "{text}");
+    let (ok, text) = st2dgs(&["render", "--run", s(&root), "--out", s(&seq)]);
+    assert!(!ok && text.contains("checkpoint.bin"), "{text}");
 }

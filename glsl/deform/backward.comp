@@ -1,9 +1,10 @@
 #version 450
-// One invocation per surfel, S = workgroup-size surfels per workgroup; run
-// as five parts (pc.part): parts 0..3 do one decoder head each (its weight
-// gradients), part 4 the trunk, the planes and the canonical gradients. Each
-// part recomputes the forward it needs: splitting keeps every invocation far
-// below lavapipe's budget of 65535 loop iterations per invocation.
+// One invocation per surfel, S = workgroup-size surfels per workgroup. Part
+// PART_ALL (5) does everything in one pass. Where that would near lavapipe's
+// budget of 65535 loop iterations per invocation (wide MLPs), the host runs
+// five parts instead (pc.part): parts 0..3 one decoder head each (its weight
+// gradients), part 4 the trunk, the planes and the canonical gradients, each
+// recomputing the forward it needs.
 // Back-propagates dL/d(deformed mean, quaternion, log-scales, logit) through
 // the opacity mode, the heads, the trunk, the plane products and the
 // bilinear samples. Canonical gradients are ADDED per surfel (no contention).
@@ -34,6 +35,7 @@ layout(set = 0, binding = 12) buffer VPlanes { float v_planes[]; };
 layout(set = 0, binding = 13) buffer VMlp { float v_mlp[]; };
 
 const uint STAGE = 8192u;
+const uint PART_ALL = 5u;
 shared float stage[STAGE];
 
 float feat[MAX_WIDTH];
@@ -158,14 +160,30 @@ void main() {
         accumulate(head_w1(h), head_b1(h), w, w);
         return;
     }
-    // Part 4: dL/dh0 from all heads, then the trunk, planes and canonical gradients.
+    // Part 4 (and PART_ALL): dL/dh0 from all heads, then the trunk, planes
+    // and canonical gradients; PART_ALL also sums the heads' weight gradients.
+    bool all = pc.part == PART_ALL;
     for (uint i = 0u; i < w; ++i) v_h0[i] = 0.0;
     for (uint h = 0u; h < 4u; ++h) {
         vec4 out_h = head_forward(h);
         float d_o_h;
         vec4 d_out = head_delta(h, n, live, out_h, d_o_h);
         if (h == 3u) d_o = d_o_h;
+        uint outs = HEAD_OUT[h];
+        if (all) {  // uniform: every invocation reaches the barriers
+            uint stride = outs + w;
+            for (uint j = 0u; j < outs; ++j) stage[lid * stride + j] = d_out[j];
+            for (uint k = 0u; k < w; ++k) stage[lid * stride + outs + k] = live ? max(z1[k], 0.0) : 0.0;
+            accumulate(head_w2(h), head_b2(h), outs, w);
+        }
         head_backward(h, d_out);
+        if (all) {
+            for (uint k = 0u; k < w; ++k) {
+                stage[lid * 2u * w + k] = z1[k];
+                stage[lid * 2u * w + w + k] = a1[k];
+            }
+            accumulate(head_w1(h), head_b1(h), w, w);
+        }
         uint w1 = head_w1(h);
         for (uint k = 0u; k < w; ++k) {
             float vz = z1[k];

@@ -82,6 +82,38 @@ pub struct Field {
     backward: Pipeline<DeformPush>,
     regularise: Pipeline<RegularisePush>,
     backward_group: u32,
+    /// Run the backward as one pass (`PART_ALL`) rather than five parts.
+    fused_backward: bool,
+}
+
+/// The backward part that does everything in one pass (glsl/deform/backward.comp).
+const PART_ALL: u32 = 5;
+
+/// Loop iterations one invocation of the fused backward runs (an upper
+/// estimate following glsl/deform/backward.comp's loops), for `group`
+/// surfels per workgroup.
+pub fn fused_backward_iterations(config: &FieldConfig, group: u32) -> u64 {
+    let (w, f, c, l) = (
+        config.width as u64,
+        config.feature_width() as u64,
+        config.channels as u64,
+        config.levels() as u64,
+    );
+    let s = group as u64;
+    let accumulate =
+        |outs: u64, ins: u64| (outs * ins).div_ceil(s) * (1 + s / 4) + outs.div_ceil(s) * s + 2;
+    let trunk = f + l * 6 * (1 + c) + w * (1 + f / 4);
+    let heads: u64 = crate::deform::HEADS
+        .iter()
+        .map(|&o| {
+            let o = o as u64;
+            let forward = o + w * (1 + w / 4);
+            forward + (o + w) + accumulate(o, w) + w + w + accumulate(w, w) + w * (1 + w / 4) + 4
+        })
+        .sum();
+    let rest =
+        2 * w + (w + f) + accumulate(w, f) + f + w * (1 + f / 4) + l * (6 + c * (12 + 6 * 7)) + 8;
+    trunk + heads + rest
 }
 
 impl Field {
@@ -97,13 +129,24 @@ impl Field {
             group /= 2;
         }
         let spec = Specialization::workgroup(WORKGROUP);
+        // One pass unless it would come near a loop budget (lavapipe).
+        let fused_backward = match ctx.info().loop_budget() {
+            Some(budget) => fused_backward_iterations(config, group) < budget as u64 / 2,
+            None => true,
+        };
         Ok(Self {
             config: config.clone(),
             forward: Pipeline::new(ctx, "deform/forward", &spec)?,
             backward: Pipeline::new(ctx, "deform/backward", &Specialization::workgroup(group))?,
             regularise: Pipeline::new(ctx, "deform/regularise", &Specialization::workgroup(256))?,
             backward_group: group,
+            fused_backward,
         })
+    }
+
+    /// Whether the backward runs as one pass (else five).
+    pub fn fused_backward(&self) -> bool {
+        self.fused_backward
     }
 
     pub fn config(&self) -> &FieldConfig {
@@ -240,7 +283,12 @@ impl Field {
             v_params.mlp.binding(),
         ];
         // The parts write disjoint gradients (or add atomically): no barriers between.
-        for part in 0..5 {
+        let parts: &[u32] = if self.fused_backward {
+            &[PART_ALL]
+        } else {
+            &[0, 1, 2, 3, 4]
+        };
+        for &part in parts {
             let push = DeformPush {
                 part,
                 ..self.push(n, time)

@@ -4,6 +4,7 @@ pub mod checkpoint;
 mod config;
 mod densify;
 mod init;
+pub mod profile;
 pub mod run;
 mod state;
 mod trainer;

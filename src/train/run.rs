@@ -122,7 +122,7 @@ pub fn config_text(config: &TrainConfig) -> String {
 }
 
 /// Distinct times in increasing order.
-fn distinct_times(views: &[View]) -> Vec<f64> {
+pub(crate) fn distinct_times(views: &[View]) -> Vec<f64> {
     let mut t: Vec<f64> = views.iter().map(|v| v.time).collect();
     t.sort_by(f64::total_cmp);
     t.dedup();
@@ -199,7 +199,7 @@ pub fn initial_surfels(
 
 /// The field's box: the canonical surfel centres' 1st..99th percentiles per
 /// axis, padded by 20% of their span (points outside clamp to the border).
-fn field_box(surfels: &Surfels) -> ([f32; 3], [f32; 3]) {
+pub(crate) fn field_box(surfels: &Surfels) -> ([f32; 3], [f32; 3]) {
     let n = surfels.len();
     let mut lo = [-1.0f32; 3];
     let mut hi = [1.0f32; 3];
@@ -218,15 +218,19 @@ fn field_box(surfels: &Surfels) -> ([f32; 3], [f32; 3]) {
 }
 
 /// Training and evaluation views, scaled, with their images.
-struct Views {
-    train: Vec<View>,
-    test: Vec<View>,
-    train_images: Vec<TargetImage>,
-    test_images: Vec<TargetImage>,
-    evaluated_on: &'static str,
+pub(crate) struct Views {
+    pub train: Vec<View>,
+    pub test: Vec<View>,
+    pub train_images: Vec<TargetImage>,
+    pub test_images: Vec<TargetImage>,
+    pub evaluated_on: &'static str,
 }
 
-fn load_views(dir: &Path, format: Format, config: &TrainConfig) -> Result<Views, String> {
+pub(crate) fn load_views(
+    dir: &Path,
+    format: Format,
+    config: &TrainConfig,
+) -> Result<Views, String> {
     let mut train = data::load_views(dir, Split::Train).map_err(|e| e.to_string())?;
     let mut test = data::load_views(dir, Split::Test).map_err(|e| e.to_string())?;
     let mut evaluated_on = "test split";

@@ -1,0 +1,156 @@
+//! `st2dgs-vk profile`: training steps timed per pass on the GPU, from a
+//! run's checkpoint (its config, surfels and stage) or fresh from a dataset
+//! with a preset. Densification and opacity resets are off while measuring
+//! so every step sees the same surfels.
+use super::run::{
+    distinct_times, field_box, initial_surfels, load_views, resolve_config, TrainRun,
+};
+use super::{checkpoint, StepView, TrainConfig, Trainer};
+use crate::cli::parse_background;
+use crate::data::{self, Format};
+use crate::fsutil::write_atomic;
+use crate::gpu::{chrome_trace, json_string, Context, Profile};
+use crate::rng::Pcg32;
+use std::path::PathBuf;
+
+pub struct ProfileRun {
+    /// A run folder to continue from (its checkpoint and config).
+    pub run: Option<PathBuf>,
+    /// A dataset to start fresh on (with `preset` and `overrides`).
+    pub data: Option<PathBuf>,
+    pub preset: Option<String>,
+    pub overrides: Vec<String>,
+    /// Fresh start: time the joint stage (field on) instead of the warm-up.
+    pub joint: bool,
+    pub out: Option<PathBuf>,
+    pub steps: u64,
+    /// Steps run first and not measured.
+    pub warmup: u64,
+}
+
+pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
+    let resumed = match &p.run {
+        Some(dir) => Some(checkpoint::read(&dir.join(super::run::CHECKPOINT))?),
+        None => None,
+    };
+    let data_dir = match (&p.data, &resumed) {
+        (Some(d), _) => d.clone(),
+        (None, Some(c)) => PathBuf::from(
+            c.meta["data"]
+                .as_str()
+                .ok_or("checkpoint meta lacks data")?,
+        ),
+        (None, None) => return Err("give --run or --data".into()),
+    };
+    let format = data::detect_format(&data_dir).map_err(|e| e.to_string())?;
+    let config: TrainConfig = match &resumed {
+        Some(c) => TrainConfig::from_json(&c.meta["config"], "quick", format, "checkpoint")?,
+        None => {
+            let job = TrainRun {
+                preset: p.preset.clone(),
+                overrides: p.overrides.clone(),
+                ..TrainRun::default()
+            };
+            resolve_config(&job, format, ctx.info().is_gpu())?
+        }
+    };
+    let background = parse_background(&config.background, format)?;
+    let views = load_views(&data_dir, format, &config)?;
+    let cameras: Vec<_> = views.train.iter().map(|v| v.camera.clone()).collect();
+    let times = distinct_times(&views.train);
+    let mut stage = config.stage(p.warmup + p.steps, background);
+    stage.densify_from = u64::MAX;
+    stage.opacity_reset_every = 0;
+    let mut trainer = match &resumed {
+        Some(c) => {
+            let mut t =
+                Trainer::restore(ctx, &cameras, &stage, &c.trainer).map_err(|e| e.to_string())?;
+            t.iteration = 0;
+            t
+        }
+        None => {
+            let mut rng = Pcg32::new(config.seed);
+            let (initial, _) = initial_surfels(
+                &config.init,
+                config.random_points,
+                format,
+                &data_dir,
+                &cameras,
+                &views.train_images,
+                &mut rng,
+            )?;
+            let mut t = Trainer::new(ctx, &cameras, &initial, &stage).map_err(|e| e.to_string())?;
+            if p.joint {
+                let field = config.field(field_box(&initial), times.len(), format == Format::DNerf);
+                t.enable_field(&field, config.seed)
+                    .map_err(|e| e.to_string())?;
+            }
+            t
+        }
+    };
+    // Late-schedule losses (distortion, normals) on, as in most of a run.
+    trainer.config.distortion_from = 0;
+    trainer.config.normal_from = 0;
+    let mut rng = Pcg32::new(1);
+    let mut profile = Profile::default();
+    let mut frames = Vec::new();
+    let mut host_ms = Vec::new();
+    for i in 0..p.warmup + p.steps {
+        let v = rng.below(cameras.len() as u32) as usize;
+        let start = std::time::Instant::now();
+        let view = StepView {
+            camera: &cameras[v],
+            image: &views.train_images[v],
+            time: views.train[v].time as f32,
+            cache_key: v,
+        };
+        trainer.step_batch(&[view]).map_err(|e| e.to_string())?;
+        if i >= p.warmup {
+            host_ms.push(start.elapsed().as_secs_f64() * 1e3);
+            profile.add_frame(&trainer.last_times);
+            frames.push(trainer.last_times.clone());
+        }
+    }
+    let cam = &cameras[0];
+    let stage_name = if trainer.field.is_some() {
+        "joint (field on)"
+    } else {
+        "warm-up (no field)"
+    };
+    println!(
+        "device: {}; {} {stage_name} steps at {}x{} on {} views, {} surfels, {} surfel-tile pairs in the last frame",
+        ctx.info().name,
+        p.steps,
+        cam.width,
+        cam.height,
+        cameras.len(),
+        trainer.state.count(),
+        trainer.last_pairs
+    );
+    print!("{}", profile.table());
+    let mean_host = host_ms.iter().sum::<f64>() / host_ms.len().max(1) as f64;
+    println!("host time per step (submit to results, incl. GPU): {mean_host:.1} ms");
+    if let Some(out) = &p.out {
+        std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+        let json = format!(
+            "{{\"device\": {}, \"stage\": {}, \"steps\": {}, \"width\": {}, \"height\": {}, \"surfels\": {}, \"pairs\": {}, \"host_ms_mean\": {mean_host:.3}, \"gpu\": {}}}\n",
+            json_string(&ctx.info().name),
+            json_string(stage_name),
+            p.steps,
+            cam.width,
+            cam.height,
+            trainer.state.count(),
+            trainer.last_pairs,
+            profile.to_json()
+        );
+        write_atomic(&out.join("profile.json"), json.as_bytes()).map_err(|e| e.to_string())?;
+        write_atomic(&out.join("trace.json"), chrome_trace(&frames).as_bytes())
+            .map_err(|e| e.to_string())?;
+        println!(
+            "wrote {} and {}",
+            out.join("profile.json").display(),
+            out.join("trace.json").display()
+        );
+    }
+    Ok(())
+}
