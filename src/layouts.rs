@@ -4,6 +4,7 @@ use crate::bench::FmaPush;
 use crate::deform::{DeformPush, RegularisePush};
 use crate::gpu::{check_layout, Reflected, Result};
 use crate::loss::LossPush;
+use crate::mesh::TsdfPush;
 use crate::optim::AdamPush;
 use crate::prims::{DispatchArgsPush, RadixPush, ScanBlockPush, ScanReducePush, ScanSetupPush};
 use crate::splat::{EmitPush, GatherPush, PreprocessPush, RasterPush};
@@ -42,4 +43,5 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("loss/photometric_grad", check_layout::<LossPush>),
     ("loss/geometry", check_layout::<LossPush>),
     ("loss/depth_grad", check_layout::<LossPush>),
+    ("mesh/tsdf_integrate", check_layout::<TsdfPush>),
 ];

@@ -13,6 +13,7 @@ pub mod gpu;
 pub mod interrupt;
 pub mod layouts;
 pub mod loss;
+pub mod mesh;
 pub mod metrics;
 pub mod model;
 pub mod optim;

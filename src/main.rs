@@ -160,6 +160,61 @@ enum Command {
         #[arg(long, default_value_t = 3)]
         warmup: u64,
     },
+    /// Per-timestamp meshes of a trained run: depth and colour rendered from
+    /// the training cameras (plus two interpolated views between neighbours)
+    /// fused into a TSDF on the GPU, marching tetrahedra, the largest
+    /// connected components kept; one PLY (vertex colours and normals) per
+    /// timestamp in RUN/meshes/ with meshes.json.
+    Mesh {
+        /// A training run folder.
+        #[arg(long)]
+        run: PathBuf,
+        /// Comma-separated times in [0, 1] (default: every training timestamp).
+        #[arg(long)]
+        times: Option<String>,
+        /// Voxels along the longest side of the box around the surfels.
+        #[arg(long, default_value_t = 256)]
+        resolution: u32,
+        /// TSDF truncation in voxels.
+        #[arg(long, default_value_t = 5.0)]
+        trunc: f32,
+        /// Pseudo views between neighbouring cameras: on or off.
+        #[arg(long, default_value = "on")]
+        pseudo_views: String,
+        /// Training cameras used at most (evenly spread around the rig).
+        #[arg(long, default_value_t = 60)]
+        max_cameras: usize,
+        /// Keep the N largest connected components (0: keep all).
+        #[arg(long, default_value_t = 50)]
+        components: usize,
+        /// Depth fused: median or expected.
+        #[arg(long, default_value = "median")]
+        depth: String,
+        /// Output folder (default RUN/meshes).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Evaluate a run: PSNR and SSIM on its evaluation views, and Chamfer
+    /// accuracy / completeness / overall of its meshes against ground-truth
+    /// point clouds (the synthetic scenes' gt/), per frame and averaged;
+    /// prints a table and writes RUN/eval.json.
+    Eval {
+        /// A training run folder.
+        #[arg(long)]
+        run: PathBuf,
+        /// Meshes folder with meshes.json (default RUN/meshes).
+        #[arg(long)]
+        meshes: Option<PathBuf>,
+        /// Ground-truth folder with frames.json (default: the dataset's gt/).
+        #[arg(long)]
+        gt: Option<PathBuf>,
+        /// Points sampled by area on each mesh.
+        #[arg(long, default_value_t = 100_000)]
+        points: usize,
+        /// Millimetres per scene unit: also report distances in mm.
+        #[arg(long)]
+        mm_per_unit: Option<f64>,
+    },
     /// Write a built-in synthetic dynamic scene as a dataset (D-NeRF or the
     /// Dynamic 3D Gaussians / CMU Panoptic layout) with per-timestamp
     /// ground-truth surface points and normals under gt/.
@@ -465,6 +520,74 @@ fn run(cli: Cli) -> Result<(), String> {
                 warmup,
             };
             st2dgs_vk::train::profile::profile(&ctx, &job)
+        }
+        Command::Mesh {
+            ref run,
+            ref times,
+            resolution,
+            trunc,
+            ref pseudo_views,
+            max_cameras,
+            components,
+            ref depth,
+            ref out,
+        } => {
+            let depth = DepthKind::parse(depth)
+                .ok_or_else(|| format!("--depth {depth:?}: median or expected"))?;
+            let pseudo = match pseudo_views.as_str() {
+                "on" => true,
+                "off" => false,
+                other => return Err(format!("--pseudo-views {other:?}: on or off")),
+            };
+            let times = match times {
+                Some(list) => Some(
+                    list.split(',')
+                        .map(|t| {
+                            t.trim()
+                                .parse::<f64>()
+                                .map_err(|_| format!("--times {list:?}: numbers in [0, 1]"))
+                        })
+                        .collect::<Result<Vec<_>, _>>()?,
+                ),
+                None => None,
+            };
+            if trunc.is_nan() || trunc <= 0.0 {
+                return Err(format!("--trunc {trunc}: positive"));
+            }
+            let ctx = open(&cli)?;
+            let job = st2dgs_vk::mesh::job::MeshRun {
+                times,
+                resolution,
+                trunc_voxels: trunc,
+                pseudo_views: pseudo,
+                max_cameras: max_cameras.max(1),
+                keep_components: components,
+                depth,
+                out: out.clone(),
+                ..st2dgs_vk::mesh::job::MeshRun::new(run)
+            };
+            st2dgs_vk::mesh::job::mesh(&ctx, &job).map(|_| ())
+        }
+        Command::Eval {
+            ref run,
+            ref meshes,
+            ref gt,
+            points,
+            mm_per_unit,
+        } => {
+            if points == 0 {
+                return Err("--points must be at least 1".into());
+            }
+            let ctx = open(&cli)?;
+            let job = st2dgs_vk::mesh::job::EvalRun {
+                run: run.clone(),
+                meshes: meshes.clone(),
+                gt: gt.clone(),
+                points,
+                mm_per_unit,
+                quiet: false,
+            };
+            st2dgs_vk::mesh::job::eval(&ctx, &job).map(|_| ())
         }
         Command::Selftest { elements } => {
             let ctx = open(&cli)?;

@@ -81,6 +81,11 @@ impl Model {
 
     /// All output planes (`splat::channel`) of `camera` at `time` in [0, 1].
     pub fn render(&mut self, camera: &Camera, time: f32) -> gpu::Result<Vec<f32>> {
+        self.render_on_gpu(camera, time)?.download()
+    }
+
+    /// Renders and waits; the planes stay on the GPU for further passes.
+    pub fn render_on_gpu(&mut self, camera: &Camera, time: f32) -> gpu::Result<&gpu::Buffer<f32>> {
         loop {
             let set = record_deform(
                 &mut self.rec,
@@ -93,7 +98,7 @@ impl Model {
                 .record_forward(&mut self.rec, &set, camera, &self.settings)?;
             self.rec.submit()?;
             if !self.raster.finish_frame()?.overflowed {
-                return self.raster.maps().unwrap().download();
+                return Ok(self.raster.maps().unwrap());
             }
         }
     }

@@ -89,6 +89,36 @@ fn trains_end_to_end_above_a_psnr_bar() {
     let a = model.render(&views[0].camera, 0.0).unwrap();
     let b = model.render(&views[0].camera, 1.0).unwrap();
     assert_ne!(a, b);
+    // Meshes per timestamp and their geometry against the synthetic ground truth.
+    let job = st2dgs_vk::mesh::job::MeshRun {
+        resolution: 64,
+        max_cameras: 8,
+        quiet: true,
+        ..st2dgs_vk::mesh::job::MeshRun::new(&out)
+    };
+    let meshes = st2dgs_vk::mesh::job::mesh(&ctx, &job).unwrap();
+    assert_eq!(meshes.len(), 4);
+    let report = st2dgs_vk::mesh::job::eval(
+        &ctx,
+        &st2dgs_vk::mesh::job::EvalRun {
+            run: out.clone(),
+            meshes: None,
+            gt: None,
+            points: 5000,
+            mm_per_unit: Some(1000.0),
+            quiet: true,
+        },
+    )
+    .unwrap();
+    assert_eq!(report.frames.len(), 4);
+    let mean = report.mean.unwrap();
+    println!("e2e geometry: {mean:?}");
+    // The scene spans about 2 units: surfaces within a few percent of it.
+    assert!(mean.overall.is_finite() && mean.overall < 0.08, "{mean:?}");
+    assert!((report.psnr - summary.test_psnr).abs() < 1e-6);
+    let eval: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap();
+    assert!(eval["geometry"]["mean"]["overall_mm"].as_f64().unwrap() > 0.0);
 }
 
 fn error_of(ctx: &st2dgs_vk::gpu::Context, run: &TrainRun) -> String {

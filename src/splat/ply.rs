@@ -93,6 +93,9 @@ struct Element {
     name: String,
     count: usize,
     properties: Vec<(String, Scalar)>,
+    /// A list property (count type, item type), e.g. a face's vertex indices;
+    /// an element holds either scalars or one list.
+    list: Option<(Scalar, Scalar)>,
 }
 
 struct Header {
@@ -141,12 +144,24 @@ fn read_header(r: &mut impl BufRead, path: &Path) -> Result<Header, PlyError> {
                     .parse()
                     .map_err(|_| fail(format!("element {name} has a bad count {count:?}")))?,
                 properties: Vec::new(),
+                list: None,
             }),
-            ["property", "list", ..] => {
-                let e = elements.last().map_or("?", |e| e.name.as_str());
-                return Err(fail(format!(
-                    "element {e} has a list property; surfel files have scalar properties only"
-                )));
+            ["property", "list", count_ty, item_ty, name] => {
+                let parse = |t: &str| {
+                    Scalar::parse(t)
+                        .ok_or_else(|| fail(format!("list {name} has unknown type {t}")))
+                };
+                let (c, i) = (parse(count_ty)?, parse(item_ty)?);
+                let e = elements
+                    .last_mut()
+                    .ok_or_else(|| fail(format!("property {name} before any element")))?;
+                if e.list.is_some() || !e.properties.is_empty() {
+                    return Err(fail(format!(
+                        "element {} mixes a list with other properties (unsupported)",
+                        e.name
+                    )));
+                }
+                e.list = Some((c, i));
             }
             ["property", ty, name] => {
                 let scalar = Scalar::parse(ty)
@@ -185,6 +200,9 @@ pub fn read_from(r: &mut impl BufRead, path: &Path) -> Result<Surfels, PlyError>
     for e in &header.elements {
         let values = read_element(r, e, header.encoding, path)?;
         if e.name == "vertex" {
+            if e.list.is_some() {
+                return Err(fail("the vertex element has a list property; surfel files have scalar properties only".into()));
+            }
             let names = e.properties.iter().map(|(n, _)| n.clone()).collect();
             rows = Some((names, values, e.count));
             break; // later elements (faces, ...) do not matter
@@ -249,6 +267,9 @@ fn read_element(
         path: path.into(),
         problem,
     };
+    if let Some((count_ty, item_ty)) = e.list {
+        return read_list_element(r, e, count_ty, item_ty, encoding, path);
+    }
     let stride = e.properties.len();
     let mut values = Vec::with_capacity(e.count * stride);
     match encoding {
@@ -301,6 +322,143 @@ fn read_element(
         }
     }
     Ok(values)
+}
+
+/// A list element's rows flattened as [n, item 0, .., item n-1, n, ...].
+fn read_list_element(
+    r: &mut impl BufRead,
+    e: &Element,
+    count_ty: Scalar,
+    item_ty: Scalar,
+    encoding: Encoding,
+    path: &Path,
+) -> Result<Vec<f64>, PlyError> {
+    let fail = |problem: String| PlyError::Format {
+        path: path.into(),
+        problem,
+    };
+    let short = |i: usize| {
+        fail(format!(
+            "file ends after {i} of {} {} rows",
+            e.count, e.name
+        ))
+    };
+    let mut values = Vec::new();
+    for i in 0..e.count {
+        match encoding {
+            Encoding::Ascii => {
+                let mut line = String::new();
+                if r.read_line(&mut line).map_err(|source| PlyError::Io {
+                    path: path.into(),
+                    source,
+                })? == 0
+                {
+                    return Err(short(i));
+                }
+                let row: Vec<f64> = line
+                    .split_whitespace()
+                    .map(|w| w.parse::<f64>())
+                    .collect::<Result<_, _>>()
+                    .map_err(|_| fail(format!("{} row {i} is not numbers", e.name)))?;
+                if row.is_empty() || row.len() != 1 + row[0] as usize {
+                    return Err(fail(format!(
+                        "{} row {i}: the count does not match",
+                        e.name
+                    )));
+                }
+                values.extend(row);
+            }
+            Encoding::BinaryLittle | Encoding::BinaryBig => {
+                let big = encoding == Encoding::BinaryBig;
+                let mut b = vec![0u8; count_ty.size()];
+                r.read_exact(&mut b).map_err(|_| short(i))?;
+                let n = count_ty.decode(&b, big);
+                if !(0.0..=1e6).contains(&n) {
+                    return Err(fail(format!("{} row {i}: list length {n}", e.name)));
+                }
+                values.push(n);
+                let mut b = vec![0u8; item_ty.size() * n as usize];
+                r.read_exact(&mut b).map_err(|_| short(i))?;
+                for c in b.chunks_exact(item_ty.size()) {
+                    values.push(item_ty.decode(c, big));
+                }
+            }
+        }
+    }
+    Ok(values)
+}
+
+pub type Triangle = [u32; 3];
+
+/// Vertex positions and triangles (polygons fan-split) of a PLY mesh or
+/// point cloud (no `face` element: no triangles). Indices are checked.
+pub fn read_mesh(path: &Path) -> Result<(Vec<[f32; 3]>, Vec<Triangle>), PlyError> {
+    let fail = |problem: String| PlyError::Format {
+        path: path.into(),
+        problem,
+    };
+    let file = std::fs::File::open(path).map_err(|source| PlyError::Io {
+        path: path.into(),
+        source,
+    })?;
+    let mut r = BufReader::new(file);
+    let header = read_header(&mut r, path)?;
+    let mut points = None;
+    let mut triangles = Vec::new();
+    for e in &header.elements {
+        let values = read_element(&mut r, e, header.encoding, path)?;
+        match e.name.as_str() {
+            "vertex" => {
+                if e.list.is_some() {
+                    return Err(fail("the vertex element has a list property".into()));
+                }
+                let col = |n: &str| {
+                    e.properties
+                        .iter()
+                        .position(|(p, _)| p == n)
+                        .ok_or_else(|| fail(format!("vertex property {n} is missing")))
+                };
+                let (x, y, z) = (col("x")?, col("y")?, col("z")?);
+                let stride = e.properties.len();
+                let pts: Vec<[f32; 3]> = (0..e.count)
+                    .map(|v| {
+                        let row = &values[v * stride..(v + 1) * stride];
+                        [row[x] as f32, row[y] as f32, row[z] as f32]
+                    })
+                    .collect();
+                if let Some(i) = pts.iter().position(|p| p.iter().any(|c| !c.is_finite())) {
+                    return Err(fail(format!("vertex {i} is not finite")));
+                }
+                points = Some(pts);
+            }
+            "face" if e.list.is_some() => {
+                let mut at = 0;
+                while at < values.len() {
+                    let n = values[at] as usize;
+                    let idx: Vec<u32> = values[at + 1..at + 1 + n]
+                        .iter()
+                        .map(|&v| v as u32)
+                        .collect();
+                    for k in 1..n.saturating_sub(1) {
+                        triangles.push([idx[0], idx[k], idx[k + 1]]);
+                    }
+                    at += 1 + n;
+                }
+            }
+            _ => {}
+        }
+    }
+    let points = points.ok_or_else(|| fail("no vertex element".into()))?;
+    if let Some(t) = triangles
+        .iter()
+        .find(|t| t.iter().any(|&v| v as usize >= points.len()))
+    {
+        return Err(fail(format!(
+            "face {t:?} refers past the {} vertices",
+            points.len()
+        )));
+    }
+    Ok((points, triangles))
 }
 
 /// Writes surfels as a binary little-endian 2DGS PLY (degree-3 SH; RGB

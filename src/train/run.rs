@@ -131,7 +131,7 @@ pub(crate) fn distinct_times(views: &[View]) -> Vec<f64> {
 
 /// The point nearest to every camera's optical axis (least squares) and the
 /// mean image-up direction: what orbits turn around.
-fn rig_centre_and_up(cameras: &[Camera]) -> ([f64; 3], [f64; 3]) {
+pub(crate) fn rig_centre_and_up(cameras: &[Camera]) -> ([f64; 3], [f64; 3]) {
     let mut a = glam::DMat3::ZERO;
     let mut b = glam::DVec3::ZERO;
     let mut up = glam::DVec3::ZERO;
@@ -603,6 +603,46 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     )
 }
 
+/// PSNR and SSIM of `model` on `views` (each at its time) against their
+/// images on `background`: means and one JSON object per view; renders go to
+/// `renders` when given.
+pub fn evaluate_views(
+    model: &mut Model,
+    views: &[View],
+    images: &[TargetImage],
+    background: [f32; 3],
+    renders: Option<&Path>,
+) -> Result<(f64, f64, Vec<Value>), String> {
+    let mut per_view = Vec::new();
+    let (mut psnr_sum, mut ssim_sum) = (0.0, 0.0);
+    for (i, (view, image)) in views.iter().zip(images).enumerate() {
+        let maps = model
+            .render(&view.camera, view.time as f32)
+            .map_err(|e| e.to_string())?;
+        let (w, h) = (view.camera.width as usize, view.camera.height as usize);
+        let target = image.planes(background);
+        let p = crate::metrics::psnr(&maps, &target, w * h);
+        let s = crate::metrics::ssim(&maps, &target, w, h);
+        psnr_sum += p;
+        ssim_sum += s;
+        per_view.push(json!({
+            "view": i, "camera": view.camera_id, "time": view.time,
+            "psnr": (p * 1e4).round() / 1e4, "ssim": (s * 1e5).round() / 1e5,
+            "masked": image.has_mask,
+        }));
+        if let Some(dir) = renders {
+            let rendered = RenderedImage {
+                width: view.camera.width,
+                height: view.camera.height,
+                maps: &maps,
+            };
+            write_images(dir, &format!("{i:03}_"), &rendered, DepthKind::Median)?;
+        }
+    }
+    let n = views.len().max(1) as f64;
+    Ok((psnr_sum / n, ssim_sum / n, per_view))
+}
+
 /// Final outputs: canonical surfels, test renders and metrics, exported frames.
 #[allow(clippy::too_many_arguments)]
 fn finish_run(
@@ -622,37 +662,13 @@ fn finish_run(
     if !run.quiet {
         eprintln!("rendering {} evaluation views", views.test.len());
     }
-    let mut per_view = Vec::new();
-    let (mut psnr_sum, mut ssim_sum) = (0.0, 0.0);
-    for (i, (view, image)) in views.test.iter().zip(&views.test_images).enumerate() {
-        let maps = model
-            .render(&view.camera, view.time as f32)
-            .map_err(|e| e.to_string())?;
-        let (w, h) = (view.camera.width as usize, view.camera.height as usize);
-        let target = image.planes(background);
-        let p = crate::metrics::psnr(&maps, &target, w * h);
-        let s = crate::metrics::ssim(&maps, &target, w, h);
-        psnr_sum += p;
-        ssim_sum += s;
-        per_view.push(json!({
-            "view": i, "camera": view.camera_id, "time": view.time,
-            "psnr": (p * 1e4).round() / 1e4, "ssim": (s * 1e5).round() / 1e5,
-            "masked": image.has_mask,
-        }));
-        let rendered = RenderedImage {
-            width: view.camera.width,
-            height: view.camera.height,
-            maps: &maps,
-        };
-        write_images(
-            &run.out.join("test"),
-            &format!("{i:03}_"),
-            &rendered,
-            DepthKind::Median,
-        )?;
-    }
-    let n = views.test.len().max(1) as f64;
-    let (test_psnr, test_ssim) = (psnr_sum / n, ssim_sum / n);
+    let (test_psnr, test_ssim, per_view) = evaluate_views(
+        &mut model,
+        &views.test,
+        &views.test_images,
+        background,
+        Some(&run.out.join("test")),
+    )?;
     if views.train_images.iter().all(|i| i.has_mask)
         && views.test_images.iter().any(|i| !i.has_mask)
     {
