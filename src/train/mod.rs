@@ -6,6 +6,7 @@ mod densify;
 mod init;
 pub mod profile;
 pub mod run;
+pub mod session;
 mod state;
 mod trainer;
 

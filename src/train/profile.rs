@@ -74,7 +74,7 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
                 &config.init,
                 config.random_points,
                 format,
-                &data_dir,
+                Some(&data_dir),
                 &cameras,
                 &views.train_images,
                 &mut rng,

@@ -7,10 +7,8 @@
 //! frames of monocular data, one timestamp of multi-view data), then joint
 //! training of surfels and deformation field on random (camera, time) views.
 use super::checkpoint::{self, Checkpoint};
-use super::{
-    camera_extent, init_from_points, random_init, visual_hull, StepLog, StepView, TrainConfig,
-    Trainer,
-};
+use super::session::{Session, SessionState};
+use super::{camera_extent, init_from_points, random_init, visual_hull, TrainConfig, Trainer};
 use crate::camera::Camera;
 use crate::cli::parse_background;
 use crate::data::{self, load_images, point_cloud, Format, Split, TargetImage, View};
@@ -157,12 +155,15 @@ pub fn initial_surfels(
     method: &str,
     random_points: usize,
     format: Format,
-    dir: &Path,
+    dir: Option<&Path>,
     cameras: &[Camera],
     images: &[TargetImage],
     rng: &mut Pcg32,
 ) -> Result<(Surfels, &'static str), String> {
-    let cloud = point_cloud(dir).map_err(|e| e.to_string())?;
+    let cloud = match dir {
+        Some(d) => point_cloud(d).map_err(|e| e.to_string())?,
+        None => None,
+    };
     let masks = images.iter().all(|i| i.has_mask) && cameras.len() >= 3;
     let method = match method {
         "auto" if cloud.is_some() => "points",
@@ -311,12 +312,6 @@ fn truncate_log(path: &Path, iteration: u64) -> Result<(), String> {
     write_atomic(path, kept.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-struct Stage {
-    name: &'static str,
-    iterations: u64,
-    views: Vec<usize>,
-}
-
 pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     std::fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
     let ckpt_path = run.out.join(CHECKPOINT);
@@ -363,107 +358,61 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         .map_err(|e| format!("{}: {e}", run.out.display()))?;
     let views = load_views(&data_dir, format, &config)?;
     let cameras: Vec<Camera> = views.train.iter().map(|v| v.camera.clone()).collect();
-    let times = distinct_times(&views.train);
-    let monocular = format == Format::DNerf;
-    let warmup_views: Vec<usize> = if monocular {
-        (0..views.train.len()).collect()
-    } else {
-        let t = *times.get(config.warmup_frame).ok_or_else(|| {
-            format!(
-                "warmup_frame {}: the dataset has {} timestamps",
-                config.warmup_frame,
-                times.len()
-            )
-        })?;
-        (0..views.train.len())
-            .filter(|&i| views.train[i].time == t)
-            .collect()
-    };
-    let stages = [
-        Stage {
-            name: "warmup",
-            iterations: config.warmup_iterations,
-            views: warmup_views.clone(),
-        },
-        Stage {
-            name: "joint",
-            iterations: config.iterations,
-            views: (0..views.train.len()).collect(),
-        },
-    ];
     let total = config.warmup_iterations + config.iterations;
     let (centre, up) = rig_centre_and_up(&cameras);
     let log_path = run.out.join(LOG);
 
-    // The trainer, the sampler and where they are.
-    let (mut trainer, mut rng, mut stage_index, mut elapsed_before) = match &resumed {
+    let (mut session, elapsed_before) = match &resumed {
         Some(c) => {
             let m = &c.meta;
-            let stage_index = m["stage"].as_u64().unwrap_or(0) as usize;
             let rng = match m["rng"].as_array().map(|a| a.as_slice()) {
-                Some([a, b]) => Pcg32::from_parts([
+                Some([a, b]) => [
                     a.as_str().and_then(|s| s.parse().ok()).unwrap_or(0),
                     b.as_str().and_then(|s| s.parse().ok()).unwrap_or(1),
-                ]),
+                ],
                 _ => return Err(format!("{}: meta.rng is missing", ckpt_path.display())),
             };
-            let stage = &stages[stage_index.min(1)];
-            let trainer = Trainer::restore(
-                ctx,
-                &cameras,
-                &config.stage(stage.iterations, background),
-                &c.trainer,
-            )
-            .map_err(|e| e.to_string())?;
-            truncate_log(&log_path, m["iteration"].as_u64().unwrap_or(0))?;
-            (
-                trainer,
+            let state = SessionState {
+                stage: m["stage"].as_u64().unwrap_or(0) as usize,
                 rng,
-                stage_index,
-                m["elapsed_s"].as_f64().unwrap_or(0.0),
-            )
+            };
+            let session = Session::restore(
+                ctx,
+                &config,
+                background,
+                format,
+                views.train.clone(),
+                views.train_images.clone(),
+                &c.trainer,
+                &state,
+            )?;
+            truncate_log(&log_path, m["iteration"].as_u64().unwrap_or(0))?;
+            (session, m["elapsed_s"].as_f64().unwrap_or(0.0))
         }
         None => {
-            let mut rng = Pcg32::new(config.seed);
-            let warm_cams: Vec<Camera> = warmup_views.iter().map(|&i| cameras[i].clone()).collect();
-            let warm_imgs: Vec<TargetImage> = warmup_views
-                .iter()
-                .map(|&i| views.train_images[i].clone())
-                .collect();
-            let (initial, method) = initial_surfels(
-                &config.init,
-                config.random_points,
+            let (session, method, count) = Session::new(
+                ctx,
+                &config,
+                background,
                 format,
-                &data_dir,
-                &warm_cams,
-                &warm_imgs,
-                &mut rng,
+                Some(&data_dir),
+                views.train.clone(),
+                views.train_images.clone(),
             )?;
             if !run.quiet {
                 eprintln!(
-                    "{} training views ({} timestamps), {} evaluation views; {} initial surfels ({method}); preset {}",
+                    "{} training views ({} timestamps), {} evaluation views; {count} initial surfels ({method}); preset {}",
                     views.train.len(),
-                    times.len(),
+                    session.times().len(),
                     views.test.len(),
-                    initial.len(),
                     config.preset
                 );
             }
             let _ = std::fs::remove_file(&log_path);
-            let trainer = Trainer::new(
-                ctx,
-                &cameras,
-                &initial,
-                &config.stage(config.warmup_iterations, background),
-            )
-            .map_err(|e| e.to_string())?;
-            (trainer, rng, 0, 0.0)
+            (session, 0.0)
         }
     };
-    let done_before = match stage_index {
-        0 => trainer.iteration,
-        _ => config.warmup_iterations + trainer.iteration,
-    };
+    let done_before = session.iteration();
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
@@ -474,106 +423,69 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     let session_start = std::time::Instant::now();
     let mut interrupted = false;
 
-    let save =
-        |trainer: &Trainer, rng: &Pcg32, stage_index: usize, elapsed: f64| -> Result<(), String> {
-            let iteration = match stage_index {
-                0 => trainer.iteration,
-                _ => config.warmup_iterations + trainer.iteration,
-            };
-            let [a, b] = rng.parts();
-            let meta = json!({
-                "data": data_dir.display().to_string(),
-                "format": format!("{format:?}"),
-                "config": config.to_json(),
-                "stage": stage_index,
-                "iteration": iteration,
-                "rng": [a.to_string(), b.to_string()],
-                "elapsed_s": elapsed,
-                "background": background,
-                "orbit_centre": centre,
-                "orbit_up": up,
-            });
-            let snapshot = trainer.snapshot().map_err(|e| e.to_string())?;
-            checkpoint::write(
-                &ckpt_path,
-                &Checkpoint {
-                    meta,
-                    trainer: snapshot,
-                },
-            )
-        };
+    let save = |session: &Session, elapsed: f64| -> Result<(), String> {
+        let state = session.state();
+        let [a, b] = state.rng;
+        let meta = json!({
+            "data": data_dir.display().to_string(),
+            "format": format!("{format:?}"),
+            "config": config.to_json(),
+            "stage": state.stage,
+            "iteration": session.iteration(),
+            "rng": [a.to_string(), b.to_string()],
+            "elapsed_s": elapsed,
+            "background": background,
+            "orbit_centre": centre,
+            "orbit_up": up,
+        });
+        let snapshot = session.trainer.snapshot().map_err(|e| e.to_string())?;
+        checkpoint::write(
+            &ckpt_path,
+            &Checkpoint {
+                meta,
+                trainer: snapshot,
+            },
+        )
+    };
 
-    'stages: while stage_index < 2 {
-        let stage = &stages[stage_index];
-        if stage_index == 1 && trainer.field.is_none() && stage.iterations > 0 {
-            // Enter the joint stage: the field over the warm-up's surfels.
-            let surfels = trainer.state.params.download().map_err(|e| e.to_string())?;
-            let field = config.field(field_box(&surfels), times.len(), monocular);
-            trainer.config = config.stage(config.iterations, background);
-            trainer
-                .enable_field(&field, config.seed)
-                .map_err(|e| e.to_string())?;
+    while !session.finished() {
+        let (iteration, stage, entry) = match session.step() {
+            Ok(e) => e,
+            Err(e) => {
+                progress.finish();
+                return Err(format!(
+                    "{e}; the last checkpoint ({}) is intact",
+                    ckpt_path.display()
+                ));
+            }
+        };
+        let elapsed = elapsed_before + session_start.elapsed().as_secs_f64();
+        writeln!(
+            log,
+            "{{\"iteration\": {iteration}, \"stage\": \"{stage}\", \"loss\": {:.6}, \"photometric\": {:.6}, \"psnr\": {:.3}, \"surfels\": {}, \"step_ms\": {:.2}, \"elapsed_s\": {elapsed:.2}}}",
+            entry.loss, entry.photometric, entry.psnr, entry.surfels, entry.step_ms
+        )
+        .map_err(|e| format!("{}: {e}", log_path.display()))?;
+        if !run.quiet {
+            progress.update(
+                iteration,
+                &format!(
+                    "{stage}  loss {:.4}  PSNR {:.2}  surfels {}",
+                    entry.loss, entry.psnr, entry.surfels
+                ),
+            );
         }
-        while trainer.iteration < stage.iterations {
-            let batch: Vec<usize> = (0..config.batch)
-                .map(|_| stage.views[rng.below(stage.views.len() as u32) as usize])
-                .collect();
-            let step_views: Vec<StepView> = batch
-                .iter()
-                .map(|&i| StepView {
-                    camera: &cameras[i],
-                    image: &views.train_images[i],
-                    time: views.train[i].time as f32,
-                    cache_key: i,
-                })
-                .collect();
-            let entry: StepLog = match trainer.step_batch(&step_views) {
-                Ok(e) => e,
-                Err(e) => {
-                    progress.finish();
-                    return Err(format!(
-                        "{e}; the last checkpoint ({}) is intact",
-                        ckpt_path.display()
-                    ));
-                }
-            };
-            let iteration = if stage_index == 0 {
-                entry.iteration
-            } else {
-                config.warmup_iterations + entry.iteration
-            };
-            let elapsed = elapsed_before + session_start.elapsed().as_secs_f64();
-            writeln!(
-                log,
-                "{{\"iteration\": {iteration}, \"stage\": \"{}\", \"loss\": {:.6}, \"photometric\": {:.6}, \"psnr\": {:.3}, \"surfels\": {}, \"step_ms\": {:.2}, \"elapsed_s\": {elapsed:.2}}}",
-                stage.name, entry.loss, entry.photometric, entry.psnr, entry.surfels, entry.step_ms
-            )
-            .map_err(|e| format!("{}: {e}", log_path.display()))?;
-            if !run.quiet {
-                progress.update(
-                    iteration,
-                    &format!(
-                        "{}  loss {:.4}  PSNR {:.2}  surfels {}",
-                        stage.name, entry.loss, entry.psnr, entry.surfels
-                    ),
-                );
-            }
-            let periodic =
-                config.checkpoint_every > 0 && iteration.is_multiple_of(config.checkpoint_every);
-            if crate::interrupt::requested() || run.pause_at == Some(iteration) {
-                interrupted = true;
-                save(&trainer, &rng, stage_index, elapsed)?;
-                break 'stages;
-            }
-            if periodic {
-                save(&trainer, &rng, stage_index, elapsed)?;
-            }
+        if crate::interrupt::requested() || run.pause_at == Some(iteration) {
+            interrupted = true;
+            save(&session, elapsed)?;
+            break;
         }
-        stage_index += 1;
+        if config.checkpoint_every > 0 && iteration.is_multiple_of(config.checkpoint_every) {
+            save(&session, elapsed)?;
+        }
     }
     progress.finish();
     let elapsed = elapsed_before + session_start.elapsed().as_secs_f64();
-    elapsed_before = elapsed;
     if interrupted {
         if !run.quiet {
             eprintln!(
@@ -584,22 +496,22 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         return Ok(RunSummary {
             test_psnr: f64::NAN,
             test_ssim: f64::NAN,
-            surfels: trainer.state.count(),
-            iterations: done_before,
+            surfels: session.trainer.state.count(),
+            iterations: session.iteration(),
             wall_seconds: elapsed,
             interrupted: true,
         });
     }
-    save(&trainer, &rng, 2.min(stage_index), elapsed_before)?;
+    save(&session, elapsed)?;
     finish_run(
         ctx,
         run,
         &config,
         &views,
-        &times,
-        &trainer,
+        session.times(),
+        &session.trainer,
         background,
-        elapsed_before,
+        elapsed,
     )
 }
 

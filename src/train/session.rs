@@ -1,0 +1,252 @@
+//! A space-time training session: the two stages (canonical warm-up, then
+//! joint training with the field), the view sampler and the trainer,
+//! stepped one iteration at a time. `train` (run.rs) drives it with logs and
+//! checkpoints; the C ABI drives it directly.
+use super::run::{distinct_times, field_box, initial_surfels};
+use super::{StepLog, StepView, TrainConfig, Trainer, TrainerSnapshot};
+use crate::camera::Camera;
+use crate::data::{Format, TargetImage, View};
+use crate::gpu::Context;
+use crate::rng::Pcg32;
+use std::path::Path;
+
+struct Stage {
+    name: &'static str,
+    iterations: u64,
+    views: Vec<usize>,
+}
+
+pub struct Session {
+    pub trainer: Trainer,
+    pub config: TrainConfig,
+    pub background: [f32; 3],
+    cameras: Vec<Camera>,
+    views: Vec<View>,
+    images: Vec<TargetImage>,
+    times: Vec<f64>,
+    stages: [Stage; 2],
+    /// 0 warm-up, 1 joint, 2 finished.
+    stage: usize,
+    rng: Pcg32,
+    monocular: bool,
+}
+
+/// Where a session is, for its checkpoint.
+pub struct SessionState {
+    pub stage: usize,
+    pub rng: [u64; 2],
+}
+
+fn stages(
+    config: &TrainConfig,
+    views: &[View],
+    times: &[f64],
+    monocular: bool,
+) -> Result<[Stage; 2], String> {
+    let warmup: Vec<usize> = if monocular {
+        (0..views.len()).collect()
+    } else {
+        let t = *times.get(config.warmup_frame).ok_or_else(|| {
+            format!(
+                "warmup_frame {}: the dataset has {} timestamps",
+                config.warmup_frame,
+                times.len()
+            )
+        })?;
+        (0..views.len()).filter(|&i| views[i].time == t).collect()
+    };
+    Ok([
+        Stage {
+            name: "warmup",
+            iterations: config.warmup_iterations,
+            views: warmup,
+        },
+        Stage {
+            name: "joint",
+            iterations: config.iterations,
+            views: (0..views.len()).collect(),
+        },
+    ])
+}
+
+impl Session {
+    /// A fresh session; `dir` is the dataset folder (for its point cloud).
+    /// Also returns the initialisation used.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        ctx: &Context,
+        config: &TrainConfig,
+        background: [f32; 3],
+        format: Format,
+        dir: Option<&Path>,
+        views: Vec<View>,
+        images: Vec<TargetImage>,
+    ) -> Result<(Self, &'static str, usize), String> {
+        if views.is_empty() || views.len() != images.len() {
+            return Err("a training session needs views with one image each".into());
+        }
+        let monocular = format == Format::DNerf;
+        let times = distinct_times(&views);
+        let stages = stages(config, &views, &times, monocular)?;
+        let cameras: Vec<Camera> = views.iter().map(|v| v.camera.clone()).collect();
+        let mut rng = Pcg32::new(config.seed);
+        let warm = &stages[0].views;
+        let warm_cams: Vec<Camera> = warm.iter().map(|&i| cameras[i].clone()).collect();
+        let warm_imgs: Vec<TargetImage> = warm.iter().map(|&i| images[i].clone()).collect();
+        let (initial, method) = initial_surfels(
+            &config.init,
+            config.random_points,
+            format,
+            dir,
+            &warm_cams,
+            &warm_imgs,
+            &mut rng,
+        )?;
+        let trainer = Trainer::new(
+            ctx,
+            &cameras,
+            &initial,
+            &config.stage(config.warmup_iterations, background),
+        )
+        .map_err(|e| e.to_string())?;
+        let count = initial.len();
+        let session = Self {
+            trainer,
+            config: config.clone(),
+            background,
+            cameras,
+            views,
+            images,
+            times,
+            stages,
+            stage: 0,
+            rng,
+            monocular,
+        };
+        Ok((session, method, count))
+    }
+
+    /// A session continuing from a checkpoint's trainer and state.
+    #[allow(clippy::too_many_arguments)]
+    pub fn restore(
+        ctx: &Context,
+        config: &TrainConfig,
+        background: [f32; 3],
+        format: Format,
+        views: Vec<View>,
+        images: Vec<TargetImage>,
+        snapshot: &TrainerSnapshot,
+        state: &SessionState,
+    ) -> Result<Self, String> {
+        let monocular = format == Format::DNerf;
+        let times = distinct_times(&views);
+        let stages = stages(config, &views, &times, monocular)?;
+        let cameras: Vec<Camera> = views.iter().map(|v| v.camera.clone()).collect();
+        let stage = state.stage.min(2);
+        let iterations = stages[stage.min(1)].iterations;
+        let trainer = Trainer::restore(
+            ctx,
+            &cameras,
+            &config.stage(iterations, background),
+            snapshot,
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(Self {
+            trainer,
+            config: config.clone(),
+            background,
+            cameras,
+            views,
+            images,
+            times,
+            stages,
+            stage,
+            rng: Pcg32::from_parts(state.rng),
+            monocular,
+        })
+    }
+
+    pub fn total(&self) -> u64 {
+        self.config.warmup_iterations + self.config.iterations
+    }
+
+    /// Iterations done over both stages.
+    pub fn iteration(&self) -> u64 {
+        match self.stage {
+            0 => self.trainer.iteration,
+            1 => self.config.warmup_iterations + self.trainer.iteration,
+            _ => self.total(),
+        }
+    }
+
+    pub fn finished(&self) -> bool {
+        self.iteration() >= self.total()
+    }
+
+    pub fn state(&self) -> SessionState {
+        SessionState {
+            stage: if self.finished() { 2 } else { self.stage },
+            rng: self.rng.parts(),
+        }
+    }
+
+    pub fn times(&self) -> &[f64] {
+        &self.times
+    }
+
+    /// One optimiser step (entering the joint stage when the warm-up is
+    /// done): the total iteration, the stage's name and the step's log.
+    pub fn step(&mut self) -> Result<(u64, &'static str, StepLog), String> {
+        loop {
+            if self.finished() {
+                return Err("the session has finished its iterations".into());
+            }
+            let stage = &self.stages[self.stage];
+            if self.trainer.iteration < stage.iterations
+                && (self.stage == 0 || self.trainer.field.is_some())
+            {
+                break;
+            }
+            if self.stage == 0 {
+                self.stage = 1;
+                if self.config.iterations > 0 {
+                    // The field over the warm-up's surfels.
+                    let surfels = self
+                        .trainer
+                        .state
+                        .params
+                        .download()
+                        .map_err(|e| e.to_string())?;
+                    let field =
+                        self.config
+                            .field(field_box(&surfels), self.times.len(), self.monocular);
+                    self.trainer.config =
+                        self.config.stage(self.config.iterations, self.background);
+                    self.trainer
+                        .enable_field(&field, self.config.seed)
+                        .map_err(|e| e.to_string())?;
+                }
+            } else {
+                self.stage = 2;
+            }
+        }
+        let stage = &self.stages[self.stage];
+        let batch: Vec<usize> = (0..self.config.batch)
+            .map(|_| stage.views[self.rng.below(stage.views.len() as u32) as usize])
+            .collect();
+        let step_views: Vec<StepView> = batch
+            .iter()
+            .map(|&i| StepView {
+                camera: &self.cameras[i],
+                image: &self.images[i],
+                time: self.views[i].time as f32,
+                cache_key: i,
+            })
+            .collect();
+        let entry = self
+            .trainer
+            .step_batch(&step_views)
+            .map_err(|e| e.to_string())?;
+        Ok((self.iteration(), stage.name, entry))
+    }
+}
