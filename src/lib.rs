@@ -5,6 +5,7 @@
 //! kernels are tested against.
 pub mod bench;
 pub mod camera;
+pub mod capi;
 pub mod cli;
 pub mod data;
 pub mod deform;

@@ -106,7 +106,7 @@ fn training_cameras(info: &RunInfo) -> Result<(Vec<Camera>, Vec<View>), String> 
 
 /// Cameras ordered by angle around the rig's up axis, at most `max`, each
 /// neighbouring pair (cyclically) with two interpolated views between.
-fn fusion_cameras(cams: &[Camera], max: usize, pseudo: bool) -> Vec<Camera> {
+pub fn fusion_cameras(cams: &[Camera], max: usize, pseudo: bool) -> Vec<Camera> {
     let (centre, up) = rig_centre_and_up(cams);
     let (centre, up) = (DVec3::from_array(centre), DVec3::from_array(up));
     let x = up.any_orthonormal_vector();
