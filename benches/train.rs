@@ -33,7 +33,10 @@ fn main() -> Result<()> {
     println!("device: {} ({})", ctx.info().name, ctx.info().driver);
     let mut rng = Pcg32::new(3);
     let mut rec = Recorder::new(&ctx)?;
-    println!("{:<34} {:>12} {:>10} {:>14}", "kernel", "size", "GPU ms", "M floats/s");
+    println!(
+        "{:<34} {:>12} {:>10} {:>14}",
+        "kernel", "size", "GPU ms", "M floats/s"
+    );
     let adam = Adam::new(&ctx, AdamSettings::default())?;
     for surfels in [100_000usize, 500_000] {
         let per = [3usize, 4, 2, 1, 48];
@@ -94,7 +97,9 @@ fn main() -> Result<()> {
     for res in [128u32, 256] {
         let voxel = 2.0 / res as f32;
         let volume = TsdfVolume::new(&ctx, [-1.0; 3], [1.0; 3], voxel, 5.0 * voxel)?;
-        let ms = time_ms(&mut rec, |r| volume.record_integrate(r, &maps, &cam, DepthKind::Median))?;
+        let ms = time_ms(&mut rec, |r| {
+            volume.record_integrate(r, &maps, &cam, DepthKind::Median)
+        })?;
         println!(
             "{:<34} {:>12} {:>10.2} {:>14.1}",
             "tsdf integrate (one 800x800 view)",

@@ -133,7 +133,7 @@ enum Command {
     /// Time training steps on the GPU: per-pass times (mean, min, max, share
     /// of the step) from timestamp queries, host time, surfel and pair counts;
     /// with --out also profile.json and a Chrome trace (trace.json).
-    /// Densification is off while measuring.
+    /// Opacity resets are off; one densification runs at the last step.
     Profile {
         /// A run folder: continue from its checkpoint (config, surfels, stage).
         #[arg(long, conflicts_with = "data", required_unless_present = "data")]

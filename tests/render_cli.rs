@@ -241,6 +241,7 @@ fn profile_prints_every_pass_and_writes_a_chrome_trace() {
         "losses",
         "raster backward",
         "adam",
+        "densify",
     ] {
         assert!(text.contains(pass), "no {pass} row:\n{text}");
     }

@@ -67,6 +67,8 @@ pub struct Densifier {
     actions: Buffer<u32>,
     offsets: Buffer<u32>,
     new_count: Buffer<u32>,
+    /// GPU scope times of the last densification's submits.
+    pub last_times: Vec<crate::gpu::ScopeTime>,
 }
 
 impl Densifier {
@@ -86,6 +88,7 @@ impl Densifier {
             actions: Buffer::new(ctx, "densify actions", capacity)?,
             offsets: Buffer::new(ctx, "densify offsets", capacity)?,
             new_count: Buffer::new(ctx, "densify new count", 1)?,
+            last_times: Vec::new(),
         })
     }
 
@@ -161,7 +164,7 @@ impl Densifier {
             groups(n),
         )?;
         rec.end_scope();
-        rec.submit()?;
+        self.last_times = rec.submit()?;
         let m = self.new_count.download()?[0] as usize;
 
         let params = SurfelBuffers::new(&self.ctx, "surfels", m, p.color_model)?;
@@ -215,7 +218,7 @@ impl Densifier {
         )?;
         rec.barrier();
         rec.end_scope();
-        rec.submit()?;
+        self.last_times.extend(rec.submit()?);
         Ok(next)
     }
 

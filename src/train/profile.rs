@@ -1,7 +1,7 @@
 //! `st2dgs-vk profile`: training steps timed per pass on the GPU, from a
 //! run's checkpoint (its config, surfels and stage) or fresh from a dataset
-//! with a preset. Densification and opacity resets are off while measuring
-//! so every step sees the same surfels.
+//! with a preset. Opacity resets are off and one densification runs at the
+//! last measured step, so every step but that one sees the same surfels.
 use super::run::{
     distinct_times, field_box, initial_surfels, load_views, resolve_config, TrainRun,
 };
@@ -58,8 +58,11 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
     let views = load_views(&data_dir, format, &config)?;
     let cameras: Vec<_> = views.train.iter().map(|v| v.camera.clone()).collect();
     let times = distinct_times(&views.train);
+    // One densification, at the last measured step, so its passes show.
     let mut stage = config.stage(p.warmup + p.steps, background);
-    stage.densify_from = u64::MAX;
+    stage.densify_from = p.warmup + p.steps;
+    stage.densify_every = p.warmup + p.steps;
+    stage.densify_until = u64::MAX;
     stage.opacity_reset_every = 0;
     let mut trainer = match &resumed {
         Some(c) => {

@@ -307,6 +307,7 @@ impl Trainer {
                 screen,
                 it as u32,
             )?;
+            self.last_times.append(&mut self.densifier.last_times);
             self.resize_field_buffers()?;
         }
         if c.opacity_reset_every > 0
