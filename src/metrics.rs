@@ -48,11 +48,17 @@ mod tests {
     fn ssim_is_one_for_equal_images_and_drops_with_noise() {
         let (w, h) = (24, 20);
         let mut rng = crate::rng::Pcg32::new(3);
-        let a: Vec<f32> = (0..3 * w * h).map(|_| rng.next_f32()).collect();
+        // A smooth image: noise of a similar variance halves the structure term.
+        let a: Vec<f32> = (0..3 * w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, ((i / w) % h) as f32);
+                0.5 + 0.2 * (x / 3.0).sin() * (y / 4.0).cos()
+            })
+            .collect();
         assert!((ssim(&a, &a, w, h) - 1.0).abs() < 1e-12);
         let b: Vec<f32> = a.iter().map(|v| v + 0.2 * (rng.next_f32() - 0.5)).collect();
         let s = ssim(&a, &b, w, h);
-        assert!(s < 0.95 && s > 0.3, "{s}");
+        assert!(s < 0.9 && s > 0.2, "{s}");
         assert!(psnr(&a, &b, w * h) > 20.0);
     }
 }
