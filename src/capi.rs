@@ -586,16 +586,7 @@ pub unsafe extern "C" fn st2dgs_model_load(
         let c = handle(context, "context")?;
         let path = PathBuf::from(text(path, "path")?);
         let ck = checkpoint::read(&path).map_err(io)?;
-        let background = ck.meta["background"]
-            .as_array()
-            .and_then(|a| {
-                a.iter()
-                    .map(|v| v.as_f64().map(|x| x as f32))
-                    .collect::<Option<Vec<_>>>()
-            })
-            .filter(|v| v.len() == 3)
-            .map(|v| [v[0], v[1], v[2]])
-            .unwrap_or([0.0; 3]);
+        let background = crate::model::background_of(&ck.meta);
         let model = Model::new(
             &c.ctx,
             &ck.trainer.surfels,

@@ -56,16 +56,7 @@ impl Model {
     ) -> Result<(Self, serde_json::Value), String> {
         let path = dir.join(crate::train::run::CHECKPOINT);
         let c = crate::train::checkpoint::read(&path)?;
-        let bg = c.meta["background"]
-            .as_array()
-            .and_then(|a| {
-                a.iter()
-                    .map(|v| v.as_f64().map(|x| x as f32))
-                    .collect::<Option<Vec<_>>>()
-            })
-            .filter(|v| v.len() == 3)
-            .map(|v| [v[0], v[1], v[2]])
-            .unwrap_or([0.0; 3]);
+        let bg = background_of(&c.meta);
         let model = Self::new(ctx, &c.trainer.surfels, c.trainer.field.as_ref(), bg)
             .map_err(|e| e.to_string())?;
         Ok((model, c.meta))
@@ -120,6 +111,20 @@ impl Model {
         s.colors = self.canonical.colors.download()?;
         Ok(s)
     }
+}
+
+/// The background a checkpoint's metadata records (black when absent).
+pub fn background_of(meta: &serde_json::Value) -> [f32; 3] {
+    meta["background"]
+        .as_array()
+        .and_then(|a| {
+            a.iter()
+                .map(|v| v.as_f64().map(|x| x as f32))
+                .collect::<Option<Vec<_>>>()
+        })
+        .filter(|v| v.len() == 3)
+        .map(|v| [v[0], v[1], v[2]])
+        .unwrap_or([0.0; 3])
 }
 
 /// Records the field at `time` into `deformed`; the set to draw (canonical
