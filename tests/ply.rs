@@ -132,7 +132,9 @@ fn malformed_files_are_errors_that_name_the_problem() {
     assert!(error_of(b"PLY\n").contains("not a PLY file"));
     assert!(error_of(b"ply\nformat ascii 1.0\nelement vertex x\n").contains("bad count"));
     assert!(error_of(b"ply\nformat ascii 1.0\nelement vertex 1\n").contains("no end_header"));
-    let e = error_of(b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n");
+    let e = error_of(b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 1 2\n");
+    assert!(e.contains("no vertex element"), "{e}");
+    let e = error_of(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty list uchar int vertex_indices\nend_header\n3 0 1 2\n");
     assert!(e.contains("list property"), "{e}");
     let e = ply::read(Path::new("/nonexistent/splats.ply"))
         .unwrap_err()
