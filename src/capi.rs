@@ -214,12 +214,7 @@ fn load_training_views(
 ) -> Result<(Vec<View>, Vec<TargetImage>, Format), Failure> {
     let format = data::detect_format(dir).map_err(|e| io(e.to_string()))?;
     let mut views = data::load_views(dir, Split::Train).map_err(|e| io(e.to_string()))?;
-    for v in views.iter_mut() {
-        let side = v.camera.width.max(v.camera.height);
-        if max_side > 0 && side > max_side {
-            v.camera = v.camera.scaled(max_side as f64 / side as f64);
-        }
-    }
+    data::limit_side(&mut views, max_side);
     let images = data::load_images(&views).map_err(|e| io(e.to_string()))?;
     Ok((views, images, format))
 }

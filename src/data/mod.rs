@@ -101,6 +101,20 @@ pub fn scale_views(views: &mut [View], scale: f64) {
     }
 }
 
+/// Downscales views whose longest side exceeds `max_side` pixels to it
+/// (0: keep every size).
+pub fn limit_side(views: &mut [View], max_side: u32) {
+    if max_side == 0 {
+        return;
+    }
+    for v in views {
+        let side = v.camera.width.max(v.camera.height);
+        if side > max_side {
+            v.camera = v.camera.scaled(max_side as f64 / side as f64);
+        }
+    }
+}
+
 /// Points of the dataset's initial point cloud (Panoptic init_pt_cld.npz,
 /// N x 7: xyz, rgb, seg), if it has one.
 pub fn point_cloud(dir: &Path) -> Result<Option<Vec<[f32; 6]>>, DataError> {

@@ -83,12 +83,7 @@ fn open_run(ctx: &Context, dir: &Path) -> Result<RunInfo, String> {
 /// The training cameras the run saw (scaled as in training), one per pose.
 fn training_cameras(info: &RunInfo) -> Result<(Vec<Camera>, Vec<View>), String> {
     let mut views = data::load_views(&info.data, Split::Train).map_err(|e| e.to_string())?;
-    for v in views.iter_mut() {
-        let side = v.camera.width.max(v.camera.height) as f64;
-        if info.config.max_side > 0 && side > info.config.max_side as f64 {
-            v.camera = v.camera.scaled(info.config.max_side as f64 / side);
-        }
-    }
+    data::limit_side(&mut views, info.config.max_side);
     let mut cams: Vec<Camera> = Vec::new();
     if info.format == Format::DNerf {
         cams = views.iter().map(|v| v.camera.clone()).collect();

@@ -275,14 +275,8 @@ pub(crate) fn load_views(
     if train.is_empty() {
         return Err(format!("{}: no training views", dir.display()));
     }
-    if config.max_side > 0 {
-        for v in train.iter_mut().chain(test.iter_mut()) {
-            let side = v.camera.width.max(v.camera.height) as f64;
-            if side > config.max_side as f64 {
-                v.camera = v.camera.scaled(config.max_side as f64 / side);
-            }
-        }
-    }
+    data::limit_side(&mut train, config.max_side);
+    data::limit_side(&mut test, config.max_side);
     let train_images = load_images(&train).map_err(|e| e.to_string())?;
     let test_images = load_images(&test).map_err(|e| e.to_string())?;
     Ok(Views {
