@@ -11,6 +11,8 @@ pub struct Model {
     canonical: SurfelBuffers,
     field: Option<(Field, FieldBuffers)>,
     deformed: SurfelBuffers,
+    /// The time `deformed` holds (the field runs once per time, not per view).
+    deformed_time: Option<f32>,
     raster: Rasterizer,
     rec: Recorder,
     pub settings: RenderSettings,
@@ -37,6 +39,7 @@ impl Model {
         };
         Ok(Self {
             deformed: SurfelBuffers::new(ctx, "model deformed", s.len(), s.color_model)?,
+            deformed_time: None,
             canonical,
             field,
             raster: Rasterizer::new(ctx)?,
@@ -84,10 +87,12 @@ impl Model {
                 &self.field,
                 &self.deformed,
                 time,
+                self.deformed_time == Some(time),
             )?;
             self.raster
                 .record_forward(&mut self.rec, &set, camera, &self.settings)?;
             self.rec.submit()?;
+            self.deformed_time = Some(time);
             if !self.raster.finish_frame()?.overflowed {
                 return Ok(self.raster.maps().unwrap());
             }
@@ -105,8 +110,10 @@ impl Model {
             &self.field,
             &self.deformed,
             time,
+            self.deformed_time == Some(time),
         )?;
         self.rec.submit()?;
+        self.deformed_time = Some(time);
         let mut s = self.deformed.download()?;
         s.colors = self.canonical.colors.download()?;
         Ok(s)
@@ -127,20 +134,24 @@ pub fn background_of(meta: &serde_json::Value) -> [f32; 3] {
         .unwrap_or([0.0; 3])
 }
 
-/// Records the field at `time` into `deformed`; the set to draw (canonical
-/// colours, deformed geometry), or the canonical set without a field.
+/// Records the field at `time` into `deformed` (unless `current`: it holds
+/// that time already); the set to draw (canonical colours, deformed
+/// geometry), or the canonical set without a field.
 fn record_deform<'a>(
     rec: &mut Recorder,
     canonical: &'a SurfelBuffers,
     field: &Option<(Field, FieldBuffers)>,
     deformed: &'a SurfelBuffers,
     time: f32,
+    current: bool,
 ) -> gpu::Result<SurfelSet<'a>> {
     let c = canonical.set();
     match field {
         Some((field, params)) => {
-            field.record_forward(rec, params, &c, &deformed.set(), time)?;
-            rec.barrier();
+            if !current {
+                field.record_forward(rec, params, &c, &deformed.set(), time)?;
+                rec.barrier();
+            }
             Ok(SurfelSet {
                 colors: c.colors,
                 ..deformed.set()
