@@ -23,6 +23,7 @@ fn trains_end_to_end_above_a_psnr_bar() {
         "distortion_from=100",
         "normal_from=100",
         "checkpoint_every=100",
+        "eval_every=150",
     ];
     overrides.push("seed=3");
     let mut run = job(&data, &out, &overrides);
@@ -56,6 +57,21 @@ fn trains_end_to_end_above_a_psnr_bar() {
         })
         .collect();
     assert_eq!(iterations, (1..=300).collect::<Vec<_>>());
+    // Periodic evaluations: the last one is the final model's.
+    let evaluations: Vec<serde_json::Value> = std::fs::read_to_string(out.join("evaluation.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(evaluations.len(), 2);
+    assert_eq!(evaluations[1]["iteration"], 300);
+    let last = evaluations[1]["test_psnr"].as_f64().unwrap();
+    assert!(
+        (last - summary.test_psnr).abs() < 1e-3,
+        "{last} vs {}",
+        summary.test_psnr
+    );
+    assert!(evaluations[0]["elapsed_s"].as_f64() < evaluations[1]["elapsed_s"].as_f64());
     let frames: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("frames/frames.json")).unwrap())
             .unwrap();

@@ -55,6 +55,7 @@ pub struct TrainConfig {
     pub lr_scaling: f64,
     pub lr_rotation: f64,
     pub checkpoint_every: u64,
+    pub eval_every: u64,
     pub seed: u64,
 }
 
@@ -91,7 +92,7 @@ pub const KEYS: &[(&str, &str)] = &[
     ("field_width", "decoder MLP width (multiple of 4, at most 128)"),
     ("field_resolution", "spatial plane resolution of the first level"),
     ("field_multires", "resolution multipliers of the levels, e.g. [1, 2]"),
-    ("field_time_resolution", "time texels (0 = automatic: half the timestamps for monocular data, all of them for multi-view, 8..150)"),
+    ("field_time_resolution", "time texels (0 = automatic: half the timestamps for monocular data, all of them for multi-view, at most iterations x batch / 100, within 8..150)"),
     ("plane_spatial_smoothness", "weight of the planes' spatial smoothness"),
     ("plane_time_smoothness", "weight of the time planes' smoothness"),
     ("plane_time_l1", "weight of mean |1 - time plane|"),
@@ -103,8 +104,12 @@ pub const KEYS: &[(&str, &str)] = &[
     ("lr_scaling", "log-scale learning rate"),
     ("lr_rotation", "rotation learning rate"),
     ("checkpoint_every", "iterations between checkpoints (0 = only at the end and on Ctrl-C)"),
+    ("eval_every", "iterations between evaluations of the model on the evaluation views, appended to evaluation.jsonl with the training time (0 = only at the end)"),
     ("seed", "random seed: same seed and data, same run"),
 ];
+
+/// Training views per time texel that the automatic time resolution allows.
+const SAMPLES_PER_TIME_TEXEL: u64 = 100;
 
 impl TrainConfig {
     /// The paper's settings (NOTES §2, §3) for `format`.
@@ -155,6 +160,7 @@ impl TrainConfig {
             lr_scaling: s.lr_scaling,
             lr_rotation: s.lr_rotation,
             checkpoint_every: 1_000,
+            eval_every: 0,
             seed: 0,
         }
     }
@@ -318,6 +324,7 @@ impl TrainConfig {
             "lr_scaling" => self.lr_scaling = num(v)?,
             "lr_rotation" => self.lr_rotation = num(v)?,
             "checkpoint_every" => self.checkpoint_every = uint(v)?,
+            "eval_every" => self.eval_every = uint(v)?,
             "seed" => self.seed = uint(v)?,
             _ => {
                 return Err(format!(
@@ -484,7 +491,13 @@ impl TrainConfig {
                 } else {
                     timestamps
                 };
-                t.clamp(8, 150) as u32
+                // Each step trains the two time texels around its time: a
+                // short schedule gets fewer texels, each seeing about
+                // SAMPLES_PER_TIME_TEXEL views (measured on jumpingjacks with
+                // 1,500 joint iterations: 100 texels 23.4 dB, 16 texels 26.4 dB).
+                let samples = self.iterations * self.batch as u64;
+                let trainable = (samples / SAMPLES_PER_TIME_TEXEL) as usize;
+                t.min(trainable).clamp(8, 150) as u32
             }
             t => t,
         };
@@ -552,7 +565,39 @@ impl TrainConfig {
         put("lr_scaling", self.lr_scaling.into());
         put("lr_rotation", self.lr_rotation.into());
         put("checkpoint_every", self.checkpoint_every.into());
+        put("eval_every", self.eval_every.into());
         put("seed", self.seed.into());
         Value::Object(m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn time_resolution(config: &TrainConfig, timestamps: usize, monocular: bool) -> u32 {
+        config
+            .field(([-1.0; 3], [1.0; 3]), timestamps, monocular)
+            .time_resolution
+    }
+
+    #[test]
+    fn automatic_time_resolution_follows_data_and_schedule() {
+        let paper = TrainConfig::paper(Format::DNerf);
+        // NOTES §3's D-NeRF values: half the timestamps.
+        assert_eq!(time_resolution(&paper, 50, true), 25);
+        assert_eq!(time_resolution(&paper, 200, true), 100);
+        assert_eq!(time_resolution(&paper, 300, false), 150);
+        // A short schedule gets fewer texels, never fewer than 8.
+        let quick = TrainConfig::quick(Format::DNerf);
+        assert_eq!(time_resolution(&quick, 200, true), 15);
+        assert_eq!(time_resolution(&quick, 24, false), 15);
+        assert_eq!(time_resolution(&quick, 12, true), 8);
+        let mut batched = quick.clone();
+        batched.batch = 4;
+        assert_eq!(time_resolution(&batched, 200, true), 60);
+        let mut explicit = quick;
+        explicit.field_time_resolution = 40;
+        assert_eq!(time_resolution(&explicit, 200, true), 40);
     }
 }

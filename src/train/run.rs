@@ -58,6 +58,7 @@ pub struct RunSummary {
 pub const CHECKPOINT: &str = "checkpoint.bin";
 pub const CONFIG: &str = "config.json";
 pub const LOG: &str = "log.jsonl";
+pub const EVALUATION_LOG: &str = "evaluation.jsonl";
 
 /// The built-in scene: the synthetic multi-view generator's `simple` preset
 /// (ground-truth surfaces included), written into the run folder.
@@ -288,6 +289,15 @@ pub(crate) fn load_views(
     })
 }
 
+fn append_line(path: &Path, line: &str) -> Result<(), String> {
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    writeln!(file, "{line}").map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// Keeps the log's lines up to `iteration` (a resumed run rewrites the rest).
 fn truncate_log(path: &Path, iteration: u64) -> Result<(), String> {
     let Ok(text) = std::fs::read_to_string(path) else {
@@ -355,6 +365,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     let total = config.warmup_iterations + config.iterations;
     let (centre, up) = rig_centre_and_up(&cameras);
     let log_path = run.out.join(LOG);
+    let eval_path = run.out.join(EVALUATION_LOG);
 
     let (mut session, elapsed_before) = match &resumed {
         Some(c) => {
@@ -380,7 +391,9 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                 &c.trainer,
                 &state,
             )?;
-            truncate_log(&log_path, m["iteration"].as_u64().unwrap_or(0))?;
+            let done = m["iteration"].as_u64().unwrap_or(0);
+            truncate_log(&log_path, done)?;
+            truncate_log(&eval_path, done)?;
             (session, m["elapsed_s"].as_f64().unwrap_or(0.0))
         }
         None => {
@@ -403,6 +416,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                 );
             }
             let _ = std::fs::remove_file(&log_path);
+            let _ = std::fs::remove_file(&eval_path);
             (session, 0.0)
         }
     };
@@ -415,6 +429,8 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     let mut progress = Progress::new(total, done_before);
     crate::interrupt::install();
     let session_start = std::time::Instant::now();
+    // Training time excludes the periodic evaluations.
+    let mut eval_seconds = 0.0;
     let mut interrupted = false;
 
     let save = |session: &Session, elapsed: f64| -> Result<(), String> {
@@ -453,7 +469,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                 ));
             }
         };
-        let elapsed = elapsed_before + session_start.elapsed().as_secs_f64();
+        let elapsed = elapsed_before + session_start.elapsed().as_secs_f64() - eval_seconds;
         writeln!(
             log,
             "{{\"iteration\": {iteration}, \"stage\": \"{stage}\", \"loss\": {:.6}, \"photometric\": {:.6}, \"psnr\": {:.3}, \"surfels\": {}, \"step_ms\": {:.2}, \"elapsed_s\": {elapsed:.2}}}",
@@ -477,9 +493,29 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         if config.checkpoint_every > 0 && iteration.is_multiple_of(config.checkpoint_every) {
             save(&session, elapsed)?;
         }
+        if config.eval_every > 0 && iteration.is_multiple_of(config.eval_every) {
+            let start = std::time::Instant::now();
+            let snapshot = session.trainer.snapshot().map_err(|e| e.to_string())?;
+            let mut model = Model::new(ctx, &snapshot.surfels, snapshot.field.as_ref(), background)
+                .map_err(|e| e.to_string())?;
+            let (psnr, ssim, _) = evaluate_views(
+                &mut model,
+                &views.test,
+                &views.test_images,
+                background,
+                None,
+            )?;
+            append_line(
+                &eval_path,
+                &format!(
+                    "{{\"iteration\": {iteration}, \"elapsed_s\": {elapsed:.2}, \"test_psnr\": {psnr:.4}, \"test_ssim\": {ssim:.5}}}"
+                ),
+            )?;
+            eval_seconds += start.elapsed().as_secs_f64();
+        }
     }
     progress.finish();
-    let elapsed = elapsed_before + session_start.elapsed().as_secs_f64();
+    let elapsed = elapsed_before + session_start.elapsed().as_secs_f64() - eval_seconds;
     if interrupted {
         if !run.quiet {
             eprintln!(

@@ -243,10 +243,10 @@ impl Session {
                 cache_key: i,
             })
             .collect();
-        let entry = self
-            .trainer
-            .step_batch(&step_views)
-            .map_err(|e| e.to_string())?;
-        Ok((self.iteration(), stage.name, entry))
+        let name = stage.name;
+        let result = self.trainer.step_batch(&step_views);
+        let entry = result
+            .map_err(|e| format!("{name} stage, overall iteration {}: {e}", self.iteration()))?;
+        Ok((self.iteration(), name, entry))
     }
 }
