@@ -289,13 +289,24 @@ pub(crate) fn load_views(
     })
 }
 
-fn append_line(path: &Path, line: &str) -> Result<(), String> {
+/// One line of evaluation.jsonl.
+fn append_evaluation(
+    path: &Path,
+    iteration: u64,
+    elapsed: f64,
+    psnr: f64,
+    ssim: f64,
+) -> Result<(), String> {
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)
         .map_err(|e| format!("{}: {e}", path.display()))?;
-    writeln!(file, "{line}").map_err(|e| format!("{}: {e}", path.display()))
+    writeln!(
+        file,
+        "{{\"iteration\": {iteration}, \"elapsed_s\": {elapsed:.2}, \"test_psnr\": {psnr:.4}, \"test_ssim\": {ssim:.5}}}"
+    )
+    .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// Keeps the log's lines up to `iteration` (a resumed run rewrites the rest).
@@ -493,7 +504,11 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         if config.checkpoint_every > 0 && iteration.is_multiple_of(config.checkpoint_every) {
             save(&session, elapsed)?;
         }
-        if config.eval_every > 0 && iteration.is_multiple_of(config.eval_every) {
+        // The last iteration's evaluation is finish_run's.
+        if config.eval_every > 0
+            && iteration.is_multiple_of(config.eval_every)
+            && !session.finished()
+        {
             let start = std::time::Instant::now();
             let snapshot = session.trainer.snapshot().map_err(|e| e.to_string())?;
             let mut model = Model::new(ctx, &snapshot.surfels, snapshot.field.as_ref(), background)
@@ -505,12 +520,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                 background,
                 None,
             )?;
-            append_line(
-                &eval_path,
-                &format!(
-                    "{{\"iteration\": {iteration}, \"elapsed_s\": {elapsed:.2}, \"test_psnr\": {psnr:.4}, \"test_ssim\": {ssim:.5}}}"
-                ),
-            )?;
+            append_evaluation(&eval_path, iteration, elapsed, psnr, ssim)?;
             eval_seconds += start.elapsed().as_secs_f64();
         }
     }
@@ -611,6 +621,11 @@ fn finish_run(
         background,
         Some(&run.out.join("test")),
     )?;
+    let iterations = config.warmup_iterations + config.iterations;
+    if config.eval_every > 0 && iterations.is_multiple_of(config.eval_every) {
+        let path = run.out.join(EVALUATION_LOG);
+        append_evaluation(&path, iterations, train_seconds, test_psnr, test_ssim)?;
+    }
     if views.train_images.iter().all(|i| i.has_mask)
         && views.test_images.iter().any(|i| !i.has_mask)
     {
