@@ -15,7 +15,9 @@
 // fewer than per surfel. The host picks S so S x (outs + ins) fits STAGE.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_atomic_float : require
+#extension GL_KHR_shader_subgroup_vote : require
 #include "common.glsl"
+#include "quad_load.glsl"
 #include "field.glsl"
 layout(local_size_x_id = 0) in;
 
@@ -36,35 +38,61 @@ layout(set = 0, binding = 13) buffer VMlp { float v_mlp[]; };
 
 const uint STAGE = 8192u;
 const uint PART_ALL = 5u;
-shared float stage[STAGE];
+shared vec4 stage[STAGE / 4u];
 
 float feat[MAX_WIDTH];
 float a1[MAX_WIDTH];  // relu(h0)
 float z1[MAX_WIDTH];  // a head's pre-activations, then dL/dz1
 float v_h0[MAX_WIDTH];
 
+// A layer's staged (deltas, activations) of surfel `lid`: deltas padded to
+// 4, then the activations (ins is a multiple of 4), so blocks load as vec4s.
+uint stage_at(uint outs, uint ins) {
+    return gl_LocalInvocationID.x * (((outs + 3u) & ~3u) + ins);
+}
+#define STAGE_SET(at, v) stage[(at) >> 2u][(at) & 3u] = (v)
+
 // Sums the staged outer products over the workgroup's surfels into v_mlp.
-// Surfel s staged [outs deltas][ins activations] at s * (outs + ins).
+// Each invocation owns a 4x4 block of weights: two vector loads per surfel
+// for 16 products (shared loads are the cost on lavapipe).
 void accumulate(uint w_at, uint b_at, uint outs, uint ins) {
     barrier();
-    uint groups = gl_WorkGroupSize.x, stride = outs + ins, lid = gl_LocalInvocationID.x;
-    for (uint e = lid; e < outs * ins; e += groups) {
-        uint o = e / ins, i = outs + e - o * ins;
-        float sum = 0.0;
-        for (uint s = 0u; s < groups; s += 4u) {
-            uint a = s * stride;
-            sum += stage[a + o] * stage[a + i] + stage[a + stride + o] * stage[a + stride + i]
-                 + stage[a + 2u * stride + o] * stage[a + 2u * stride + i]
-                 + stage[a + 3u * stride + o] * stage[a + 3u * stride + i];
+    uint groups = gl_WorkGroupSize.x, lid = gl_LocalInvocationID.x;
+    uint out_blocks = (outs + 3u) / 4u, in_blocks = ins / 4u, stride = out_blocks + in_blocks;
+    for (uint e = lid; e < out_blocks * in_blocks; e += groups) {
+        uint ob = e / in_blocks, ib = e - ob * in_blocks;
+        mat4 sum = mat4(0.0);  // sum[r][c]: output 4 ob + r, input 4 ib + c
+        for (uint s = 0u; s < groups; ++s)
+            sum += outerProduct(stage[s * stride + out_blocks + ib], stage[s * stride + ob]);
+        for (uint r = 0u; r < 4u && 4u * ob + r < outs; ++r) {
+            uint at = w_at + (4u * ob + r) * ins + 4u * ib;
+            for (uint c = 0u; c < 4u; ++c) if (sum[r][c] != 0.0) atomicAdd(v_mlp[at + c], sum[r][c]);
         }
-        if (sum != 0.0) atomicAdd(v_mlp[w_at + e], sum);
     }
-    for (uint o = lid; o < outs; o += groups) {
-        float sum = 0.0;
-        for (uint s = 0u; s < groups; ++s) sum += stage[s * stride + o];
-        if (sum != 0.0) atomicAdd(v_mlp[b_at + o], sum);
+    for (uint ob = lid; ob < out_blocks; ob += groups) {
+        vec4 sum = vec4(0.0);
+        for (uint s = 0u; s < groups; ++s) sum += stage[s * stride + ob];
+        for (uint r = 0u; r < 4u && 4u * ob + r < outs; ++r)
+            if (sum[r] != 0.0) atomicAdd(v_mlp[b_at + 4u * ob + r], sum[r]);
     }
     barrier();
+}
+
+// Weight gradients of head h's output layer (d = dL/d outputs, a = relu(z1))
+// and hidden layer (d = dL/dz1, a = relu(h0)); z1 holds what each needs.
+void accumulate_head_output(uint h, vec4 d_out, bool live) {
+    uint outs = HEAD_OUT[h], w = pc.width, at = stage_at(outs, w);
+    for (uint j = 0u; j < outs; ++j) STAGE_SET(at + j, d_out[j]);
+    for (uint k = 0u; k < w; ++k) STAGE_SET(at + 4u + k, live ? max(z1[k], 0.0) : 0.0);
+    accumulate(head_w2(h), head_b2(h), outs, w);
+}
+void accumulate_head_hidden(uint h) {
+    uint w = pc.width, at = stage_at(w, w);
+    for (uint k = 0u; k < w; ++k) {
+        STAGE_SET(at + k, z1[k]);
+        STAGE_SET(at + w + k, a1[k]);
+    }
+    accumulate(head_w1(h), head_b1(h), w, w);
 }
 
 // Features and relu(trunk) of this surfel (zeros when not live).
@@ -82,10 +110,18 @@ void recompute_trunk(bool live, vec4 g) {
             }
         }
     }
-    for (uint o = 0u; o < w; ++o) {
-        float z = mlp[trunk_b() + o];
-        for (uint k = 0u; k < f; k += 4u) z += DOT4(mlp, o * f + k, feat, k);
-        a1[o] = live ? max(z, 0.0) : 0.0;
+    for (uint o = 0u; o < w; o += 4u) {
+        vec4 z = MLP4(trunk_b() + o);
+        for (uint k = 0u; k < f; k += 4u) {
+            vec4 x = VEC4_AT(feat, k);
+            z += vec4(dot(MLP4(o * f + k), x), dot(MLP4((o + 1u) * f + k), x),
+                      dot(MLP4((o + 2u) * f + k), x), dot(MLP4((o + 3u) * f + k), x));
+        }
+        z = live ? max(z, 0.0) : vec4(0.0);
+        a1[o] = z.x;
+        a1[o + 1u] = z.y;
+        a1[o + 2u] = z.z;
+        a1[o + 3u] = z.w;
     }
 }
 
@@ -94,15 +130,22 @@ vec4 head_forward(uint h) {
     uint w = pc.width, w1 = head_w1(h), b1 = head_b1(h), w2 = head_w2(h), b2 = head_b2(h);
     vec4 out_h = vec4(0.0);
     for (uint j = 0u; j < HEAD_OUT[h]; ++j) out_h[j] = mlp[b2 + j];
-    for (uint k = 0u; k < w; ++k) {
-        float z = mlp[b1 + k];
-        for (uint i = 0u; i < w; i += 4u) z += DOT4(mlp, w1 + k * w + i, a1, i);
-        z1[k] = z;
-        float a2 = max(z, 0.0);
-        out_h.x += mlp[w2 + k] * a2;
-        if (HEAD_OUT[h] > 1u) out_h.y += mlp[w2 + w + k] * a2;
-        if (HEAD_OUT[h] > 2u) out_h.z += mlp[w2 + 2u * w + k] * a2;
-        if (HEAD_OUT[h] > 3u) out_h.w += mlp[w2 + 3u * w + k] * a2;
+    for (uint k = 0u; k < w; k += 4u) {
+        vec4 z = MLP4(b1 + k);
+        for (uint i = 0u; i < w; i += 4u) {
+            vec4 x = VEC4_AT(a1, i);
+            z += vec4(dot(MLP4(w1 + k * w + i), x), dot(MLP4(w1 + (k + 1u) * w + i), x),
+                      dot(MLP4(w1 + (k + 2u) * w + i), x), dot(MLP4(w1 + (k + 3u) * w + i), x));
+        }
+        z1[k] = z.x;
+        z1[k + 1u] = z.y;
+        z1[k + 2u] = z.z;
+        z1[k + 3u] = z.w;
+        vec4 a2 = max(z, 0.0);
+        out_h.x += dot(MLP4(w2 + k), a2);
+        if (HEAD_OUT[h] > 1u) out_h.y += dot(MLP4(w2 + w + k), a2);
+        if (HEAD_OUT[h] > 2u) out_h.z += dot(MLP4(w2 + 2u * w + k), a2);
+        if (HEAD_OUT[h] > 3u) out_h.w += dot(MLP4(w2 + 3u * w + k), a2);
     }
     return out_h;
 }
@@ -122,12 +165,15 @@ vec4 head_delta(uint h, uint n, bool live, vec4 out_h, out float d_o) {
 // z1 becomes dL/dz1 from the head's output deltas.
 void head_backward(uint h, vec4 d_out) {
     uint w = pc.width, w2 = head_w2(h);
-    for (uint k = 0u; k < w; ++k) {
-        float va = mlp[w2 + k] * d_out.x;
-        if (HEAD_OUT[h] > 1u) va += mlp[w2 + w + k] * d_out.y;
-        if (HEAD_OUT[h] > 2u) va += mlp[w2 + 2u * w + k] * d_out.z;
-        if (HEAD_OUT[h] > 3u) va += mlp[w2 + 3u * w + k] * d_out.w;
-        z1[k] = z1[k] > 0.0 ? va : 0.0;
+    for (uint k = 0u; k < w; k += 4u) {
+        vec4 va = MLP4(w2 + k) * d_out.x;
+        if (HEAD_OUT[h] > 1u) va += MLP4(w2 + w + k) * d_out.y;
+        if (HEAD_OUT[h] > 2u) va += MLP4(w2 + 2u * w + k) * d_out.z;
+        if (HEAD_OUT[h] > 3u) va += MLP4(w2 + 3u * w + k) * d_out.w;
+        z1[k] = z1[k] > 0.0 ? va.x : 0.0;
+        z1[k + 1u] = z1[k + 1u] > 0.0 ? va.y : 0.0;
+        z1[k + 2u] = z1[k + 2u] > 0.0 ? va.z : 0.0;
+        z1[k + 3u] = z1[k + 3u] > 0.0 ? va.w : 0.0;
     }
 }
 
@@ -148,16 +194,9 @@ void main() {
         uint h = pc.part, outs = HEAD_OUT[h];
         vec4 out_h = head_forward(h);
         vec4 d_out = head_delta(h, n, live, out_h, d_o);
-        uint stride = outs + w;  // layer 2: d = d_out, a = relu(z1)
-        for (uint j = 0u; j < outs; ++j) stage[lid * stride + j] = d_out[j];
-        for (uint k = 0u; k < w; ++k) stage[lid * stride + outs + k] = live ? max(z1[k], 0.0) : 0.0;
-        accumulate(head_w2(h), head_b2(h), outs, w);
+        accumulate_head_output(h, d_out, live);
         head_backward(h, d_out);
-        for (uint k = 0u; k < w; ++k) {  // layer 1: d = dL/dz1, a = relu(h0)
-            stage[lid * 2u * w + k] = z1[k];
-            stage[lid * 2u * w + w + k] = a1[k];
-        }
-        accumulate(head_w1(h), head_b1(h), w, w);
+        accumulate_head_hidden(h);
         return;
     }
     // Part 4 (and PART_ALL): dL/dh0 from all heads, then the trunk, planes
@@ -169,49 +208,40 @@ void main() {
         float d_o_h;
         vec4 d_out = head_delta(h, n, live, out_h, d_o_h);
         if (h == 3u) d_o = d_o_h;
-        uint outs = HEAD_OUT[h];
-        if (all) {  // uniform: every invocation reaches the barriers
-            uint stride = outs + w;
-            for (uint j = 0u; j < outs; ++j) stage[lid * stride + j] = d_out[j];
-            for (uint k = 0u; k < w; ++k) stage[lid * stride + outs + k] = live ? max(z1[k], 0.0) : 0.0;
-            accumulate(head_w2(h), head_b2(h), outs, w);
-        }
+        if (all) accumulate_head_output(h, d_out, live);  // uniform: all reach the barriers
         head_backward(h, d_out);
-        if (all) {
-            for (uint k = 0u; k < w; ++k) {
-                stage[lid * 2u * w + k] = z1[k];
-                stage[lid * 2u * w + w + k] = a1[k];
-            }
-            accumulate(head_w1(h), head_b1(h), w, w);
-        }
+        if (all) accumulate_head_hidden(h);
         uint w1 = head_w1(h);
         for (uint k = 0u; k < w; ++k) {
             float vz = z1[k];
-            if (vz == 0.0) continue;
+            if (subgroupAll(vz == 0.0)) continue;
             for (uint i = 0u; i < w; i += 4u) {
-                v_h0[i] += mlp[w1 + k * w + i] * vz;
-                v_h0[i + 1u] += mlp[w1 + k * w + i + 1u] * vz;
-                v_h0[i + 2u] += mlp[w1 + k * w + i + 2u] * vz;
-                v_h0[i + 3u] += mlp[w1 + k * w + i + 3u] * vz;
+                vec4 v = MLP4(w1 + k * w + i) * vz;
+                v_h0[i] += v.x;
+                v_h0[i + 1u] += v.y;
+                v_h0[i + 2u] += v.z;
+                v_h0[i + 3u] += v.w;
             }
         }
     }
     for (uint i = 0u; i < w; ++i) if (a1[i] <= 0.0) v_h0[i] = 0.0;
-    for (uint o = 0u; o < w; ++o) stage[lid * (w + f) + o] = v_h0[o];  // trunk: d = dL/dh0, a = features
-    for (uint k = 0u; k < f; ++k) stage[lid * (w + f) + w + k] = feat[k];
+    uint at = stage_at(w, f);  // trunk: d = dL/dh0, a = features
+    for (uint o = 0u; o < w; ++o) STAGE_SET(at + o, v_h0[o]);
+    for (uint k = 0u; k < f; ++k) STAGE_SET(at + w + k, feat[k]);
     accumulate(0u, trunk_b(), w, f);
-    if (!live) return;
     for (uint k = 0u; k < f; ++k) z1[k] = 0.0;  // now dL/dfeat
     for (uint o = 0u; o < w; ++o) {
         float vh = v_h0[o];
-        if (vh == 0.0) continue;
+        if (subgroupAll(vh == 0.0)) continue;
         for (uint k = 0u; k < f; k += 4u) {
-            z1[k] += mlp[o * f + k] * vh;
-            z1[k + 1u] += mlp[o * f + k + 1u] * vh;
-            z1[k + 2u] += mlp[o * f + k + 2u] * vh;
-            z1[k + 3u] += mlp[o * f + k + 3u] * vh;
+            vec4 v = MLP4(o * f + k) * vh;
+            z1[k] += v.x;
+            z1[k + 1u] += v.y;
+            z1[k + 2u] += v.z;
+            z1[k + 3u] += v.w;
         }
     }
+    if (!live) return;
     // Planes and coordinates: product rule over each level's six samples.
     vec4 v_coord = vec4(0.0);
     for (uint level = 0u; level < pc.levels; ++level) {

@@ -2,12 +2,12 @@
 // One invocation per surfel: samples the six planes of every level at the
 // canonical mean and time t, multiplies them per level into the feature
 // vector, runs the MLP (trunk, then four ReLU heads) and writes the deformed
-// mean, quaternion, log-scales and opacity logit. MLP weights are read from a
-// storage buffer at uniform addresses (all invocations read the same weight
-// at once: a broadcast on GPUs, one load per SIMD row on lavapipe); they do
-// not fit the 32 KiB of shared memory lavapipe offers.
+// mean, quaternion, log-scales and opacity logit. Every invocation reads the
+// same MLP weights, four at a time (MLP4: one load by lanes 0..3, then
+// broadcasts); they do not fit the 32 KiB of shared memory lavapipe offers.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "quad_load.glsl"
 #include "field.glsl"
 layout(local_size_x_id = 0) in;
 
@@ -27,8 +27,12 @@ float h0[MAX_WIDTH];
 
 void main() {
     uint n = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
-    if (n >= pc.count) return;
-    vec3 mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
+    if (pc.count == 0u) return;
+    // Lanes past the end compute on the last surfel (the weight loads need
+    // every lane) and write nothing.
+    bool live = n < pc.count;
+    uint m = live ? n : pc.count - 1u;
+    vec3 mean = vec3(means[3u * m], means[3u * m + 1u], means[3u * m + 2u]);
     vec4 g = field_coords(mean);
     uint c = pc.channels, w = pc.width, f = feature_width();
     for (uint k = 0u; k < f; ++k) feat[k] = 1.0;
@@ -41,27 +45,40 @@ void main() {
             }
         }
     }
-    for (uint o = 0u; o < w; ++o) {
-        float z = mlp[trunk_b() + o];
-        for (uint k = 0u; k < f; k += 4u) z += DOT4(mlp, o * f + k, feat, k);
-        h0[o] = max(z, 0.0);  // only relu(h0) is used
+    for (uint o = 0u; o < w; o += 4u) {
+        vec4 z = MLP4(trunk_b() + o);
+        for (uint k = 0u; k < f; k += 4u) {
+            vec4 x = VEC4_AT(feat, k);
+            z += vec4(dot(MLP4(o * f + k), x), dot(MLP4((o + 1u) * f + k), x),
+                      dot(MLP4((o + 2u) * f + k), x), dot(MLP4((o + 3u) * f + k), x));
+        }
+        z = max(z, 0.0);  // only relu(h0) is used
+        h0[o] = z.x;
+        h0[o + 1u] = z.y;
+        h0[o + 2u] = z.z;
+        h0[o + 3u] = z.w;
     }
     vec4 out_head[4];
     for (uint h = 0u; h < 4u; ++h) {
         uint w1 = head_w1(h), b1 = head_b1(h), w2 = head_w2(h), b2 = head_b2(h);
         vec4 acc = vec4(0.0);
         for (uint j = 0u; j < HEAD_OUT[h]; ++j) acc[j] = mlp[b2 + j];
-        for (uint k = 0u; k < w; ++k) {
-            float z = mlp[b1 + k];
-            for (uint i = 0u; i < w; i += 4u) z += DOT4(mlp, w1 + k * w + i, h0, i);
-            float a2 = max(z, 0.0);
-            acc.x += mlp[w2 + k] * a2;
-            if (HEAD_OUT[h] > 1u) acc.y += mlp[w2 + w + k] * a2;
-            if (HEAD_OUT[h] > 2u) acc.z += mlp[w2 + 2u * w + k] * a2;
-            if (HEAD_OUT[h] > 3u) acc.w += mlp[w2 + 3u * w + k] * a2;
+        for (uint k = 0u; k < w; k += 4u) {
+            vec4 z = MLP4(b1 + k);
+            for (uint i = 0u; i < w; i += 4u) {
+                vec4 x = VEC4_AT(h0, i);
+                z += vec4(dot(MLP4(w1 + k * w + i), x), dot(MLP4(w1 + (k + 1u) * w + i), x),
+                          dot(MLP4(w1 + (k + 2u) * w + i), x), dot(MLP4(w1 + (k + 3u) * w + i), x));
+            }
+            vec4 a2 = max(z, 0.0);
+            acc.x += dot(MLP4(w2 + k), a2);
+            if (HEAD_OUT[h] > 1u) acc.y += dot(MLP4(w2 + w + k), a2);
+            if (HEAD_OUT[h] > 2u) acc.z += dot(MLP4(w2 + 2u * w + k), a2);
+            if (HEAD_OUT[h] > 3u) acc.w += dot(MLP4(w2 + 3u * w + k), a2);
         }
         out_head[h] = acc;
     }
+    if (!live) return;
     for (uint k = 0u; k < 3u; ++k) out_means[3u * n + k] = mean[k] + out_head[0][k];
     out_quats[n] = quats[n] + out_head[1];
     out_log_scales[n] = log_scales[n] + out_head[2].xy;

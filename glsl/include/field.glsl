@@ -24,10 +24,14 @@ layout(push_constant) uniform Push {
     uint part;          // backward only: head 0..3, or 4 = trunk, planes, canonical
 } pc;
 
-// Dot product of 4 consecutive floats of two float arrays (callers keep
-// loops short: lavapipe ends any loop after 65535 total iterations per
-// invocation, so inner products advance 4 elements per iteration).
-#define DOT4(A, a, B, b) (A[(a)] * B[(b)] + A[(a) + 1u] * B[(b) + 1u] + A[(a) + 2u] * B[(b) + 2u] + A[(a) + 3u] * B[(b) + 3u])
+// MLP weights a..a+3 as a vector, loaded by lanes 0..3 (quad_load.glsl: the
+// including kernel declares `mlp` and includes it; uniform control flow).
+// Loops over weights advance 4 at a time, which also keeps them far from
+// lavapipe's budget of 65535 loop iterations per invocation.
+#define MLP4(a) quad_gather(mlp[(a) + quad_lane()])
+
+// Four consecutive elements of a private array as a vector.
+#define VEC4_AT(A, i) vec4(A[(i)], A[(i) + 1u], A[(i) + 2u], A[(i) + 3u])
 
 // Plane p's axes: (width axis, height axis), 3 = time.
 uvec2 plane_axes(uint p) {

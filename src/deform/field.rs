@@ -100,15 +100,22 @@ pub fn fused_backward_iterations(config: &FieldConfig, group: u32) -> u64 {
         config.levels() as u64,
     );
     let s = group as u64;
-    let accumulate =
-        |outs: u64, ins: u64| (outs * ins).div_ceil(s) * (1 + s / 4) + outs.div_ceil(s) * s + 2;
-    let trunk = f + l * 6 * (1 + c) + w * (1 + f / 4);
+    // Per invocation: ceil(blocks / s) 4x4 blocks of s surfels and 16 atomics, then the biases.
+    let accumulate = |outs: u64, ins: u64| {
+        let out_blocks = outs.div_ceil(4);
+        (out_blocks * (ins / 4)).div_ceil(s) * (1 + s + 20)
+            + out_blocks.div_ceil(s) * (1 + s + 4)
+            + 2
+    };
+    let trunk = f + l * 6 * (1 + c) + (w / 4) * (1 + f / 4);
     let heads: u64 = crate::deform::HEADS
         .iter()
         .map(|&o| {
             let o = o as u64;
-            let forward = o + w * (1 + w / 4);
-            forward + (o + w) + accumulate(o, w) + w + w + accumulate(w, w) + w * (1 + w / 4) + 4
+            let forward = o + (w / 4) * (1 + w / 4);
+            let output_layer = o + w + accumulate(o, w);
+            let hidden_layer = w + accumulate(w, w);
+            forward + output_layer + w / 4 + hidden_layer + w * (1 + w / 4) + 4
         })
         .sum();
     let rest =
