@@ -30,13 +30,13 @@ shared Projected batch[BATCH];
 shared uint batch_ids[BATCH];
 shared uint max_last;
 
-// Sums a vec4 of gradients over the subgroup; one lane adds the first
-// `n` components to v_projected[base + at ..].
+// Sums a vec4 of gradients over the subgroup; lanes 0..n-1 add one
+// component each to v_projected[base + at ..] (one atomic instruction, not n:
+// lavapipe runs each one lane at a time).
 void add4(uint base, uint at, vec4 v, uint n) {
     vec4 sum = subgroupAdd(v);
-    if (subgroupElect()) {
-        for (uint c = 0u; c < n; ++c) atomicAdd(v_projected[base + at + c], sum[c]);
-    }
+    uint lane = gl_SubgroupInvocationID;
+    if (lane < n) atomicAdd(v_projected[base + at + lane], sum[lane]);
 }
 
 void main() {
