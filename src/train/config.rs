@@ -174,7 +174,7 @@ impl TrainConfig {
             max_side: 200,
             random_points: 2_000,
             warmup_iterations: 500,
-            iterations: 1_500,
+            iterations: 2_000,
             densify_from: 200,
             densify_until: 800,
             densify_every: 100,
@@ -590,12 +590,12 @@ mod tests {
         assert_eq!(time_resolution(&paper, 300, false), 150);
         // A short schedule gets fewer texels, never fewer than 8.
         let quick = TrainConfig::quick(Format::DNerf);
-        assert_eq!(time_resolution(&quick, 200, true), 15);
-        assert_eq!(time_resolution(&quick, 24, false), 15);
+        assert_eq!(time_resolution(&quick, 200, true), 20);
+        assert_eq!(time_resolution(&quick, 24, false), 20);
         assert_eq!(time_resolution(&quick, 12, true), 8);
         let mut batched = quick.clone();
         batched.batch = 4;
-        assert_eq!(time_resolution(&batched, 200, true), 60);
+        assert_eq!(time_resolution(&batched, 200, true), 80);
         let mut explicit = quick;
         explicit.field_time_resolution = 40;
         assert_eq!(time_resolution(&explicit, 200, true), 40);
