@@ -13,6 +13,8 @@
 // every surfel's (output delta, input activation) in shared memory, the
 // workgroup sums over its S surfels and issues one atomic per weight, S times
 // fewer than per surfel. The host picks S so S x (outs + ins) fits STAGE.
+// Weights are read four at a time (MLP4); every invocation runs the MLP loops,
+// live or not, since those loads need lanes 0..3 (quad_load.glsl).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_atomic_float : require
 #extension GL_KHR_shader_subgroup_vote : require
