@@ -167,7 +167,7 @@ void backprop(Projected s, uint entry, Hit h, inout Pixel px, inout Grad g) {
 void main() {
     uint tile = linear_workgroup();
     uint lid = gl_LocalInvocationID.x;
-    uvec2 first = TILE * uvec2(tile % pc.tiles_x, tile / pc.tiles_x) + uvec2(lid % TILE, lid / TILE);
+    uvec2 first = tile_pixel(tile);  // the top half of the tile: invocations 0..127
     Pixel px0 = load_pixel(first);
     Pixel px1 = load_pixel(first + uvec2(0u, TILE / 2u));
     uvec2 range = ranges[tile];
