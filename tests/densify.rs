@@ -62,7 +62,7 @@ fn clones_splits_and_prunes_known_surfels() {
     let mut rec = Recorder::new(&ctx).unwrap();
     let settings = DensifySettings::default();
     let next = densifier
-        .densify(&mut rec, &state, extent, &settings, true, 9)
+        .densify(&mut rec, &state, extent, &settings, true, 9, 0)
         .unwrap();
     // 0 → copy + clone, 1 → two children, 3 → copy.
     assert_eq!(next.count(), 5);
@@ -132,7 +132,7 @@ fn clones_splits_and_prunes_known_surfels() {
     let again = SurfelState::new(&ctx, &s).unwrap();
     again.stats.upload(&stats).unwrap();
     let next = densifier
-        .densify(&mut rec, &again, extent, &settings, false, 9)
+        .densify(&mut rec, &again, extent, &settings, false, 9, 0)
         .unwrap();
     assert_eq!(next.count(), 6);
     // Opacity reset caps opacities at 0.01 and zeroes their moments.
@@ -142,4 +142,55 @@ fn clones_splits_and_prunes_known_surfels() {
     rec.submit().unwrap();
     let o = next.params.opacity_logits.download().unwrap();
     assert!(o.iter().all(|&l| l <= logit(0.01) + 1e-6));
+}
+
+#[test]
+fn a_surfel_limit_keeps_the_largest_gradients() {
+    let ctx = common::context();
+    // 20 small surfels, all clone candidates, surfel i with mean gradient (i + 1) mNDC.
+    let mut s = Surfels::empty(ColorModel::Sh);
+    for i in 0..20 {
+        let colors: Vec<f32> = (0..48).map(|k| (i * 100 + k) as f32).collect();
+        let ls = (0.01f32).ln();
+        s.push(
+            [i as f32, 0.0, 0.0],
+            [1.0, 0.0, 0.0, 0.0],
+            [ls, ls],
+            logit(0.5),
+            &colors,
+        );
+    }
+    let stats: Vec<f32> = (0..20)
+        .flat_map(|i| [(i + 1) as f32 * 1e-3, 1.0, 1.0])
+        .collect();
+    let mut densifier = Densifier::new(&ctx).unwrap();
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let settings = DensifySettings::default();
+    let run = |densifier: &mut Densifier, rec: &mut Recorder, max_count: usize| {
+        let state = SurfelState::new(&ctx, &s).unwrap();
+        state.stats.upload(&stats).unwrap();
+        densifier
+            .densify(rec, &state, 2.0, &settings, false, 1, max_count)
+            .unwrap()
+            .params
+            .download()
+            .unwrap()
+    };
+    assert_eq!(
+        run(&mut densifier, &mut rec, 0).len(),
+        40,
+        "no limit: every surfel clones"
+    );
+    let capped = run(&mut densifier, &mut rec, 30);
+    assert_eq!(capped.len(), 30);
+    // Each slot's source, read from its colours: every surfel, and the 10 largest gradients again.
+    let mut sources: Vec<usize> = (0..30)
+        .map(|k| capped.colors[48 * k] as usize / 100)
+        .collect();
+    sources.sort();
+    let mut want: Vec<usize> = (0..20).chain(10..20).collect();
+    want.sort();
+    assert_eq!(sources, want);
+    // A limit below what pruning alone leaves: nothing grows, nothing is lost.
+    assert_eq!(run(&mut densifier, &mut rec, 5).len(), 20);
 }

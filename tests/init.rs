@@ -68,7 +68,7 @@ fn visual_hull_hugs_the_synthetic_object() {
     let views = load_views(&dir, Split::Train).unwrap();
     let images = load_images(&views).unwrap();
     let cams: Vec<_> = views.iter().map(|v| v.camera.clone()).collect();
-    let (s, lo, hi) = visual_hull(&cams, &images, 48, 3, &mut Pcg32::new(3)).unwrap();
+    let (s, lo, hi) = visual_hull(&cams, &images, 48, 3, 1.0, &mut Pcg32::new(3)).unwrap();
     assert!(s.len() > 100, "{} points", s.len());
     let scene = Scene::preset("simple").unwrap();
     let near = s
@@ -95,4 +95,20 @@ fn visual_hull_hugs_the_synthetic_object() {
             "hull box {lo:?} {hi:?}"
         );
     }
+    // Three of the ten views see no foreground (as monocular video sees a
+    // moving part only sometimes): the strict hull is empty, a hull asking
+    // for foreground in 60% of the views keeps the object.
+    let mut partial = images.clone();
+    for img in partial.iter_mut().take(3) {
+        img.rgba.chunks_mut(4).for_each(|px| px[3] = 0);
+    }
+    let err = visual_hull(&cams, &partial, 48, 3, 1.0, &mut Pcg32::new(3)).unwrap_err();
+    assert!(err.to_string().contains("empty"), "{err}");
+    let (tolerant, _, _) = visual_hull(&cams, &partial, 48, 3, 0.6, &mut Pcg32::new(3)).unwrap();
+    assert!(
+        tolerant.len() as f64 > 0.5 * s.len() as f64,
+        "{} of {} points",
+        tolerant.len(),
+        s.len()
+    );
 }

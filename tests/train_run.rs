@@ -187,6 +187,7 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
         ("warmup_iterations=-3", "warmup_iterations"),
         ("mask_loss=maybe", "mask_loss"),
         ("batch=0", "batch"),
+        ("max_surfels_per_pixel=-1", "max_surfels_per_pixel"),
         ("colour=red", "unknown key"),
         ("iterations", "key=value"),
     ] {

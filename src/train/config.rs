@@ -26,6 +26,7 @@ pub struct TrainConfig {
     pub densify_until: u64,
     pub densify_every: u64,
     pub densify_grad_threshold: f64,
+    pub max_surfels_per_pixel: f64,
     pub opacity_reset_every: u64,
     pub sh_degree_every: u64,
     pub lambda_ssim: f64,
@@ -75,6 +76,7 @@ pub const KEYS: &[(&str, &str)] = &[
     ("densify_until", "last iteration of densification (each stage)"),
     ("densify_every", "iterations between densifications"),
     ("densify_grad_threshold", "mean screen-space gradient that clones or splits a surfel"),
+    ("max_surfels_per_pixel", "densification grows the surfels to at most this many per pixel of the largest training image, raising the gradient threshold as needed (0 = no limit)"),
     ("opacity_reset_every", "iterations between opacity resets (0 = never)"),
     ("sh_degree_every", "iterations per added SH degree (up to 3)"),
     ("lambda_ssim", "weight of 1 - SSIM in the photometric loss (L1 gets 1 - lambda_ssim)"),
@@ -131,6 +133,7 @@ impl TrainConfig {
             densify_until: s.densify_until,
             densify_every: s.densify_every,
             densify_grad_threshold: s.densify.grad_threshold as f64,
+            max_surfels_per_pixel: 0.0,
             opacity_reset_every: s.opacity_reset_every,
             sh_degree_every: s.sh_degree_every,
             lambda_ssim: s.weights.ssim as f64,
@@ -178,6 +181,8 @@ impl TrainConfig {
             densify_from: 200,
             densify_until: 800,
             densify_every: 100,
+            // Bounds the step time on a CPU driver: ~10K surfels at 200x200.
+            max_surfels_per_pixel: 0.25,
             opacity_reset_every: 1_000,
             sh_degree_every: 500,
             distortion_from: 500,
@@ -288,6 +293,7 @@ impl TrainConfig {
             "densify_until" => self.densify_until = uint(v)?,
             "densify_every" => self.densify_every = uint(v)?,
             "densify_grad_threshold" => self.densify_grad_threshold = num(v)?,
+            "max_surfels_per_pixel" => self.max_surfels_per_pixel = num(v)?,
             "opacity_reset_every" => self.opacity_reset_every = uint(v)?,
             "sh_degree_every" => self.sh_degree_every = uint(v)?,
             "lambda_ssim" => self.lambda_ssim = num(v)?,
@@ -375,6 +381,11 @@ impl TrainConfig {
             "positive",
         )?;
         check(
+            self.max_surfels_per_pixel >= 0.0,
+            "max_surfels_per_pixel",
+            "0 (no limit) or positive",
+        )?;
+        check(
             (0.0..=1.0).contains(&self.lambda_ssim),
             "lambda_ssim",
             "in [0, 1]",
@@ -457,6 +468,7 @@ impl TrainConfig {
             sh_degree_every: self.sh_degree_every,
             densify: super::DensifySettings {
                 grad_threshold: self.densify_grad_threshold as f32,
+                max_per_pixel: self.max_surfels_per_pixel as f32,
                 ..defaults.densify
             },
             lr_position: (self.lr_position[0], self.lr_position[1]),
@@ -533,6 +545,7 @@ impl TrainConfig {
         put("densify_until", self.densify_until.into());
         put("densify_every", self.densify_every.into());
         put("densify_grad_threshold", self.densify_grad_threshold.into());
+        put("max_surfels_per_pixel", self.max_surfels_per_pixel.into());
         put("opacity_reset_every", self.opacity_reset_every.into());
         put("sh_degree_every", self.sh_degree_every.into());
         put("lambda_ssim", self.lambda_ssim.into());

@@ -39,6 +39,9 @@ pub struct DensifySettings {
     pub max_screen_radius: f32,
     pub min_opacity: f32,
     pub split_shrink: f32,
+    /// Growth stops at this many surfels per pixel of the largest training
+    /// image (0: no limit): the gradient threshold rises until it fits.
+    pub max_per_pixel: f32,
 }
 
 impl Default for DensifySettings {
@@ -50,6 +53,7 @@ impl Default for DensifySettings {
             max_screen_radius: 20.0,
             min_opacity: 0.05,
             split_shrink: 1.6,
+            max_per_pixel: 0.0,
         }
     }
 }
@@ -104,8 +108,11 @@ impl Densifier {
         Ok(())
     }
 
-    /// Clones, splits and prunes; returns the new state (statistics reset,
-    /// gradients zero, moments carried for kept surfels and zero for new ones).
+    /// Clones, splits and prunes, to at most `max_count` surfels (0: no
+    /// limit) unless pruning alone leaves more; returns the new state
+    /// (statistics reset, gradients zero, moments carried for kept surfels
+    /// and zero for new ones).
+    #[allow(clippy::too_many_arguments)]
     pub fn densify(
         &mut self,
         rec: &mut Recorder,
@@ -114,58 +121,67 @@ impl Densifier {
         settings: &DensifySettings,
         screen_pruning: bool,
         seed: u32,
+        max_count: usize,
     ) -> gpu::Result<SurfelState> {
         let n = state.count();
         self.reserve(n)?;
         let groups = |k: usize| Grid::Groups((k as u64).div_ceil(WORKGROUP as u64));
         let p = &state.params;
-        rec.begin_scope("densify");
-        rec.fill(&self.new_count, 0);
-        rec.run(
-            &self.classify,
-            &[
-                p.log_scales.binding(),
-                p.opacity_logits.binding(),
-                state.stats.binding(),
-                self.out_counts.binding(),
-                self.actions.binding(),
-            ],
-            &ClassifyPush {
-                count: n as u32,
-                grad_threshold: settings.grad_threshold,
-                clone_max_scale: settings.clone_fraction * extent,
-                max_world_scale: settings.world_fraction * extent,
-                max_screen: if screen_pruning {
-                    settings.max_screen_radius
-                } else {
-                    0.0
-                },
-                min_opacity: settings.min_opacity,
-                split_shrink: settings.split_shrink,
-            },
-            groups(n),
-        )?;
-        rec.barrier();
-        self.scan
-            .record(rec, &self.out_counts, &self.offsets, Count::Host(n as u32))?;
         let sources = Buffer::<u32>::new(&self.ctx, "densify sources", 2 * n)?;
         let kinds = Buffer::<u32>::new(&self.ctx, "densify kinds", 2 * n)?;
-        rec.run(
-            &self.expand,
-            &[
-                self.actions.binding(),
-                self.out_counts.binding(),
-                self.offsets.binding(),
-                sources.binding(),
-                kinds.binding(),
-                self.new_count.binding(),
-            ],
-            &ExpandPush { count: n as u32 },
-            groups(n),
+        self.last_times.clear();
+        let mut threshold = settings.grad_threshold;
+        let mut m = self.plan(
+            rec,
+            state,
+            extent,
+            settings,
+            screen_pruning,
+            threshold,
+            &sources,
+            &kinds,
         )?;
-        rec.end_scope();
-        self.last_times = rec.submit()?;
-        let m = self.new_count.download()?[0] as usize;
+        if max_count > 0 && m > max_count {
+            // The new count falls as the threshold rises. Unless pruning alone
+            // leaves too many, double the threshold until the growth fits,
+            // then bisect between the last two.
+            let mut plan = |t: f32| {
+                self.plan(
+                    rec,
+                    state,
+                    extent,
+                    settings,
+                    screen_pruning,
+                    t,
+                    &sources,
+                    &kinds,
+                )
+            };
+            let (mut low, mut high) = (threshold, f32::INFINITY);
+            if plan(high)? <= max_count {
+                for _ in 0..24 {
+                    let t = 2.0 * low;
+                    if plan(t)? <= max_count {
+                        high = t;
+                        break;
+                    }
+                    low = t;
+                }
+                for _ in 0..6 {
+                    let mid = (low * high).sqrt();
+                    if !mid.is_finite() {
+                        break;
+                    }
+                    if plan(mid)? <= max_count {
+                        high = mid;
+                    } else {
+                        low = mid;
+                    }
+                }
+            }
+            threshold = high;
+            m = plan(threshold)?;
+        }
 
         let params = SurfelBuffers::new(&self.ctx, "surfels", m, p.color_model)?;
         let next = SurfelState::with_params(&self.ctx, params, state.steps())?;
@@ -220,6 +236,70 @@ impl Densifier {
         rec.end_scope();
         self.last_times.extend(rec.submit()?);
         Ok(next)
+    }
+
+    /// Records and runs the classification at `threshold`: fills the
+    /// (source, kind) per new slot and returns the new surfel count.
+    #[allow(clippy::too_many_arguments)]
+    fn plan(
+        &mut self,
+        rec: &mut Recorder,
+        state: &SurfelState,
+        extent: f32,
+        settings: &DensifySettings,
+        screen_pruning: bool,
+        threshold: f32,
+        sources: &Buffer<u32>,
+        kinds: &Buffer<u32>,
+    ) -> gpu::Result<usize> {
+        let n = state.count();
+        let groups = || Grid::Groups((n as u64).div_ceil(WORKGROUP as u64));
+        let p = &state.params;
+        rec.begin_scope("densify");
+        rec.fill(&self.new_count, 0);
+        rec.run(
+            &self.classify,
+            &[
+                p.log_scales.binding(),
+                p.opacity_logits.binding(),
+                state.stats.binding(),
+                self.out_counts.binding(),
+                self.actions.binding(),
+            ],
+            &ClassifyPush {
+                count: n as u32,
+                grad_threshold: threshold,
+                clone_max_scale: settings.clone_fraction * extent,
+                max_world_scale: settings.world_fraction * extent,
+                max_screen: if screen_pruning {
+                    settings.max_screen_radius
+                } else {
+                    0.0
+                },
+                min_opacity: settings.min_opacity,
+                split_shrink: settings.split_shrink,
+            },
+            groups(),
+        )?;
+        rec.barrier();
+        self.scan
+            .record(rec, &self.out_counts, &self.offsets, Count::Host(n as u32))?;
+        rec.run(
+            &self.expand,
+            &[
+                self.actions.binding(),
+                self.out_counts.binding(),
+                self.offsets.binding(),
+                sources.binding(),
+                kinds.binding(),
+                self.new_count.binding(),
+            ],
+            &ExpandPush { count: n as u32 },
+            groups(),
+        )?;
+        rec.end_scope();
+        self.last_times.extend(rec.submit()?);
+        Ok(self.new_count.download()?[0] as usize)
     }
 
     /// Records 2DGS's opacity reset: opacities to at most `max_opacity`,

@@ -154,14 +154,18 @@ fn axes_focus(cameras: &[Camera]) -> DVec3 {
 }
 
 /// Surfels on the surface of the visual hull of the masks: voxels of a
-/// `resolution`³ grid around the cameras' common focus are kept when every
-/// view that sees them has foreground there (at least `min_views` views must
-/// see a voxel), and the hull's surface voxels become coloured points.
+/// `resolution`³ grid around the cameras' common focus are kept when at
+/// least the fraction `min_foreground` of the views that see them has
+/// foreground there (1: every view, the classic hull of a still scene; less
+/// for monocular video, whose views see the subject in different poses) and
+/// at least `min_views` views see them; the hull's surface voxels become
+/// points coloured by the views with foreground there.
 pub fn visual_hull(
     cameras: &[Camera],
     images: &[TargetImage],
     resolution: usize,
     min_views: usize,
+    min_foreground: f64,
     rng: &mut Pcg32,
 ) -> Result<(Surfels, [f32; 3], [f32; 3]), InitError> {
     if cameras.len() != images.len() || cameras.is_empty() {
@@ -193,21 +197,20 @@ pub fn visual_hull(
         .map(|idx| {
             let (i, j, k) = (idx % r, (idx / r) % r, idx / (r * r));
             let p = at(i, j, k);
-            let mut seen = 0;
+            let (mut seen, mut background) = (0, 0);
             for (c, img) in cameras.iter().zip(images) {
-                let Some((u, v, _)) = c.project(p) else {
+                let Some(o) = pixel_offset(c, img, p) else {
                     continue;
                 };
-                if u < 0.0 || v < 0.0 || u >= c.width as f64 || v >= c.height as f64 {
-                    continue;
-                }
                 seen += 1;
-                let m = img.rgba[4 * (v as usize * img.width as usize + u as usize) + 3];
-                if m < 128 {
-                    return false;
+                if img.rgba[o + 3] < 128 {
+                    background += 1;
+                    if background as f64 > (1.0 - min_foreground) * cameras.len() as f64 {
+                        return false;
+                    }
                 }
             }
-            seen >= min_views
+            seen >= min_views && (seen - background) as f64 >= min_foreground * seen as f64
         })
         .collect();
     let filled = |i: isize, j: isize, k: isize| {
@@ -246,17 +249,17 @@ pub fn visual_hull(
         if !surface {
             continue;
         }
-        // Colour: the mean of the views that see the voxel.
+        // Colour: the mean of the views with foreground at the voxel.
         let (mut col, mut count) = ([0.0f32; 3], 0);
         for (c, img) in cameras.iter().zip(images) {
-            if let Some((u, v, _)) = c.project(p) {
-                if u >= 0.0 && v >= 0.0 && u < c.width as f64 && v < c.height as f64 {
-                    let o = 4 * (v as usize * img.width as usize + u as usize);
+            match pixel_offset(c, img, p) {
+                Some(o) if img.rgba[o + 3] >= 128 => {
                     for (q, cv) in col.iter_mut().enumerate() {
                         *cv += img.rgba[o + q] as f32 / 255.0;
                     }
                     count += 1;
                 }
+                _ => {}
             }
         }
         let jitter = |rng: &mut Pcg32| (rng.next_f32() - 0.5) * voxel as f32;
@@ -275,4 +278,13 @@ pub fn visual_hull(
         )));
     }
     Ok((init_from_points(&points, rng)?, lo, hi))
+}
+
+/// Where `p` lands in `img` (the offset of its RGBA texel), if in view.
+fn pixel_offset(c: &Camera, img: &TargetImage, p: DVec3) -> Option<usize> {
+    let (u, v, _) = c.project(p)?;
+    if u < 0.0 || v < 0.0 || u >= c.width as f64 || v >= c.height as f64 {
+        return None;
+    }
+    Some(4 * (v as usize * img.width as usize + u as usize))
 }

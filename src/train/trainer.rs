@@ -143,6 +143,8 @@ pub struct Trainer {
     pub last_times: Vec<crate::gpu::ScopeTime>,
     /// Surfel-tile pairs of the last frame.
     pub last_pairs: u32,
+    /// Pixels of the largest training image.
+    max_pixels: usize,
 }
 
 impl Trainer {
@@ -176,6 +178,7 @@ impl Trainer {
             iteration: 0,
             last_times: Vec::new(),
             last_pairs: 0,
+            max_pixels,
         })
     }
 
@@ -306,6 +309,7 @@ impl Trainer {
                 &c.densify,
                 screen,
                 it as u32,
+                (c.densify.max_per_pixel as f64 * self.max_pixels as f64) as usize,
             )?;
             self.last_times.append(&mut self.densifier.last_times);
             self.resize_field_buffers()?;
