@@ -71,19 +71,21 @@ fn visual_hull_hugs_the_synthetic_object() {
     let (s, lo, hi) = visual_hull(&cams, &images, 48, 3, 1.0, &mut Pcg32::new(3)).unwrap();
     assert!(s.len() > 100, "{} points", s.len());
     let scene = Scene::preset("simple").unwrap();
-    let near = s
-        .means
-        .chunks(3)
-        .filter(|m| {
-            let p = glam::DVec3::new(m[0] as f64, m[1] as f64, m[2] as f64);
-            let d = scene
-                .objects
-                .iter()
-                .map(|o| o.world_sdf(&o.pose(0.0), p))
-                .fold(f64::MAX, f64::min);
-            d > -0.1 && d < 0.25
-        })
-        .count();
+    let near_surface = |s: &st2dgs_vk::splat::Surfels| {
+        s.means
+            .chunks(3)
+            .filter(|m| {
+                let p = glam::DVec3::new(m[0] as f64, m[1] as f64, m[2] as f64);
+                let d = scene
+                    .objects
+                    .iter()
+                    .map(|o| o.world_sdf(&o.pose(0.0), p))
+                    .fold(f64::MAX, f64::min);
+                d > -0.1 && d < 0.25
+            })
+            .count()
+    };
+    let near = near_surface(&s);
     assert!(
         near as f64 > 0.9 * s.len() as f64,
         "{near} of {} hull points near the surface",
@@ -110,5 +112,11 @@ fn visual_hull_hugs_the_synthetic_object() {
         "{} of {} points",
         tolerant.len(),
         s.len()
+    );
+    let near = near_surface(&tolerant);
+    assert!(
+        near as f64 > 0.8 * tolerant.len() as f64,
+        "{near} of {} tolerant hull points near the surface",
+        tolerant.len()
     );
 }

@@ -133,7 +133,7 @@ impl TrainConfig {
             densify_until: s.densify_until,
             densify_every: s.densify_every,
             densify_grad_threshold: s.densify.grad_threshold as f64,
-            max_surfels_per_pixel: 0.0,
+            max_surfels_per_pixel: s.densify.max_per_pixel as f64,
             opacity_reset_every: s.opacity_reset_every,
             sh_degree_every: s.sh_degree_every,
             lambda_ssim: s.weights.ssim as f64,
@@ -181,8 +181,6 @@ impl TrainConfig {
             densify_from: 200,
             densify_until: 800,
             densify_every: 100,
-            // Bounds the step time on a CPU driver: ~10K surfels at 200x200.
-            max_surfels_per_pixel: 0.25,
             opacity_reset_every: 1_000,
             sh_degree_every: 500,
             distortion_from: 500,

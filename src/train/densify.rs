@@ -130,39 +130,33 @@ impl Densifier {
         let sources = Buffer::<u32>::new(&self.ctx, "densify sources", 2 * n)?;
         let kinds = Buffer::<u32>::new(&self.ctx, "densify kinds", 2 * n)?;
         self.last_times.clear();
-        let mut threshold = settings.grad_threshold;
-        let mut m = self.plan(
-            rec,
-            state,
-            extent,
-            settings,
-            screen_pruning,
-            threshold,
-            &sources,
-            &kinds,
-        )?;
+        // The new count falls as the threshold rises. Over the limit, unless
+        // pruning alone leaves too many, double the threshold until the growth
+        // fits, then bisect between the last two; the gather uses the last plan.
+        let planned = std::cell::Cell::new(f32::NAN);
+        let mut plan = |t: f32| {
+            planned.set(t);
+            self.plan(
+                rec,
+                state,
+                extent,
+                settings,
+                screen_pruning,
+                t,
+                &sources,
+                &kinds,
+            )
+        };
+        let mut m = plan(settings.grad_threshold)?;
         if max_count > 0 && m > max_count {
-            // The new count falls as the threshold rises. Unless pruning alone
-            // leaves too many, double the threshold until the growth fits,
-            // then bisect between the last two.
-            let mut plan = |t: f32| {
-                self.plan(
-                    rec,
-                    state,
-                    extent,
-                    settings,
-                    screen_pruning,
-                    t,
-                    &sources,
-                    &kinds,
-                )
-            };
-            let (mut low, mut high) = (threshold, f32::INFINITY);
-            if plan(high)? <= max_count {
+            let (mut low, mut high) = (settings.grad_threshold, f32::INFINITY);
+            let mut at_high = plan(high)?;
+            if at_high <= max_count {
                 for _ in 0..24 {
                     let t = 2.0 * low;
-                    if plan(t)? <= max_count {
-                        high = t;
+                    let count = plan(t)?;
+                    if count <= max_count {
+                        (high, at_high) = (t, count);
                         break;
                     }
                     low = t;
@@ -172,15 +166,19 @@ impl Densifier {
                     if !mid.is_finite() {
                         break;
                     }
-                    if plan(mid)? <= max_count {
-                        high = mid;
+                    let count = plan(mid)?;
+                    if count <= max_count {
+                        (high, at_high) = (mid, count);
                     } else {
                         low = mid;
                     }
                 }
             }
-            threshold = high;
-            m = plan(threshold)?;
+            m = if planned.get() == high {
+                at_high
+            } else {
+                plan(high)?
+            };
         }
 
         let params = SurfelBuffers::new(&self.ctx, "surfels", m, p.color_model)?;

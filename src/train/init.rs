@@ -178,6 +178,11 @@ pub fn visual_hull(
             "visual hull needs a foreground mask for every view".into(),
         ));
     }
+    if !(0.0..=1.0).contains(&min_foreground) {
+        return Err(InitError::Invalid(format!(
+            "visual hull: min_foreground {min_foreground} is not in [0, 1]"
+        )));
+    }
     let focus = axes_focus(cameras);
     // Half the distance to the nearest camera bounds the region all views look at.
     let radius = cameras

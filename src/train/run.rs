@@ -181,7 +181,7 @@ pub fn initial_surfels(
             init_from_points(&pts, rng).map_err(|e| e.to_string())?
         }
         "hull" => {
-            // Monocular video sees each pose once: keep what most views call foreground.
+            // Monocular video sees each pose once: keep what at least half the views call foreground.
             let min_foreground = if format == Format::DNerf { 0.5 } else { 1.0 };
             visual_hull(cameras, images, 96, 3, min_foreground, rng)
                 .map_err(|e| e.to_string())?

@@ -182,6 +182,16 @@ impl Trainer {
         })
     }
 
+    /// Densification's surfel limit (0: none).
+    fn max_surfels(&self) -> usize {
+        let per_pixel = self.config.densify.max_per_pixel as f64;
+        if per_pixel > 0.0 {
+            ((per_pixel * self.max_pixels as f64) as usize).max(1)
+        } else {
+            0
+        }
+    }
+
     /// Switches the deformation field on (the joint stage) and restarts the schedule.
     pub fn enable_field(&mut self, config: &FieldConfig, seed: u64) -> gpu::Result<()> {
         let field = Field::new(&self.ctx, config)?;
@@ -302,6 +312,7 @@ impl Trainer {
         let extent = self.extent;
         if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
             let screen = it > c.opacity_reset_every;
+            let max_surfels = self.max_surfels();
             self.state = self.densifier.densify(
                 &mut self.rec,
                 &self.state,
@@ -309,7 +320,7 @@ impl Trainer {
                 &c.densify,
                 screen,
                 it as u32,
-                (c.densify.max_per_pixel as f64 * self.max_pixels as f64) as usize,
+                max_surfels,
             )?;
             self.last_times.append(&mut self.densifier.last_times);
             self.resize_field_buffers()?;
