@@ -65,7 +65,7 @@ pub const KEYS: &[(&str, &str)] = &[
     ("preset", "quick (lavapipe-sized) or paper (the paper's settings); the base the other keys change"),
     ("max_side", "longest image side in pixels after downscaling (0 = native resolution)"),
     ("background", "auto (white for D-NeRF, black otherwise), black, white or \"r,g,b\""),
-    ("init", "auto (dataset point cloud, else visual hull from masks, else random), points, hull or random"),
+    ("init", "auto (dataset point cloud, else the visual hull for multi-view data with masks, else random), points, hull (for monocular data it keeps what at least half the views call foreground) or random"),
     ("random_points", "surfels of a random initialisation"),
     ("holdout", "evaluate on this many held-out training cameras instead of the test split (0 = test split)"),
     ("warmup_frame", "multi-view data: the timestamp index the canonical warm-up fits"),
