@@ -10,6 +10,11 @@ use crate::splat::SurfelBuffers;
 
 const WORKGROUP: u32 = 256;
 
+/// Workgroups for one invocation per element.
+fn groups(elements: usize) -> Grid<'static> {
+    Grid::Groups((elements as u64).div_ceil(WORKGROUP as u64))
+}
+
 crate::shader_struct! {
     pub struct ClassifyPush {
         pub count: u32,
@@ -125,27 +130,34 @@ impl Densifier {
     ) -> gpu::Result<SurfelState> {
         let n = state.count();
         self.reserve(n)?;
-        let groups = |k: usize| Grid::Groups((k as u64).div_ceil(WORKGROUP as u64));
         let p = &state.params;
         let sources = Buffer::<u32>::new(&self.ctx, "densify sources", 2 * n)?;
         let kinds = Buffer::<u32>::new(&self.ctx, "densify kinds", 2 * n)?;
         self.last_times.clear();
+        let classify = ClassifyPush {
+            count: n as u32,
+            grad_threshold: settings.grad_threshold,
+            clone_max_scale: settings.clone_fraction * extent,
+            max_world_scale: settings.world_fraction * extent,
+            max_screen: if screen_pruning {
+                settings.max_screen_radius
+            } else {
+                0.0
+            },
+            min_opacity: settings.min_opacity,
+            split_shrink: settings.split_shrink,
+        };
         // The new count falls as the threshold rises. Over the limit, unless
         // pruning alone leaves too many, double the threshold until the growth
         // fits, then bisect between the last two; the gather uses the last plan.
         let planned = std::cell::Cell::new(f32::NAN);
         let mut plan = |t: f32| {
             planned.set(t);
-            self.plan(
-                rec,
-                state,
-                extent,
-                settings,
-                screen_pruning,
-                t,
-                &sources,
-                &kinds,
-            )
+            let push = ClassifyPush {
+                grad_threshold: t,
+                ..classify
+            };
+            self.plan(rec, state, &push, &sources, &kinds)
         };
         let mut m = plan(settings.grad_threshold)?;
         if max_count > 0 && m > max_count {
@@ -236,22 +248,17 @@ impl Densifier {
         Ok(next)
     }
 
-    /// Records and runs the classification at `threshold`: fills the
-    /// (source, kind) per new slot and returns the new surfel count.
-    #[allow(clippy::too_many_arguments)]
+    /// Records and runs the classification `push`: fills the (source,
+    /// kind) per new slot and returns the new surfel count.
     fn plan(
         &mut self,
         rec: &mut Recorder,
         state: &SurfelState,
-        extent: f32,
-        settings: &DensifySettings,
-        screen_pruning: bool,
-        threshold: f32,
+        push: &ClassifyPush,
         sources: &Buffer<u32>,
         kinds: &Buffer<u32>,
     ) -> gpu::Result<usize> {
         let n = state.count();
-        let groups = || Grid::Groups((n as u64).div_ceil(WORKGROUP as u64));
         let p = &state.params;
         rec.begin_scope("densify");
         rec.fill(&self.new_count, 0);
@@ -264,20 +271,8 @@ impl Densifier {
                 self.out_counts.binding(),
                 self.actions.binding(),
             ],
-            &ClassifyPush {
-                count: n as u32,
-                grad_threshold: threshold,
-                clone_max_scale: settings.clone_fraction * extent,
-                max_world_scale: settings.world_fraction * extent,
-                max_screen: if screen_pruning {
-                    settings.max_screen_radius
-                } else {
-                    0.0
-                },
-                min_opacity: settings.min_opacity,
-                split_shrink: settings.split_shrink,
-            },
-            groups(),
+            push,
+            groups(n),
         )?;
         rec.barrier();
         self.scan
@@ -293,7 +288,7 @@ impl Densifier {
                 self.new_count.binding(),
             ],
             &ExpandPush { count: n as u32 },
-            groups(),
+            groups(n),
         )?;
         rec.end_scope();
         self.last_times.extend(rec.submit()?);
@@ -321,7 +316,7 @@ impl Densifier {
                 count: n as u32,
                 max_logit: (max_opacity / (1.0 - max_opacity)).ln(),
             },
-            Grid::Groups((n as u64).div_ceil(WORKGROUP as u64)),
+            groups(n),
         )?;
         rec.barrier();
         Ok(())
