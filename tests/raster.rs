@@ -602,3 +602,56 @@ fn tile_lists_past_the_loop_budget_are_an_error_not_a_cut_image() {
         .unwrap_err();
     assert!(err.to_string().contains("stops shader loops"), "{err}");
 }
+
+#[test]
+fn tile_rectangles_hold_every_pixel_a_surfel_reaches() {
+    // The rectangle is the 3-sigma box per axis (narrower than 2DGS's square
+    // for elongated surfels): every pixel within the cutoff (3-sigma on the
+    // surfel or the low-pass radius) must lie in one of its tiles, but for
+    // the box's last pixel column and row, which 2DGS's rounding leaves out.
+    let (w, h) = (160u32, 120u32);
+    let mut narrower = 0;
+    for (seed, eye) in [(31, [0.5, -3.2, 1.0]), (32, [2.6, 1.8, 0.9])] {
+        let cam = camera(eye, w, h);
+        let params = Params::from_surfels(&hard_scene(seed, 300, &cam));
+        let (projected, _) = cpu::project_all(&params, &cam, &settings());
+        for s in projected.iter().flatten() {
+            let [x0, y0, x1, y1] = s.rect;
+            let square = cpu::tile_rect(s.centre, glam::DVec2::splat(s.radius), (10, 8));
+            if (x1 - x0) * (y1 - y0) < (square[2] - square[0]) * (square[3] - square[1]) {
+                narrower += 1;
+            }
+            let [tu, tv, tw] = s.t;
+            for py in 0..h {
+                for px in 0..w {
+                    let pix = glam::DVec2::new(px as f64, py as f64);
+                    let p = (pix.x * tw - tu).cross(pix.y * tw - tv);
+                    if p.z == 0.0 {
+                        continue;
+                    }
+                    let rho3d = (p.x / p.z).powi(2) + (p.y / p.z).powi(2);
+                    let rho2d = 2.0 * (s.centre - pix).length_squared();
+                    if rho3d.min(rho2d) > 9.0 * (1.0 - 1e-6) {
+                        continue;
+                    }
+                    let reach = s.radius_xy;
+                    if pix.x > s.centre.x + reach.x - 1.0 || pix.y > s.centre.y + reach.y - 1.0 {
+                        continue;
+                    }
+                    let (tx, ty) = (px / 16, py / 16);
+                    assert!(
+                        x0 <= tx && tx < x1 && y0 <= ty && ty < y1,
+                        "pixel ({px}, {py}) is within the cutoff of a surfel centred at {:?} \
+                         but its tile ({tx}, {ty}) is outside the rectangle {:?}",
+                        s.centre,
+                        s.rect
+                    );
+                }
+            }
+        }
+    }
+    assert!(
+        narrower > 20,
+        "only {narrower} rectangles are narrower than the square"
+    );
+}

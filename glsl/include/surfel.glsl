@@ -124,8 +124,11 @@ void sh_basis_grad(uint degree, vec3 d, out vec3 g[16]) {
     }
 }
 
-// Tiles [x0, y0, x1, y1) touched by a screen circle (2DGS getRect, C truncation).
-uvec4 tile_rect(vec2 centre, float radius, uvec2 tiles) {
+// Tiles [x0, y0, x1, y1) touched by a screen box of half-sides `radius`
+// (2DGS getRect per axis, C truncation: the tiles up to pixel centre +
+// radius - 1; the box's last pixel, where the Gaussian is at the cutoff, may
+// fall outside, which saves ~8% of the pairs).
+uvec4 tile_rect(vec2 centre, vec2 radius, uvec2 tiles) {
     float t = float(TILE);
     vec2 lo = trunc((centre - radius) / t);
     vec2 hi = trunc((centre + radius + t - 1.0) / t);

@@ -1,6 +1,6 @@
 #version 450
 // One invocation per depth-sorted position i: writes one (tile, surfel) pair
-// per tile of the surfel's rectangle at offsets[i].., so a stable sort by
+// per tile of the surfel's rectangle (from the preprocess) at offsets[i].., so a stable sort by
 // tile keeps each tile's list front to back. Pairs past `capacity` are
 // dropped; the last invocation writes counts[0] = pairs wanted and
 // counts[1] = pairs written (the host fills both with 0 first and grows the
@@ -13,7 +13,7 @@ layout(local_size_x_id = 0) in;
 layout(set = 0, binding = 0) readonly buffer SurfelIds { uint surfel_ids[]; };
 layout(set = 0, binding = 1) readonly buffer TouchedSorted { uint touched_sorted[]; };
 layout(set = 0, binding = 2) readonly buffer Offsets { uint offsets[]; };
-layout(set = 0, binding = 3) readonly buffer In { Projected projected[]; };
+layout(set = 0, binding = 3) readonly buffer Rects { uvec4 rects[]; };
 layout(set = 0, binding = 4) writeonly buffer TileKeys { uint tile_keys[]; };
 layout(set = 0, binding = 5) writeonly buffer EntrySurfels { uint surfel_from_entry[]; };
 layout(set = 0, binding = 6) buffer Counts { uint counts[]; };
@@ -35,8 +35,7 @@ void main() {
     }
     if (touched == 0u) return;
     uint id = surfel_ids[i];
-    Projected s = projected[id];
-    uvec4 rect = tile_rect(vec2(s.tu_cx.w, s.tv_cy.w), s.color_radius.w, uvec2(pc.tiles_x, pc.tiles_y));
+    uvec4 rect = rects[id];
     uint at = offset;
     for (uint y = rect.y; y < rect.w; ++y) {
         for (uint x = rect.x; x < rect.z; ++x) {

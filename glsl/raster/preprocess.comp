@@ -1,9 +1,13 @@
 #version 450
 // One invocation per surfel. Reads its parameters; writes its Projected
 // record (transform rows, 2D centre, opacity, colour, radius, view normal),
-// the number of tiles it touches (0 = culled), its depth sort key and its id
-// (the identity order the depth sort permutes). Culled: behind the near
-// plane, edge-on to the camera, degenerate transform, or off-screen.
+// its tile rectangle and the number of tiles in it (0 = culled), its depth
+// sort key and its id (the identity order the depth sort permutes). Culled:
+// behind the near plane, edge-on to the camera, degenerate transform, or
+// off-screen. The rectangle bounds the 3-sigma box per axis (2DGS lists a
+// surfel in the square of the box's larger side: an elongated surfel's
+// extra tiles hold no pixel it reaches); the radius (the larger side) is
+// what densification's screen-size rule reads.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "surfel.glsl"
@@ -18,6 +22,7 @@ layout(set = 0, binding = 5) writeonly buffer Out { Projected projected[]; };
 layout(set = 0, binding = 6) writeonly buffer TilesTouched { uint tiles_touched[]; };
 layout(set = 0, binding = 7) writeonly buffer DepthKeys { uint depth_keys[]; };
 layout(set = 0, binding = 8) writeonly buffer SurfelIds { uint surfel_ids[]; };
+layout(set = 0, binding = 9) writeonly buffer Rects { uvec4 rects[]; };
 #include "camera_push.glsl"
 
 vec3 surfel_color(uint n, vec3 mean) {
@@ -33,8 +38,8 @@ vec3 surfel_color(uint n, vec3 mean) {
     return max(c, vec3(0.0));
 }
 
-bool project(uint n, out Projected s, out uint touched) {
-    touched = 0u;
+bool project(uint n, out Projected s, out uvec4 rect) {
+    rect = uvec4(0u);
     vec3 mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
     mat3 w2c = mat3(pc.world_to_camera);
     vec3 c = w2c * mean + pc.world_to_camera[3].xyz;
@@ -58,11 +63,11 @@ bool project(uint n, out Projected s, out uint touched) {
     vec2 centre = vec2(dot(f, tu * tw), dot(f, tv * tw));
     vec2 sq = vec2(dot(f, tu * tu), dot(f, tv * tv));
     vec2 extent = sqrt(max(vec2(1e-4), centre * centre - sq));
-    float radius = ceil(max(max(extent.x, extent.y), CUTOFF * FILTER_SIZE));
+    vec2 reach = max(extent, vec2(CUTOFF * FILTER_SIZE));
+    float radius = ceil(max(reach.x, reach.y));
     if (any(isnan(centre)) || any(isinf(centre)) || isinf(radius) || isnan(radius)) return false;
-    uvec4 rect = tile_rect(centre, radius, uvec2(pc.tiles_x, pc.tiles_y));
-    touched = (rect.z - rect.x) * (rect.w - rect.y);
-    if (touched == 0u) return false;
+    rect = tile_rect(centre, ceil(reach), uvec2(pc.tiles_x, pc.tiles_y));
+    if (rect.z <= rect.x || rect.w <= rect.y) return false;
     float opacity = 1.0 / (1.0 + exp(-opacity_logits[n]));
     s.tu_cx = vec4(tu, centre.x);
     s.tv_cy = vec4(tv, centre.y);
@@ -76,10 +81,13 @@ void main() {
     uint n = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
     if (n >= pc.count) return;
     Projected s;
-    uint touched;
-    bool visible = project(n, s, touched);
-    if (visible) projected[n] = s;
-    tiles_touched[n] = visible ? touched : 0u;
+    uvec4 rect;
+    bool visible = project(n, s, rect);
+    if (visible) {
+        projected[n] = s;
+        rects[n] = rect;
+    }
+    tiles_touched[n] = visible ? (rect.z - rect.x) * (rect.w - rect.y) : 0u;
     // Positive floats order as their bits; culled surfels sort last.
     depth_keys[n] = visible ? floatBitsToUint(s.normal_depth.w) : 0xffffffffu;
     surfel_ids[n] = n;

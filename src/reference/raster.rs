@@ -126,7 +126,10 @@ pub struct Projected {
     /// Rows Tu, Tv, Tw of the ray-splat transform.
     pub t: [DVec3; 3],
     pub centre: DVec2,
+    /// The larger half-side of the 3-sigma box (densification's screen size).
     pub radius: f64,
+    /// The box's half-sides, which the tile rectangle covers.
+    pub radius_xy: DVec2,
     /// Tile rectangle [x0, y0, x1, y1), x1/y1 exclusive.
     pub rect: [u32; 4],
     /// The rectangle f32 rounding could give instead, at its largest: tiles
@@ -305,15 +308,16 @@ fn color(p: &Params, i: usize, view: &View, degree: u32) -> (DVec3, [bool; 3]) {
     }
 }
 
-/// The tile rectangle of a screen circle, as 2DGS's getRect (C truncation).
-pub fn tile_rect(centre: DVec2, radius: f64, tiles: (u32, u32)) -> [u32; 4] {
+/// The tile rectangle of a screen box of half-sides `radius`, as 2DGS's
+/// getRect per axis (C truncation: tiles up to pixel centre + radius - 1).
+pub fn tile_rect(centre: DVec2, radius: DVec2, tiles: (u32, u32)) -> [u32; 4] {
     let t = TILE as f64;
     let edge = |v: f64, n: u32| v.trunc().clamp(0.0, n as f64) as u32;
     [
-        edge((centre.x - radius) / t, tiles.0),
-        edge((centre.y - radius) / t, tiles.1),
-        edge((centre.x + radius + t - 1.0) / t, tiles.0),
-        edge((centre.y + radius + t - 1.0) / t, tiles.1),
+        edge((centre.x - radius.x) / t, tiles.0),
+        edge((centre.y - radius.y) / t, tiles.1),
+        edge((centre.x + radius.x + t - 1.0) / t, tiles.0),
+        edge((centre.y + radius.y + t - 1.0) / t, tiles.1),
     ]
 }
 
@@ -359,17 +363,20 @@ fn project(p: &Params, i: usize, view: &View, degree: u32) -> Option<Projected> 
     }
     let normal = if cos > 0.0 { n } else { -n };
     let (centre, extent) = centre_and_extent(&t)?;
-    let radius = extent.x.max(extent.y).max(CUTOFF * FILTER_SIZE).ceil();
+    // The tile rectangle bounds the 3-sigma box per axis; the radius (its
+    // larger half-side) is the screen size densification reads.
+    let reach = extent.max(DVec2::splat(CUTOFF * FILTER_SIZE));
+    let radius = reach.max_element().ceil();
     if !(centre.is_finite() && radius.is_finite()) {
         return None;
     }
-    let rect = tile_rect(centre, radius, view.tiles);
+    let radius_xy = reach.ceil();
+    let rect = tile_rect(centre, radius_xy, view.tiles);
     if (rect[2] - rect[0]) * (rect[3] - rect[1]) == 0 {
         return None;
     }
-    let ext = extent.x.max(extent.y).max(CUTOFF * FILTER_SIZE);
-    let (r_lo, r_hi) = ((ext * (1.0 - 1e-4)).ceil(), (ext * (1.0 + 1e-4)).ceil());
-    let slack = DVec2::splat(1e-5 * (centre.abs().max_element() + r_hi));
+    let (r_lo, r_hi) = ((reach * (1.0 - 1e-4)).ceil(), (reach * (1.0 + 1e-4)).ceil());
+    let slack = DVec2::splat(1e-5 * (centre.abs().max_element() + r_hi.max_element()));
     let outer = tile_rect(centre, r_hi, view.tiles);
     let (lo, hi) = (
         tile_rect(centre - slack, r_hi, view.tiles),
@@ -398,6 +405,7 @@ fn project(p: &Params, i: usize, view: &View, degree: u32) -> Option<Projected> 
         t,
         centre,
         radius,
+        radius_xy,
         rect,
         rect_outer,
         rect_inner,
