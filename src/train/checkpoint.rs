@@ -16,7 +16,7 @@ const MAGIC: &[u8] = b"ST2DGS-CHECKPOINT\n";
 const VERSION: u32 = 1;
 
 /// A trainer snapshot plus whatever the run keeps beside it (`meta`: stage,
-/// config ...).
+/// sampler state, config ...).
 pub struct Checkpoint {
     pub meta: Value,
     pub trainer: TrainerSnapshot,

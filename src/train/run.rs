@@ -383,8 +383,16 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     let (mut session, elapsed_before) = match &resumed {
         Some(c) => {
             let m = &c.meta;
+            let rng = match m["rng"].as_array().map(|a| a.as_slice()) {
+                Some([a, b]) => [
+                    a.as_str().and_then(|s| s.parse().ok()).unwrap_or(0),
+                    b.as_str().and_then(|s| s.parse().ok()).unwrap_or(1),
+                ],
+                _ => return Err(format!("{}: meta.rng is missing", ckpt_path.display())),
+            };
             let state = SessionState {
                 stage: m["stage"].as_u64().unwrap_or(0) as usize,
+                rng,
             };
             let session = Session::restore(
                 ctx,
@@ -440,12 +448,14 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
 
     let save = |session: &Session, elapsed: f64| -> Result<(), String> {
         let state = session.state();
+        let [a, b] = state.rng;
         let meta = json!({
             "data": data_dir.display().to_string(),
             "format": format!("{format:?}"),
             "config": config.to_json(),
             "stage": state.stage,
             "iteration": session.iteration(),
+            "rng": [a.to_string(), b.to_string()],
             "elapsed_s": elapsed,
             "background": background,
             "orbit_centre": centre,

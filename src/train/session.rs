@@ -27,51 +27,14 @@ pub struct Session {
     stages: [Stage; 2],
     /// 0 warm-up, 1 joint, 2 finished.
     stage: usize,
-    order: ViewOrder,
+    rng: Pcg32,
     monocular: bool,
 }
 
 /// Where a session is, for its checkpoint.
 pub struct SessionState {
     pub stage: usize,
-}
-
-/// The order in which a stage draws its views: every view once per epoch,
-/// shuffled anew each epoch (as 3DGS's viewpoint stack), so no view is
-/// over- or under-sampled. A pure function of the seed, the stage and the
-/// draw index: a resumed run draws what the uninterrupted one would.
-struct ViewOrder {
-    seed: u64,
-    /// (stage, epoch) of `views`.
-    epoch: Option<(usize, u64)>,
-    views: Vec<usize>,
-}
-
-impl ViewOrder {
-    fn new(seed: u64) -> Self {
-        Self {
-            seed,
-            epoch: None,
-            views: Vec::new(),
-        }
-    }
-
-    /// The `draw`-th view (0-based, over the stage) of `stage`'s `views`.
-    fn view(&mut self, stage: usize, views: &[usize], draw: u64) -> usize {
-        let n = views.len() as u64;
-        let epoch = draw / n;
-        if self.epoch != Some((stage, epoch)) {
-            let mix = (epoch << 1 | stage as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-            let mut rng = Pcg32::new(self.seed ^ mix);
-            self.views = views.to_vec();
-            for i in (1..self.views.len()).rev() {
-                let j = rng.below(i as u32 + 1) as usize;
-                self.views.swap(i, j);
-            }
-            self.epoch = Some((stage, epoch));
-        }
-        self.views[(draw % n) as usize]
-    }
+    pub rng: [u64; 2],
 }
 
 fn stages(
@@ -157,7 +120,7 @@ impl Session {
             times,
             stages,
             stage: 0,
-            order: ViewOrder::new(config.seed),
+            rng,
             monocular,
         };
         Ok((session, method, count))
@@ -198,7 +161,7 @@ impl Session {
             times,
             stages,
             stage,
-            order: ViewOrder::new(config.seed),
+            rng: Pcg32::from_parts(state.rng),
             monocular,
         })
     }
@@ -223,6 +186,7 @@ impl Session {
     pub fn state(&self) -> SessionState {
         SessionState {
             stage: if self.finished() { 2 } else { self.stage },
+            rng: self.rng.parts(),
         }
     }
 
@@ -267,9 +231,8 @@ impl Session {
             }
         }
         let stage = &self.stages[self.stage];
-        let first_draw = self.trainer.iteration * self.config.batch as u64;
-        let batch: Vec<usize> = (0..self.config.batch as u64)
-            .map(|b| self.order.view(self.stage, &stage.views, first_draw + b))
+        let batch: Vec<usize> = (0..self.config.batch)
+            .map(|_| stage.views[self.rng.below(stage.views.len() as u32) as usize])
             .collect();
         let step_views: Vec<StepView> = batch
             .iter()
@@ -285,36 +248,5 @@ impl Session {
         let entry = result
             .map_err(|e| format!("{name} stage, overall iteration {}: {e}", self.iteration()))?;
         Ok((self.iteration(), name, entry))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::ViewOrder;
-
-    #[test]
-    fn each_epoch_draws_every_view_once_in_a_new_order() {
-        let views: Vec<usize> = (10..30).collect();
-        let mut order = ViewOrder::new(7);
-        let epochs: Vec<Vec<usize>> = (0..3)
-            .map(|e| (0..20).map(|d| order.view(1, &views, e * 20 + d)).collect())
-            .collect();
-        for epoch in &epochs {
-            let mut sorted = epoch.clone();
-            sorted.sort();
-            assert_eq!(sorted, views);
-        }
-        assert_ne!(epochs[0], epochs[1]);
-        assert_ne!(epochs[1], epochs[2]);
-        // A fresh order (a resumed run) draws the same views at the same indices.
-        let mut resumed = ViewOrder::new(7);
-        assert_eq!(resumed.view(1, &views, 45), epochs[2][5]);
-        assert_eq!(resumed.view(1, &views, 3), epochs[0][3]);
-        // Another stage or seed shuffles differently.
-        let other_stage: Vec<usize> = (0..20).map(|d| resumed.view(0, &views, d)).collect();
-        assert_ne!(other_stage, epochs[0]);
-        let mut other_seed = ViewOrder::new(8);
-        let reseeded: Vec<usize> = (0..20).map(|d| other_seed.view(1, &views, d)).collect();
-        assert_ne!(reseeded, epochs[0]);
     }
 }
