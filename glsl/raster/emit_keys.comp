@@ -1,13 +1,12 @@
 #version 450
 // One invocation per depth-sorted position i: writes one (tile, surfel) pair
-// per tile of the surfel's rectangle (from the preprocess) at offsets[i].., so a stable sort by
-// tile keeps each tile's list front to back. Pairs past `capacity` are
-// dropped; the last invocation writes counts[0] = pairs wanted and
-// counts[1] = pairs written (the host fills both with 0 first and grows the
-// buffers when counts[0] > capacity).
+// per tile of the surfel's rectangle (from the preprocess) at offsets[i]..,
+// so a stable sort by tile keeps each tile's list front to back. Pairs past
+// `capacity` are dropped; the last invocation writes counts[0] = pairs wanted
+// and counts[1] = pairs written (the host fills both with 0 first and grows
+// the buffers when counts[0] > capacity).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
-#include "surfel.glsl"
 layout(local_size_x_id = 0) in;
 
 layout(set = 0, binding = 0) readonly buffer SurfelIds { uint surfel_ids[]; };

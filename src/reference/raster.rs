@@ -366,11 +366,11 @@ fn project(p: &Params, i: usize, view: &View, degree: u32) -> Option<Projected> 
     // The tile rectangle bounds the 3-sigma box per axis; the radius (its
     // larger half-side) is the screen size densification reads.
     let reach = extent.max(DVec2::splat(CUTOFF * FILTER_SIZE));
-    let radius = reach.max_element().ceil();
+    let radius_xy = reach.ceil();
+    let radius = radius_xy.max_element();
     if !(centre.is_finite() && radius.is_finite()) {
         return None;
     }
-    let radius_xy = reach.ceil();
     let rect = tile_rect(centre, radius_xy, view.tiles);
     if (rect[2] - rect[0]) * (rect[3] - rect[1]) == 0 {
         return None;
