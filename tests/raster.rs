@@ -8,7 +8,7 @@ use st2dgs_vk::reference::raster::{self as cpu, Cutoff, Params};
 use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::{
     channel, ColorModel, RandomSurfels, Rasterizer, RenderSettings, SurfelBuffers, Surfels,
-    STATS_FLOATS,
+    ALPHA_MIN, STATS_FLOATS,
 };
 
 fn camera(eye: [f64; 3], width: u32, height: u32) -> Camera {
@@ -225,9 +225,12 @@ fn relative_range(v: &[f64]) -> f64 {
     (hi - lo).max(1e-6)
 }
 
-/// Compares GPU gradients with the reference: each element within 1e-3 of the
+/// Compares GPU gradients with the reference: each element within 2e-3 of the
 /// reference's magnitude, floored at the array's RMS gradient (f32 sums over
 /// many pixels cancel, so tiny net gradients carry the error of large terms).
+/// Measured over cotangent seeds 11-15: the worst element stays under 8e-4
+/// in every array but the quaternions, where one surfel in a few scenes
+/// reaches 1.1e-3 (f32 sums in a different order: the pair lists change it).
 fn check_gradients(what: &str, gpu: &Surfels, offset: &Surfels, reference: &Params) {
     for (((name, got, _), (_, base, _)), (_, want)) in gpu
         .arrays()
@@ -247,7 +250,7 @@ fn check_gradients(what: &str, gpu: &Surfels, offset: &Surfels, reference: &Para
         let i = worst.1;
         eprintln!("{what}: {name} worst relative error {:.2e}", worst.0);
         assert!(
-            worst.0 <= 1e-3,
+            worst.0 <= 2e-3,
             "{what}: {name}[{i}] GPU {} vs reference {} (relative error {:.2e}, RMS {scale:.3e})",
             (got[i] - base[i]) as f64,
             want[i],
@@ -345,9 +348,7 @@ fn gpu_matches_reference_on_random_scenes() {
         for (i, s) in projected.iter().enumerate() {
             let want = match s {
                 None => 0,
-                Some(s) if s.rect_inner == s.rect_outer => {
-                    (s.rect[2] - s.rect[0]) * (s.rect[3] - s.rect[1])
-                }
+                Some(s) if s.tiles_inner == s.tiles_outer => s.tiles.count(),
                 Some(_) => continue, // f32 may round the box either way
             };
             assert_eq!(
@@ -590,7 +591,8 @@ fn tile_lists_past_the_loop_budget_are_an_error_not_a_cut_image() {
     let spec = RandomSurfels {
         half_extent: 0.01,
         scale: (0.01, 0.02),
-        opacity: (0.001, 0.002),
+        // Faint (just above the 1/255 that reaches nothing): the list is long.
+        opacity: (0.005, 0.01),
         ..Default::default()
     };
     let scene = Surfels::random(&mut Pcg32::new(3), budget as usize, &spec);
@@ -604,23 +606,34 @@ fn tile_lists_past_the_loop_budget_are_an_error_not_a_cut_image() {
 }
 
 #[test]
-fn tile_rectangles_hold_every_pixel_a_surfel_reaches() {
-    // The rectangle is the 3-sigma box per axis (narrower than 2DGS's square
-    // for elongated surfels): every pixel within the cutoff (3-sigma on the
-    // surfel or the low-pass radius) must lie in one of its tiles, but for
-    // the box's last pixel column and row, which 2DGS's rounding leaves out.
+fn tile_lists_hold_every_pixel_a_surfel_reaches() {
+    // A surfel is listed in the tiles its footprint reaches within its box:
+    // the 3-sigma box per axis (narrower than 2DGS's square for elongated
+    // surfels), shrunk for faint surfels to where alpha can reach ALPHA_MIN.
+    // Every pixel within the cutoff (3-sigma on the surfel or the low-pass
+    // radius) where alpha >= ALPHA_MIN must lie in a listed tile, but for the
+    // box's last pixel column and row, which 2DGS's rounding leaves out.
     let (w, h) = (160u32, 120u32);
-    let mut narrower = 0;
+    let (mut narrower, mut cut, mut shrunk) = (0, 0, 0);
     for (seed, eye) in [(31, [0.5, -3.2, 1.0]), (32, [2.6, 1.8, 0.9])] {
         let cam = camera(eye, w, h);
-        let params = Params::from_surfels(&hard_scene(seed, 300, &cam));
-        let (projected, _) = cpu::project_all(&params, &cam, &settings());
-        for s in projected.iter().flatten() {
-            let [x0, y0, x1, y1] = s.rect;
-            let square = cpu::tile_rect(s.centre, glam::DVec2::splat(s.radius), (10, 8));
-            if (x1 - x0) * (y1 - y0) < (square[2] - square[0]) * (square[3] - square[1]) {
-                narrower += 1;
+        let mut surfels = hard_scene(seed, 300, &cam);
+        // Faint ones down to the limit (opacity 1/255 reaches nothing).
+        let mut rng = Pcg32::new(seed + 100);
+        for i in 0..surfels.len() {
+            if i % 3 == 0 {
+                let opacity = (1.0 / 255.0) * (1.0 + 40.0 * rng.next_f32());
+                surfels.opacity_logits[i] = (opacity / (1.0 - opacity)).ln();
             }
+        }
+        let params = Params::from_surfels(&surfels);
+        let (projected, _) = cpu::project_all(&params, &cam, &settings());
+        let area = |r: [u32; 4]| (r[2] - r[0]) * (r[3] - r[1]);
+        for s in projected.iter().flatten() {
+            let r = glam::DVec2::splat(s.radius);
+            narrower +=
+                (area(s.rect) < area(cpu::tile_box(s.centre - r, s.centre + r, (10, 8)))) as usize;
+            cut += (s.tiles.count() < area(s.rect)) as usize;
             let [tu, tv, tw] = s.t;
             for py in 0..h {
                 for px in 0..w {
@@ -631,22 +644,38 @@ fn tile_rectangles_hold_every_pixel_a_surfel_reaches() {
                     }
                     let rho3d = (p.x / p.z).powi(2) + (p.y / p.z).powi(2);
                     let rho2d = 2.0 * (s.centre - pix).length_squared();
-                    if rho3d.min(rho2d) > 9.0 * (1.0 - 1e-6) {
+                    let rho = rho3d.min(rho2d);
+                    let alpha = s.opacity * (-0.5 * rho).exp();
+                    if rho > 9.0 * (1.0 - 1e-6) || alpha < ALPHA_MIN * (1.0 + 1e-6) {
                         continue;
                     }
-                    let reach = s.radius_xy;
-                    if pix.x > s.centre.x + reach.x - 1.0 || pix.y > s.centre.y + reach.y - 1.0 {
+                    if pix.x > s.box_hi.x - 1.0 || pix.y > s.box_hi.y - 1.0 {
                         continue;
                     }
-                    let (tx, ty) = (px / 16, py / 16);
+                    let tile = (px / 16, py / 16);
                     assert!(
-                        x0 <= tx && tx < x1 && y0 <= ty && ty < y1,
-                        "pixel ({px}, {py}) is within the cutoff of a surfel centred at {:?} \
-                         but its tile ({tx}, {ty}) is outside the rectangle {:?}",
+                        s.tiles.contains(tile),
+                        "pixel ({px}, {py}) is reached (alpha {alpha:.2e}, rho {rho:.3}) by a \
+                         surfel centred at {:?} but its tile {tile:?} is not listed: {:?}",
                         s.centre,
-                        s.rect
+                        s.tiles
                     );
                 }
+            }
+        }
+        // Faint surfels' lists shrink, opaque ones' never grow.
+        let mut opaque = params.clone();
+        opaque.opacity_logits.iter_mut().for_each(|o| *o = 10.0);
+        let (full, _) = cpu::project_all(&opaque, &cam, &settings());
+        for (s, f) in projected.iter().zip(&full) {
+            match (s, f) {
+                (Some(s), Some(f)) => {
+                    let (n, m) = (s.tiles.count(), f.tiles.count());
+                    assert!(n <= m, "{:?} has more tiles than {:?}", s.tiles, f.tiles);
+                    shrunk += (n < m) as usize;
+                }
+                (Some(_), None) => panic!("a surfel shown when faint is culled when opaque"),
+                _ => {}
             }
         }
     }
@@ -654,4 +683,9 @@ fn tile_rectangles_hold_every_pixel_a_surfel_reaches() {
         narrower > 20,
         "only {narrower} rectangles are narrower than the square"
     );
+    assert!(
+        cut > 20,
+        "only {cut} footprints list fewer tiles than their rectangle"
+    );
+    assert!(shrunk > 20, "only {shrunk} faint surfels' lists shrank");
 }

@@ -124,16 +124,106 @@ void sh_basis_grad(uint degree, vec3 d, out vec3 g[16]) {
     }
 }
 
-// Tiles [x0, y0, x1, y1) touched by a screen box of half-sides `radius`
-// (2DGS getRect per axis, C truncation: the tiles up to pixel centre +
-// radius - 1; the box's last pixel, where the Gaussian is at the cutoff, may
-// fall outside, which saves ~8% of the pairs).
-uvec4 tile_rect(vec2 centre, vec2 radius, uvec2 tiles) {
+// Tiles [x0, y0, x1, y1) touched by the screen box [lo, hi] (2DGS getRect
+// per axis, C truncation: the tiles up to pixel hi - 1; the box's last
+// pixel, where the Gaussian is at the cutoff, may fall outside, which saves
+// ~8% of the pairs).
+uvec4 tile_box(vec2 lo, vec2 hi, uvec2 tiles) {
     float t = float(TILE);
-    vec2 lo = trunc((centre - radius) / t);
-    vec2 hi = trunc((centre + radius + t - 1.0) / t);
     vec2 n = vec2(tiles);
-    return uvec4(clamp(lo, vec2(0.0), n), clamp(hi, vec2(0.0), n));
+    return uvec4(clamp(trunc(lo / t), vec2(0.0), n), clamp(trunc((hi + t - 1.0) / t), vec2(0.0), n));
+}
+
+// Which tiles a surfel is listed in (preprocess -> emit_keys): the tiles of
+// its box and, per tile row, those its footprint reaches. The footprint is
+// where min(|uv|^2, 2 |p - centre|^2) <= r2 (the raster's rho): the screen
+// ellipse of |uv|^2 <= r2 (a conic: m = x (Tv x Tw) + y (Tw x Tu) + Tu x Tv
+// is the raster's k x l) and the low-pass disk, over the pixel centres of
+// the row. Like 2DGS's rounding of the box, f32 may move a tile at the
+// edge, where alpha is at its cutoff; both passes evaluate rows with
+// `precise`, so they agree on every tile.
+struct TileCover {
+    uvec4 rect;
+    vec4 ellipse;  // centre, half-height (< 0: no ellipse, whole rows), alpha
+    vec4 shape;    // beta, gamma, y of its rightmost and leftmost points (relative)
+    vec4 disk;     // centre, radius^2
+};
+// x(y) on the ellipse = centre.x - alpha y +- sqrt(beta - gamma y^2) (y
+// relative to its centre).
+
+TileCover tile_cover(vec3 tu, vec3 tv, vec3 tw, vec2 centre, float r2, uvec4 rect) {
+    TileCover c;
+    c.rect = rect;
+    c.ellipse = vec4(0.0, 0.0, -1.0, 0.0);
+    c.shape = vec4(0.0);
+    c.disk = vec4(centre, 0.5 * r2, 0.0);
+    // Relative to the projected surfel centre p0 (uv = 0), where the
+    // conic's coefficients are well-conditioned.
+    precise vec2 p0 = vec2(tu.z, tv.z) / tw.z;
+    precise vec3 u = tu - p0.x * tw;
+    precise vec3 v = tv - p0.y * tw;
+    precise vec3 a = cross(v, tw);
+    precise vec3 b = cross(tw, u);
+    precise vec3 m = cross(u, v);
+    vec3 w = vec3(1.0, 1.0, -r2);
+    precise float q11 = dot(a * a, w);
+    precise float q12 = dot(a * b, w);
+    precise float q22 = dot(b * b, w);
+    precise float q13 = dot(a * m, w);
+    precise float q23 = dot(b * m, w);
+    precise float q33 = dot(m * m, w);
+    precise float det = q11 * q22 - q12 * q12;
+    // Not an ellipse (the circle reaches behind the camera), or nearly a
+    // segment: list whole rows.
+    if (!(q11 > 0.0 && q22 > 0.0 && det > 1e-4 * q11 * q22)) return c;
+    precise vec2 e0 = vec2(q12 * q23 - q22 * q13, q12 * q13 - q11 * q23) / det;
+    precise float k = -(q33 + q13 * e0.x + q23 * e0.y);
+    precise float ex = sqrt(k / det * q22);
+    precise float ey = sqrt(k / det * q11);
+    precise vec4 ellipse = vec4(p0 + e0, ey, q12 / q11);
+    precise vec4 shape = vec4(k / q11, det / q11 / q11, -q12 / q22 * ex, q12 / q22 * ex);
+    if (!(k > 0.0) || any(isnan(ellipse)) || any(isinf(ellipse)) || any(isnan(shape)) || any(isinf(shape))) return c;
+    c.ellipse = ellipse;
+    c.shape = shape;
+    return c;
+}
+
+// Tiles [x0, x1) of row ty that the footprint reaches, within the rectangle.
+uvec2 cover_row(TileCover c, uint ty) {
+    float ya = float(ty * TILE), yb = float(ty * TILE + TILE - 1u);
+    precise float lo = 1e30;
+    precise float hi = -1e30;
+    if (c.ellipse.z < 0.0) {
+        lo = -1e30;
+        hi = 1e30;
+    } else {
+        // The right edge x(y) is concave with its maximum at the rightmost
+        // point: over the band it peaks at that y clamped into the band.
+        precise float y0 = max(ya - c.ellipse.y, -c.ellipse.z);
+        precise float y1 = min(yb - c.ellipse.y, c.ellipse.z);
+        if (y0 <= y1) {
+            precise float yr = clamp(c.shape.z, y0, y1);
+            precise float yl = clamp(c.shape.w, y0, y1);
+            precise float right = -c.ellipse.w * yr + sqrt(max(0.0, c.shape.x - c.shape.y * yr * yr));
+            precise float left = -c.ellipse.w * yl - sqrt(max(0.0, c.shape.x - c.shape.y * yl * yl));
+            lo = c.ellipse.x + left;
+            hi = c.ellipse.x + right;
+        }
+    }
+    precise float dy = clamp(c.disk.y, ya, yb) - c.disk.y;
+    precise float h2 = c.disk.z - dy * dy;
+    if (h2 >= 0.0) {
+        precise float h = sqrt(h2);
+        lo = min(lo, c.disk.x - h);
+        hi = max(hi, c.disk.x + h);
+    }
+    if (!(lo <= hi)) return uvec2(c.rect.x);
+    float t = float(TILE);
+    precise float x0 = ceil((lo - (t - 1.0)) / t);
+    precise float x1 = floor(hi / t) + 1.0;
+    uint from = uint(clamp(x0, float(c.rect.x), float(c.rect.z)));
+    uint to = uint(clamp(x1, float(c.rect.x), float(c.rect.z)));
+    return uvec2(from, max(from, to));
 }
 
 #endif

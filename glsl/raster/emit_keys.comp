@@ -1,18 +1,21 @@
 #version 450
 // One invocation per depth-sorted position i: writes one (tile, surfel) pair
-// per tile of the surfel's rectangle (from the preprocess) at offsets[i]..,
-// so a stable sort by tile keeps each tile's list front to back. Pairs past
+// per tile of the surfel's cover (from the preprocess) at offsets[i].., so a
+// stable sort by tile keeps each tile's list front to back. Pairs past
 // `capacity` are dropped; the last invocation writes counts[0] = pairs wanted
 // and counts[1] = pairs written (the host fills both with 0 first and grows
-// the buffers when counts[0] > capacity).
+// the buffers when counts[0] > capacity). Should a row evaluate differently
+// from the preprocess's count (`precise` rules it out), the slots are kept
+// to the count and unfilled ones get the sentinel tile, which sorts last.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "surfel.glsl"
 layout(local_size_x_id = 0) in;
 
 layout(set = 0, binding = 0) readonly buffer SurfelIds { uint surfel_ids[]; };
 layout(set = 0, binding = 1) readonly buffer TouchedSorted { uint touched_sorted[]; };
 layout(set = 0, binding = 2) readonly buffer Offsets { uint offsets[]; };
-layout(set = 0, binding = 3) readonly buffer Rects { uvec4 rects[]; };
+layout(set = 0, binding = 3) readonly buffer Covers { TileCover covers[]; };
 layout(set = 0, binding = 4) writeonly buffer TileKeys { uint tile_keys[]; };
 layout(set = 0, binding = 5) writeonly buffer EntrySurfels { uint surfel_from_entry[]; };
 layout(set = 0, binding = 6) buffer Counts { uint counts[]; };
@@ -34,14 +37,18 @@ void main() {
     }
     if (touched == 0u) return;
     uint id = surfel_ids[i];
-    uvec4 rect = rects[id];
-    uint at = offset;
-    for (uint y = rect.y; y < rect.w; ++y) {
-        for (uint x = rect.x; x < rect.z; ++x) {
-            if (at >= pc.capacity) return;
+    TileCover cover = covers[id];
+    uint at = offset, end = min(offset + touched, pc.capacity);
+    for (uint y = cover.rect.y; y < cover.rect.w; ++y) {
+        uvec2 row = cover_row(cover, y);
+        for (uint x = row.x; x < row.y && at < end; ++x) {
             tile_keys[at] = y * pc.tiles_x + x;
             surfel_from_entry[at] = id;
             ++at;
         }
+    }
+    for (; at < end; ++at) {
+        tile_keys[at] = pc.tiles_x * pc.tiles_y;
+        surfel_from_entry[at] = id;
     }
 }

@@ -1,13 +1,15 @@
 #version 450
 // One invocation per surfel. Reads its parameters; writes its Projected
 // record (transform rows, 2D centre, opacity, colour, radius, view normal),
-// its tile rectangle and the number of tiles in it (0 = culled), its depth
+// its tile cover and the number of tiles it covers (0 = culled), its depth
 // sort key and its id (the identity order the depth sort permutes). Culled:
-// behind the near plane, edge-on to the camera, degenerate transform, or
-// off-screen. The rectangle bounds the 3-sigma box per axis (2DGS lists a
-// surfel in the square of the box's larger side: an elongated surfel's
-// extra tiles hold no pixel it reaches); the radius (the larger side) is
-// what densification's screen-size rule reads.
+// behind the near plane, edge-on to the camera, degenerate transform,
+// off-screen, or too faint to reach ALPHA_MIN anywhere. The cover's
+// rectangle bounds the 3-sigma box per axis (2DGS lists a surfel in the
+// square of the box's larger side), shrunk for faint surfels to where alpha
+// can reach ALPHA_MIN; within it, each row lists the tiles the footprint
+// reaches (surfel.glsl). The radius (the 3-sigma box's larger side) is what
+// densification's screen-size rule reads.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "surfel.glsl"
@@ -22,7 +24,7 @@ layout(set = 0, binding = 5) writeonly buffer Out { Projected projected[]; };
 layout(set = 0, binding = 6) writeonly buffer TilesTouched { uint tiles_touched[]; };
 layout(set = 0, binding = 7) writeonly buffer DepthKeys { uint depth_keys[]; };
 layout(set = 0, binding = 8) writeonly buffer SurfelIds { uint surfel_ids[]; };
-layout(set = 0, binding = 9) writeonly buffer Rects { uvec4 rects[]; };
+layout(set = 0, binding = 9) writeonly buffer Covers { TileCover covers[]; };
 #include "camera_push.glsl"
 
 vec3 surfel_color(uint n, vec3 mean) {
@@ -38,8 +40,24 @@ vec3 surfel_color(uint n, vec3 mean) {
     return max(c, vec3(0.0));
 }
 
-bool project(uint n, out Projected s, out uvec4 rect) {
-    rect = uvec4(0u);
+// The screen box (NOTES §1: from T alone) of the surfel's ellipse |uv|^2 <=
+// r2: its centre and half-sides; false when degenerate.
+bool screen_box(vec3 tu, vec3 tv, vec3 tw, float r2, out vec2 centre, out vec2 extent) {
+    vec3 tvec = vec3(r2, r2, -1.0);
+    float d = dot(tvec, tw * tw);
+    centre = vec2(0.0);
+    extent = vec2(0.0);
+    if (d == 0.0) return false;
+    vec3 f = tvec / d;
+    centre = vec2(dot(f, tu * tw), dot(f, tv * tw));
+    vec2 sq = vec2(dot(f, tu * tu), dot(f, tv * tv));
+    extent = sqrt(max(vec2(1e-4), centre * centre - sq));
+    return true;
+}
+
+bool project(uint n, out Projected s, out TileCover cover, out uint touched) {
+    touched = 0u;
+    uvec4 rect;
     vec3 mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
     mat3 w2c = mat3(pc.world_to_camera);
     vec3 c = w2c * mean + pc.world_to_camera[3].xyz;
@@ -55,20 +73,35 @@ bool project(uint n, out Projected s, out uvec4 rect) {
     float cos_view = -dot(c, normal);
     if (cos_view == 0.0) return false;
     if (cos_view < 0.0) normal = -normal;
-    // Bounding box from T alone (NOTES §1).
-    vec3 tvec = vec3(CUTOFF * CUTOFF, CUTOFF * CUTOFF, -1.0);
-    float d = dot(tvec, tw * tw);
-    if (d == 0.0) return false;
-    vec3 f = tvec / d;
-    vec2 centre = vec2(dot(f, tu * tw), dot(f, tv * tw));
-    vec2 sq = vec2(dot(f, tu * tu), dot(f, tv * tv));
-    vec2 extent = sqrt(max(vec2(1e-4), centre * centre - sq));
+    vec2 centre, extent;
+    if (!screen_box(tu, tv, tw, CUTOFF * CUTOFF, centre, extent)) return false;
     vec2 reach = max(extent, vec2(CUTOFF * FILTER_SIZE));
     float radius = ceil(max(reach.x, reach.y));
     if (any(isnan(centre)) || any(isinf(centre)) || isinf(radius) || isnan(radius)) return false;
-    rect = tile_rect(centre, ceil(reach), uvec2(pc.tiles_x, pc.tiles_y));
-    if (rect.z <= rect.x || rect.w <= rect.y) return false;
+    // Past rho = 2 ln(opacity / ALPHA_MIN) alpha < ALPHA_MIN: a faint surfel
+    // reaches no pixel beyond that ellipse (and the low-pass disk of it).
     float opacity = 1.0 / (1.0 + exp(-opacity_logits[n]));
+    float faint = 2.0 * log(opacity / ALPHA_MIN);
+    if (!(faint > 0.0)) return false;
+    if (faint >= CUTOFF * CUTOFF) {
+        rect = tile_box(centre - ceil(reach), centre + ceil(reach), uvec2(pc.tiles_x, pc.tiles_y));
+    } else {
+        vec2 faint_centre, faint_extent;
+        if (!screen_box(tu, tv, tw, faint, faint_centre, faint_extent)) return false;
+        float disk = ceil(sqrt(faint) * FILTER_SIZE);
+        vec2 lo = min(faint_centre - ceil(faint_extent), centre - disk);
+        vec2 hi = max(faint_centre + ceil(faint_extent), centre + disk);
+        if (any(isnan(lo)) || any(isnan(hi))) return false;
+        rect = tile_box(lo, hi, uvec2(pc.tiles_x, pc.tiles_y));
+    }
+    if (rect.z <= rect.x || rect.w <= rect.y) return false;
+    cover = tile_cover(tu, tv, tw, centre, min(faint, CUTOFF * CUTOFF), rect);
+    touched = 0u;
+    for (uint ty = rect.y; ty < rect.w; ++ty) {
+        uvec2 row = cover_row(cover, ty);
+        touched += row.y - row.x;
+    }
+    if (touched == 0u) return false;
     s.tu_cx = vec4(tu, centre.x);
     s.tv_cy = vec4(tv, centre.y);
     s.tw_opacity = vec4(tw, opacity);
@@ -81,13 +114,14 @@ void main() {
     uint n = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
     if (n >= pc.count) return;
     Projected s;
-    uvec4 rect;
-    bool visible = project(n, s, rect);
+    TileCover cover;
+    uint touched;
+    bool visible = project(n, s, cover, touched);
     if (visible) {
         projected[n] = s;
-        rects[n] = rect;
+        covers[n] = cover;
     }
-    tiles_touched[n] = visible ? (rect.z - rect.x) * (rect.w - rect.y) : 0u;
+    tiles_touched[n] = visible ? touched : 0u;
     // Positive floats order as their bits; culled surfels sort last.
     depth_keys[n] = visible ? floatBitsToUint(s.normal_depth.w) : 0xffffffffu;
     surfel_ids[n] = n;

@@ -128,14 +128,17 @@ pub struct Projected {
     pub centre: DVec2,
     /// The larger half-side of the 3-sigma box (densification's screen size).
     pub radius: f64,
-    /// The box's half-sides, which the tile rectangle covers.
-    pub radius_xy: DVec2,
-    /// Tile rectangle [x0, y0, x1, y1), x1/y1 exclusive.
+    /// The upper corner of the pixel box the tile rectangle covers.
+    pub box_hi: DVec2,
+    /// Tile rectangle [x0, y0, x1, y1) of the box, x1/y1 exclusive.
     pub rect: [u32; 4],
-    /// The rectangle f32 rounding could give instead, at its largest: tiles
-    /// in it but not in `rect` (or the reverse) are uncertain.
-    pub rect_outer: [u32; 4],
-    pub rect_inner: [u32; 4],
+    /// The tiles the surfel is listed in: per row of `rect`, those its
+    /// footprint reaches.
+    pub tiles: TileRows,
+    /// The most and the fewest tiles f32 rounding could list instead: tiles
+    /// in one but not the other are uncertain.
+    pub tiles_outer: TileRows,
+    pub tiles_inner: TileRows,
     pub opacity: f64,
     pub color: DVec3,
     /// View-space normal, facing the camera.
@@ -308,22 +311,23 @@ fn color(p: &Params, i: usize, view: &View, degree: u32) -> (DVec3, [bool; 3]) {
     }
 }
 
-/// The tile rectangle of a screen box of half-sides `radius`, as 2DGS's
-/// getRect per axis (C truncation: tiles up to pixel centre + radius - 1).
-pub fn tile_rect(centre: DVec2, radius: DVec2, tiles: (u32, u32)) -> [u32; 4] {
+/// The tiles [x0, y0, x1, y1) of the screen box [lo, hi], as 2DGS's getRect
+/// per axis (C truncation: tiles up to pixel hi - 1).
+pub fn tile_box(lo: DVec2, hi: DVec2, tiles: (u32, u32)) -> [u32; 4] {
     let t = TILE as f64;
     let edge = |v: f64, n: u32| v.trunc().clamp(0.0, n as f64) as u32;
     [
-        edge((centre.x - radius.x) / t, tiles.0),
-        edge((centre.y - radius.y) / t, tiles.1),
-        edge((centre.x + radius.x + t - 1.0) / t, tiles.0),
-        edge((centre.y + radius.y + t - 1.0) / t, tiles.1),
+        edge(lo.x / t, tiles.0),
+        edge(lo.y / t, tiles.1),
+        edge((hi.x + t - 1.0) / t, tiles.0),
+        edge((hi.y + t - 1.0) / t, tiles.1),
     ]
 }
 
-/// 2D centre of a splat from its transform (NOTES §1, the bounding-box formula).
-fn centre_and_extent(t: &[DVec3; 3]) -> Option<(DVec2, DVec2)> {
-    let tvec = DVec3::new(CUTOFF * CUTOFF, CUTOFF * CUTOFF, -1.0);
+/// The screen box (centre, half-sides) of a splat's ellipse |uv|² <= r2,
+/// from its transform alone (NOTES §1, the bounding-box formula).
+fn screen_box(t: &[DVec3; 3], r2: f64) -> Option<(DVec2, DVec2)> {
+    let tvec = DVec3::new(r2, r2, -1.0);
     let d = tvec.dot(t[2] * t[2]);
     if d == 0.0 {
         return None;
@@ -333,6 +337,151 @@ fn centre_and_extent(t: &[DVec3; 3]) -> Option<(DVec2, DVec2)> {
     let sq = DVec2::new(f.dot(t[0] * t[0]), f.dot(t[1] * t[1]));
     let extent = (centre * centre - sq).max(DVec2::splat(1e-4)).powf(0.5);
     Some((centre, extent))
+}
+
+/// The pixel box [lo, hi] a surfel's tiles cover: its 3-sigma box per axis
+/// (`centre`, `reach`), or for a faint surfel (alpha < ALPHA_MIN past
+/// rho = `faint` < 9) the box of that ellipse and of the low-pass disk.
+/// `grow` scales the sizes before rounding, to bound what f32 may give.
+fn pixel_box(
+    t: &[DVec3; 3],
+    centre: DVec2,
+    reach: DVec2,
+    faint: f64,
+    grow: f64,
+) -> Option<(DVec2, DVec2)> {
+    if faint * grow >= CUTOFF * CUTOFF {
+        let r = (reach * grow).ceil();
+        return Some((centre - r, centre + r));
+    }
+    let (faint_centre, faint_extent) = screen_box(t, faint * grow)?;
+    let e = (faint_extent * grow).ceil();
+    let disk = DVec2::splat(((faint * grow).sqrt() * FILTER_SIZE * grow).ceil());
+    let (lo, hi) = (
+        (faint_centre - e).min(centre - disk),
+        (faint_centre + e).max(centre + disk),
+    );
+    (lo.is_finite() && hi.is_finite()).then_some((lo, hi))
+}
+
+/// Tiles per row: row `y0 + j` holds the tiles x in `rows[j]` (a range).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TileRows {
+    pub y0: u32,
+    pub rows: Vec<(u32, u32)>,
+}
+
+impl TileRows {
+    pub fn contains(&self, (x, y): (u32, u32)) -> bool {
+        let j = y.wrapping_sub(self.y0) as usize;
+        self.rows.get(j).is_some_and(|&(a, b)| a <= x && x < b)
+    }
+
+    pub fn count(&self) -> u32 {
+        self.rows.iter().map(|&(a, b)| b - a).sum()
+    }
+}
+
+/// The screen ellipse of |uv|² <= r2 (surfel.glsl `TileCover`): x on its
+/// edge at height y (relative to `centre`) is centre.x - alpha y ± sqrt(beta
+/// - gamma y²); `y_right` / `y_left` are the heights of its extreme points.
+struct Ellipse {
+    centre: DVec2,
+    half: DVec2,
+    alpha: f64,
+    beta: f64,
+    gamma: f64,
+    y_right: f64,
+    y_left: f64,
+}
+
+/// The footprint min(|uv|², 2 |p - centre|²) <= r2: the ellipse (None: not
+/// one, whole rows) and the low-pass disk (centre, radius²). The flag is
+/// false where f32 may decide the ellipse case the other way.
+fn footprint(t: &[DVec3; 3], centre: DVec2, r2: f64) -> (Option<Ellipse>, (DVec2, f64), bool) {
+    let disk = (centre, 0.5 * r2);
+    let [tu, tv, tw] = *t;
+    let p0 = DVec2::new(tu.z, tv.z) / tw.z;
+    let (u, v) = (tu - p0.x * tw, tv - p0.y * tw);
+    let (a, b, m) = (v.cross(tw), tw.cross(u), u.cross(v));
+    let w = DVec3::new(1.0, 1.0, -r2);
+    let q = |x: DVec3, y: DVec3| (x * y).dot(w);
+    let (q11, q12, q22) = (q(a, a), q(a, b), q(b, b));
+    let (q13, q23, q33) = (q(a, m), q(b, m), q(m, m));
+    let det = q11 * q22 - q12 * q12;
+    let scale = (a.length_squared() * b.length_squared()).max(f64::MIN_POSITIVE);
+    let certain = (det - 1e-4 * q11 * q22).abs() > 1e-3 * scale
+        && q11.abs() > 1e-4 * a.length_squared()
+        && q22.abs() > 1e-4 * b.length_squared();
+    if !(q11 > 0.0 && q22 > 0.0 && det > 1e-4 * q11 * q22) {
+        return (None, disk, certain);
+    }
+    let e0 = DVec2::new(q12 * q23 - q22 * q13, q12 * q13 - q11 * q23) / det;
+    let k = -(q33 + q13 * e0.x + q23 * e0.y);
+    if k.is_nan() || k <= 0.0 {
+        return (None, disk, false);
+    }
+    let half = DVec2::new((k / det * q22).sqrt(), (k / det * q11).sqrt());
+    let ellipse = Ellipse {
+        centre: p0 + e0,
+        half,
+        alpha: q12 / q11,
+        beta: k / q11,
+        gamma: det / q11 / q11,
+        y_right: -q12 / q22 * half.x,
+        y_left: q12 / q22 * half.x,
+    };
+    (Some(ellipse), disk, certain)
+}
+
+/// Tiles [x0, x1) of row `ty` the footprint reaches, within `rect`, with
+/// the pixel-centre band and the spans grown by `margin` pixels.
+fn footprint_row(
+    ellipse: &Option<Ellipse>,
+    (disk_centre, disk_r2): (DVec2, f64),
+    ty: u32,
+    rect: [u32; 4],
+    margin: f64,
+) -> (u32, u32) {
+    let t = TILE as f64;
+    let (ya, yb) = (ty as f64 * t - margin, ty as f64 * t + t - 1.0 + margin);
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    match ellipse {
+        None => (lo, hi) = (f64::NEG_INFINITY, f64::INFINITY),
+        Some(e) => {
+            let (y0, y1) = (
+                (ya - e.centre.y).max(-e.half.y),
+                (yb - e.centre.y).min(e.half.y),
+            );
+            if y0 <= y1 {
+                let edge = |y: f64| (e.beta - e.gamma * y * y).max(0.0).sqrt();
+                let (yr, yl) = (e.y_right.clamp(y0, y1), e.y_left.clamp(y0, y1));
+                lo = e.centre.x - e.alpha * yl - edge(yl);
+                hi = e.centre.x - e.alpha * yr + edge(yr);
+            }
+        }
+    }
+    let dy = disk_centre.y.clamp(ya, yb) - disk_centre.y;
+    let h2 = disk_r2 - dy * dy;
+    if h2 >= 0.0 {
+        lo = lo.min(disk_centre.x - h2.sqrt());
+        hi = hi.max(disk_centre.x + h2.sqrt());
+    }
+    if lo.is_nan() || hi.is_nan() || lo > hi {
+        return (rect[0], rect[0]);
+    }
+    let x0 = ((lo - margin - (t - 1.0)) / t).ceil();
+    let x1 = ((hi + margin) / t).floor() + 1.0;
+    let clamp = |x: f64| x.clamp(rect[0] as f64, rect[2] as f64) as u32;
+    let from = clamp(x0);
+    (from, clamp(x1).max(from))
+}
+
+fn tile_rows(rect: [u32; 4], row: impl Fn(u32) -> (u32, u32)) -> TileRows {
+    TileRows {
+        y0: rect[1],
+        rows: (rect[1]..rect[3]).map(row).collect(),
+    }
 }
 
 /// Preprocess of one surfel; None when culled.
@@ -362,53 +511,72 @@ fn project(p: &Params, i: usize, view: &View, degree: u32) -> Option<Projected> 
         return None;
     }
     let normal = if cos > 0.0 { n } else { -n };
-    let (centre, extent) = centre_and_extent(&t)?;
-    // The tile rectangle bounds the 3-sigma box per axis; the radius (its
-    // larger half-side) is the screen size densification reads.
+    let (centre, extent) = screen_box(&t, CUTOFF * CUTOFF)?;
+    // The radius (the 3-sigma box's larger half-side) is the screen size
+    // densification reads.
     let reach = extent.max(DVec2::splat(CUTOFF * FILTER_SIZE));
-    let radius_xy = reach.ceil();
-    let radius = radius_xy.max_element();
+    let radius = reach.ceil().max_element();
     if !(centre.is_finite() && radius.is_finite()) {
         return None;
     }
-    let rect = tile_rect(centre, radius_xy, view.tiles);
+    // Past rho = 2 ln(opacity / ALPHA_MIN) alpha < ALPHA_MIN: a faint surfel
+    // reaches no pixel beyond that ellipse (and the low-pass disk of it).
+    let opacity = 1.0 / (1.0 + (-p.opacity_logits[i]).exp());
+    let faint = 2.0 * (opacity / ALPHA_MIN).ln();
+    if faint.is_nan() || faint <= 0.0 {
+        return None;
+    }
+    let (lo, hi) = pixel_box(&t, centre, reach, faint, 1.0)?;
+    let rect = tile_box(lo, hi, view.tiles);
     if (rect[2] - rect[0]) * (rect[3] - rect[1]) == 0 {
         return None;
     }
-    let (r_lo, r_hi) = ((reach * (1.0 - 1e-4)).ceil(), (reach * (1.0 + 1e-4)).ceil());
-    let slack = DVec2::splat(1e-5 * (centre.abs().max_element() + r_hi.max_element()));
-    let outer = tile_rect(centre, r_hi, view.tiles);
-    let (lo, hi) = (
-        tile_rect(centre - slack, r_hi, view.tiles),
-        tile_rect(centre + slack, r_hi, view.tiles),
-    );
-    let rect_outer = [
-        lo[0].min(outer[0]),
-        lo[1].min(outer[1]),
-        hi[2].max(outer[2]),
-        hi[3].max(outer[3]),
-    ];
-    let (lo, hi) = (
-        tile_rect(centre + slack, r_lo, view.tiles),
-        tile_rect(centre - slack, r_lo, view.tiles),
-    );
-    // Exactly edge-on in f32 is culled: membership of every tile is uncertain.
-    let edge_on = cos.abs() <= 1e-6 * c.length();
-    let rect_inner = if edge_on {
-        [0; 4]
-    } else {
-        [lo[0], lo[1], hi[2], hi[3]]
+    let (ellipse, disk, certain) = footprint(&t, centre, faint.min(CUTOFF * CUTOFF));
+    let tiles = tile_rows(rect, |ty| footprint_row(&ellipse, disk, ty, rect, 0.0));
+    if tiles.count() == 0 {
+        return None;
+    }
+    // What f32 may give instead: the box grown or shrunk (its rounding),
+    // and the spans by the f32 error of the footprint's edge.
+    let slack = DVec2::splat(1e-5 * (centre.abs().max_element() + (hi - lo).max_element()));
+    let rect_outer = match pixel_box(&t, centre, reach, faint, 1.0 + 1e-4) {
+        Some((lo, hi)) => tile_box(lo - slack, hi + slack, view.tiles),
+        None => [0, 0, view.tiles.0, view.tiles.1],
     };
-    let opacity = 1.0 / (1.0 + (-p.opacity_logits[i]).exp());
+    let rect_inner = match pixel_box(&t, centre, reach, faint, 1.0 - 1e-4) {
+        Some((lo, hi)) => tile_box(lo + slack, hi - slack, view.tiles),
+        None => [0; 4],
+    };
+    let size = ellipse.as_ref().map_or(0.0, |e| e.half.x + e.half.y);
+    let margin = 1e-2 + 1e-5 * centre.abs().max_element() + 1e-3 * size;
+    let tiles_outer = tile_rows(rect_outer, |ty| {
+        let whole = (rect_outer[0], rect_outer[2]);
+        if certain {
+            footprint_row(&ellipse, disk, ty, rect_outer, margin)
+        } else {
+            whole
+        }
+    });
+    // Exactly edge-on in f32 is culled, and so may be a surfel at the
+    // faintness limit: membership of every tile is uncertain.
+    let edge_on = cos.abs() <= 1e-6 * c.length();
+    let tiles_inner = if edge_on || faint <= 2e-3 || !certain {
+        TileRows::default()
+    } else {
+        tile_rows(rect_inner, |ty| {
+            footprint_row(&ellipse, disk, ty, rect_inner, -margin)
+        })
+    };
     let (color, _) = color(p, i, view, degree);
     Some(Projected {
         t,
         centre,
         radius,
-        radius_xy,
+        box_hi: hi,
         rect,
-        rect_outer,
-        rect_inner,
+        tiles,
+        tiles_outer,
+        tiles_inner,
         opacity,
         color,
         normal,
@@ -494,14 +662,11 @@ fn pixel_hits(
     for &i in order {
         let s = projected[i].as_ref().unwrap();
         if cutoff == Cutoff::Hard {
-            let inside = |[x0, y0, x1, y1]: [u32; 4]| {
-                x0 <= tile.0 && tile.0 < x1 && y0 <= tile.1 && tile.1 < y1
-            };
             // Membership f32 rounding could flip matters where the surfel shows.
-            if inside(s.rect_outer) != inside(s.rect_inner) {
+            if s.tiles_outer.contains(tile) != s.tiles_inner.contains(tile) {
                 band |= raw_alpha(s, pix) >= 0.5 * ALPHA_MIN;
             }
-            if !inside(s.rect) {
+            if !s.tiles.contains(tile) {
                 continue;
             }
         }

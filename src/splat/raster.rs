@@ -199,8 +199,9 @@ struct SurfelStage {
     capacity: usize,
     projected: Buffer<f32>,
     tiles_touched: Buffer<u32>,
-    /// Each surfel's tile rectangle (uvec4), from the preprocess for the key emission.
-    rects: Buffer<u32>,
+    /// Each surfel's TileCover (surfel.glsl, 16 u32), from the preprocess
+    /// for the key emission.
+    covers: Buffer<u32>,
     depth_keys: Buffer<u32>,
     surfel_ids: Buffer<u32>,
     touched_sorted: Buffer<u32>,
@@ -287,7 +288,7 @@ impl Rasterizer {
             capacity,
             projected: Buffer::new(ctx, "raster projected", capacity * PROJECTED_FLOATS)?,
             tiles_touched: u("raster tiles_touched")?,
-            rects: Buffer::new(ctx, "raster tile rectangles", capacity * 4)?,
+            covers: Buffer::new(ctx, "raster tile covers", capacity * 16)?,
             depth_keys: u("raster depth keys")?,
             surfel_ids: u("raster surfel ids")?,
             touched_sorted: u("raster touched (depth order)")?,
@@ -338,7 +339,8 @@ impl Rasterizer {
             let pixels = (size.width * size.height) as usize;
             let new = ImageStage {
                 size,
-                ranges: Buffer::new(&self.ctx, "raster tile ranges", 2 * (tx * ty) as usize)?,
+                // One more for the sentinel tile (emit_keys.comp).
+                ranges: Buffer::new(&self.ctx, "raster tile ranges", 2 * (tx * ty + 1) as usize)?,
                 maps: Buffer::new(&self.ctx, "raster maps", channel::ALL * pixels)?,
                 contributors: Buffer::new(&self.ctx, "raster contributors", 2 * pixels)?,
             };
@@ -432,7 +434,7 @@ impl Rasterizer {
                 s.tiles_touched.binding(),
                 s.depth_keys.binding(),
                 s.surfel_ids.binding(),
-                s.rects.binding(),
+                s.covers.binding(),
             ],
             &pre,
             Grid::Groups(groups),
@@ -476,7 +478,7 @@ impl Rasterizer {
                 s.surfel_ids.binding(),
                 s.touched_sorted.binding(),
                 s.offsets.binding(),
-                s.rects.binding(),
+                s.covers.binding(),
                 p.tile_keys.binding(),
                 p.surfel_from_entry.binding(),
                 self.counts.binding(),
@@ -493,7 +495,8 @@ impl Rasterizer {
         rec.end_scope();
 
         rec.begin_scope("tile sort");
-        let tile_bits = 32 - (tiles_x * tiles_y - 1).leading_zeros();
+        // Keys run to the sentinel tile, tiles_x * tiles_y.
+        let tile_bits = 32 - (tiles_x * tiles_y).leading_zeros();
         p.tile_sort.record(
             rec,
             &p.tile_keys,
