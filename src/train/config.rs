@@ -94,7 +94,7 @@ pub const KEYS: &[(&str, &str)] = &[
     ("field_width", "decoder MLP width (multiple of 4, at most 128)"),
     ("field_resolution", "spatial plane resolution of the first level"),
     ("field_multires", "resolution multipliers of the levels, e.g. [1, 2]"),
-    ("field_time_resolution", "time texels (0 = automatic: half the timestamps for monocular data, all of them for multi-view, at most iterations x batch / 100, within 8..150)"),
+    ("field_time_resolution", "time texels (0 = automatic: half the timestamps for monocular data, all of them for multi-view, at most iterations x batch / 140, within 8..150)"),
     ("plane_spatial_smoothness", "weight of the planes' spatial smoothness"),
     ("plane_time_smoothness", "weight of the time planes' smoothness"),
     ("plane_time_l1", "weight of mean |1 - time plane|"),
@@ -111,7 +111,7 @@ pub const KEYS: &[(&str, &str)] = &[
 ];
 
 /// Training views per time texel that the automatic time resolution allows.
-const SAMPLES_PER_TIME_TEXEL: u64 = 100;
+const SAMPLES_PER_TIME_TEXEL: u64 = 140;
 
 impl TrainConfig {
     /// The paper's settings (NOTES §2, §3) for `format`.
@@ -503,8 +503,9 @@ impl TrainConfig {
                 };
                 // Each step trains the two time texels around its time: a
                 // short schedule gets fewer texels, each seeing about
-                // SAMPLES_PER_TIME_TEXEL views (measured on jumpingjacks with
-                // 1,500 joint iterations: 100 texels 23.4 dB, 16 texels 26.4 dB).
+                // SAMPLES_PER_TIME_TEXEL views (measured on jumpingjacks: with
+                // 1,500 joint iterations 100 texels 23.4 dB, 16 texels 26.4 dB;
+                // with 2,000, 20 texels 27.2-27.5 dB, 14 texels 27.8 dB).
                 let samples = self.iterations * self.batch as u64;
                 let trainable = (samples / SAMPLES_PER_TIME_TEXEL) as usize;
                 t.min(trainable).clamp(8, 150) as u32
@@ -601,12 +602,12 @@ mod tests {
         assert_eq!(time_resolution(&paper, 300, false), 150);
         // A short schedule gets fewer texels, never fewer than 8.
         let quick = TrainConfig::quick(Format::DNerf);
-        assert_eq!(time_resolution(&quick, 200, true), 20);
-        assert_eq!(time_resolution(&quick, 24, false), 20);
+        assert_eq!(time_resolution(&quick, 200, true), 14);
+        assert_eq!(time_resolution(&quick, 24, false), 14);
         assert_eq!(time_resolution(&quick, 12, true), 8);
         let mut batched = quick.clone();
         batched.batch = 4;
-        assert_eq!(time_resolution(&batched, 200, true), 80);
+        assert_eq!(time_resolution(&batched, 200, true), 57);
         let mut explicit = quick;
         explicit.field_time_resolution = 40;
         assert_eq!(time_resolution(&explicit, 200, true), 40);
