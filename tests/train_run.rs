@@ -213,6 +213,15 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
     train(&ctx, &short).unwrap();
     let e = error_of(&ctx, &short);
     assert!(e.contains("--resume"), "{e}");
+    // A folder another trainer is using (it holds train.lock).
+    let busy = out.join("busy");
+    std::fs::create_dir_all(&busy).unwrap();
+    let held = std::fs::File::create(busy.join("train.lock")).unwrap();
+    held.try_lock().unwrap();
+    let e = error_of(&ctx, &job(&data, &busy, &[]));
+    assert!(e.contains("busy") && e.contains("another"), "{e}");
+    assert!(!busy.join("config.json").exists());
+    drop(held);
     // A truncated or corrupted checkpoint.
     let path = done.join("checkpoint.bin");
     let bytes = std::fs::read(&path).unwrap();

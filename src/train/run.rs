@@ -59,6 +59,7 @@ pub const CHECKPOINT: &str = "checkpoint.bin";
 pub const CONFIG: &str = "config.json";
 pub const LOG: &str = "log.jsonl";
 pub const EVALUATION_LOG: &str = "evaluation.jsonl";
+pub const LOCK: &str = "train.lock";
 
 /// The built-in scene: the synthetic multi-view generator's `simple` preset
 /// (ground-truth surfaces included), written into the run folder.
@@ -329,8 +330,31 @@ fn truncate_log(path: &Path, iteration: u64) -> Result<(), String> {
     write_atomic(path, kept.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// Holds `dir/train.lock` for the life of the returned file: a second trainer
+/// on the same folder (a `--resume` while the first still runs) would
+/// overwrite its checkpoint and log. The OS drops the lock when the process
+/// ends, crashes included, so it never goes stale.
+fn lock_run_folder(dir: &Path) -> Result<std::fs::File, String> {
+    let path = dir.join(LOCK);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(format!(
+            "{}: another st2dgs-vk train is using this run folder ({LOCK} is locked); wait for it to finish or stop it first",
+            dir.display()
+        )),
+        Err(std::fs::TryLockError::Error(e)) => Err(format!("{}: {e}", path.display())),
+    }
+}
+
 pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     std::fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
+    let _lock = lock_run_folder(&run.out)?;
     let ckpt_path = run.out.join(CHECKPOINT);
     let resumed = if run.resume {
         if run.config_file.is_some() || !run.overrides.is_empty() || run.preset.is_some() {
