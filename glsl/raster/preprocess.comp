@@ -96,7 +96,6 @@ bool project(uint n, out Projected s, out TileCover cover, out uint touched) {
     }
     if (rect.z <= rect.x || rect.w <= rect.y) return false;
     cover = tile_cover(tu, tv, tw, centre, min(faint, CUTOFF * CUTOFF), rect);
-    touched = 0u;
     for (uint ty = rect.y; ty < rect.w; ++ty) {
         uvec2 row = cover_row(cover, ty);
         touched += row.y - row.x;

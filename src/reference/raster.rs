@@ -550,11 +550,10 @@ fn project(p: &Params, i: usize, view: &View, degree: u32) -> Option<Projected> 
     let size = ellipse.as_ref().map_or(0.0, |e| e.half.x + e.half.y);
     let margin = 1e-2 + 1e-5 * centre.abs().max_element() + 1e-3 * size;
     let tiles_outer = tile_rows(rect_outer, |ty| {
-        let whole = (rect_outer[0], rect_outer[2]);
         if certain {
             footprint_row(&ellipse, disk, ty, rect_outer, margin)
         } else {
-            whole
+            (rect_outer[0], rect_outer[2])
         }
     });
     // Exactly edge-on in f32 is culled, and so may be a surfel at the
