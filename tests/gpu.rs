@@ -1,8 +1,8 @@
 //! The GPU layer: device choice, limits, layouts, recording and profiling.
 mod common;
 use st2dgs_vk::gpu::{
-    kernel, reflect, reflect_spirv, split_groups, Buffer, Context, ContextOptions, GpuError, Grid,
-    Pipeline, Profile, Recorder, Specialization, KERNELS,
+    kernel, reflect, reflect_spirv, split_groups, BindingKind, Buffer, Context, ContextOptions,
+    GpuError, Grid, Pipeline, Profile, Recorder, Specialization, KERNELS,
 };
 use st2dgs_vk::layouts::HOST_LAYOUTS;
 use st2dgs_vk::prims::{Count, Scan, ScanConfig};
@@ -154,6 +154,18 @@ fn reflection_reads_bindings_push_constants_and_spec_ids() {
     );
     assert_eq!(r.push_size, 8);
     assert_eq!(r.spec_ids, [0, 1]);
+    assert!(r.buffers.iter().all(|b| b.kind == BindingKind::Storage));
+    // The field's MLP: an array of 64 KiB uniform blocks at binding 1.
+    let field = reflect(kernel("deform/forward").unwrap()).unwrap();
+    assert_eq!(field.buffers[1].block, "MlpChunk");
+    assert_eq!(
+        field.buffers[1].kind,
+        BindingKind::Uniform {
+            count: 6,
+            block_bytes: 65536
+        }
+    );
+    assert_eq!(field.buffers[0].kind, BindingKind::Storage);
     assert!(reflect_spirv(&[1, 2, 3]).is_err());
     assert!(
         reflect_spirv(&[0x0723_0203, 0, 0, 0, 0, 0x7fff_0001]).is_err(),

@@ -13,18 +13,17 @@
 // every surfel's (output delta, input activation) in shared memory, the
 // workgroup sums over its S surfels and issues one atomic per weight, S times
 // fewer than per surfel. The host picks S so S x (outs + ins) fits STAGE.
-// Weights are read four at a time (MLP4); every invocation runs the MLP loops,
-// live or not, since those loads need lanes 0..3 (quad_load.glsl).
+// Weights are read four at a time from uniform blocks (MLP4, field.glsl);
+// every invocation runs the MLP loops, live or not, to reach the barriers.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_atomic_float : require
 #extension GL_KHR_shader_subgroup_vote : require
 #include "common.glsl"
-#include "quad_load.glsl"
 #include "field.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Planes { float planes[]; };
-layout(set = 0, binding = 1) readonly buffer Mlp { float mlp[]; };
+layout(set = 0, binding = 0) readonly buffer Planes { vec4 planes4[]; };
+layout(set = 0, binding = 1) uniform MlpChunk { vec4 v[MLP_CHUNK_VEC4S]; } mlp_chunk[MLP_CHUNKS];
 layout(set = 0, binding = 2) readonly buffer Means { float means[]; };
 layout(set = 0, binding = 3) readonly buffer OpacityLogits { float opacity_logits[]; };
 layout(set = 0, binding = 4) readonly buffer VOutMeans { float v_out_means[]; };
@@ -105,9 +104,13 @@ void recompute_trunk(bool live, vec4 g) {
         for (uint level = 0u; level < pc.levels; ++level) {
             for (uint p = 0u; p < 6u; ++p) {
                 Sample s = plane_sample(level, p, g);
-                for (uint k = 0u; k < c; ++k) {
-                    vec4 v = vec4(planes[s.corner.x + k], planes[s.corner.y + k], planes[s.corner.z + k], planes[s.corner.w + k]);
-                    feat[level * c + k] *= dot(s.weight, v);
+                for (uint k = 0u; k < c; k += 4u) {
+                    vec4 v = INTERPOLATE4(s, k);
+                    uint at = level * c + k;
+                    feat[at] *= v.x;
+                    feat[at + 1u] *= v.y;
+                    feat[at + 2u] *= v.z;
+                    feat[at + 3u] *= v.w;
                 }
             }
         }
@@ -131,7 +134,7 @@ void recompute_trunk(bool live, vec4 g) {
 vec4 head_forward(uint h) {
     uint w = pc.width, w1 = head_w1(h), b1 = head_b1(h), w2 = head_w2(h), b2 = head_b2(h);
     vec4 out_h = vec4(0.0);
-    for (uint j = 0u; j < HEAD_OUT[h]; ++j) out_h[j] = mlp[b2 + j];
+    for (uint j = 0u; j < HEAD_OUT[h]; ++j) out_h[j] = MLP1(b2 + j);
     for (uint k = 0u; k < w; k += 4u) {
         vec4 z = MLP4(b1 + k);
         for (uint i = 0u; i < w; i += 4u) {
@@ -244,31 +247,42 @@ void main() {
         }
     }
     if (!live) return;
-    // Planes and coordinates: product rule over each level's six samples.
+    // Planes and coordinates: product rule over each level's six samples,
+    // four channels at a time.
     vec4 v_coord = vec4(0.0);
     for (uint level = 0u; level < pc.levels; ++level) {
         Sample s[6];
         for (uint p = 0u; p < 6u; ++p) s[p] = plane_sample(level, p, g);
-        for (uint k = 0u; k < c; ++k) {
-            vec4 corners[6];
-            float val[6];
+        for (uint k = 0u; k < c; k += 4u) {
+            vec4 v_f = VEC4_AT(z1, level * c + k);
+            if (v_f == vec4(0.0)) continue;
+            vec4 corners[24];  // [4 p + j]: corner j of sample p
+            vec4 val[6];
             for (uint p = 0u; p < 6u; ++p) {
-                corners[p] = vec4(planes[s[p].corner.x + k], planes[s[p].corner.y + k], planes[s[p].corner.z + k], planes[s[p].corner.w + k]);
-                val[p] = dot(s[p].weight, corners[p]);
+                val[p] = vec4(0.0);
+                for (uint j = 0u; j < 4u; ++j) {
+                    corners[4u * p + j] = PLANE4(s[p].corner[j] + k);
+                    val[p] += s[p].weight[j] * corners[4u * p + j];
+                }
             }
-            float v_f = z1[level * c + k];
-            if (v_f == 0.0) continue;
             for (uint p = 0u; p < 6u; ++p) {
-                float others = 1.0;
+                vec4 others = vec4(1.0);
                 for (uint q = 0u; q < 6u; ++q) if (q != p) others *= val[q];
-                float v_val = v_f * others;
-                atomicAdd(v_planes[s[p].corner.x + k], v_val * s[p].weight.x);
-                atomicAdd(v_planes[s[p].corner.y + k], v_val * s[p].weight.y);
-                atomicAdd(v_planes[s[p].corner.z + k], v_val * s[p].weight.z);
-                atomicAdd(v_planes[s[p].corner.w + k], v_val * s[p].weight.w);
+                vec4 v_val = v_f * others;
+                vec4 along_a = vec4(0.0), along_b = vec4(0.0);
+                for (uint j = 0u; j < 4u; ++j) {
+                    vec4 v_t = v_val * s[p].weight[j];
+                    uint at = s[p].corner[j] + k;
+                    atomicAdd(v_planes[at], v_t.x);
+                    atomicAdd(v_planes[at + 1u], v_t.y);
+                    atomicAdd(v_planes[at + 2u], v_t.z);
+                    atomicAdd(v_planes[at + 3u], v_t.w);
+                    along_a += s[p].dweight_a[j] * corners[4u * p + j];
+                    along_b += s[p].dweight_b[j] * corners[4u * p + j];
+                }
                 uvec2 ax = plane_axes(p);
-                v_coord[ax.x] += v_val * dot(s[p].dweight_a, corners[p]);
-                v_coord[ax.y] += v_val * dot(s[p].dweight_b, corners[p]);
+                v_coord[ax.x] += dot(v_val, along_a);
+                v_coord[ax.y] += dot(v_val, along_b);
             }
         }
     }

@@ -3,16 +3,14 @@
 // canonical mean and time t, multiplies them per level into the feature
 // vector, runs the MLP (trunk, then four ReLU heads) and writes the deformed
 // mean, quaternion, log-scales and opacity logit. Every invocation reads the
-// same MLP weights, four at a time (MLP4: one load by lanes 0..3, then
-// broadcasts); they do not fit the 32 KiB of shared memory lavapipe offers.
+// same MLP weights, four at a time, from uniform blocks (MLP4, field.glsl).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
-#include "quad_load.glsl"
 #include "field.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Planes { float planes[]; };
-layout(set = 0, binding = 1) readonly buffer Mlp { float mlp[]; };
+layout(set = 0, binding = 0) readonly buffer Planes { vec4 planes4[]; };
+layout(set = 0, binding = 1) uniform MlpChunk { vec4 v[MLP_CHUNK_VEC4S]; } mlp_chunk[MLP_CHUNKS];
 layout(set = 0, binding = 2) readonly buffer Means { float means[]; };
 layout(set = 0, binding = 3) readonly buffer Quats { vec4 quats[]; };
 layout(set = 0, binding = 4) readonly buffer LogScales { vec2 log_scales[]; };
@@ -27,21 +25,21 @@ float h0[MAX_WIDTH];
 
 void main() {
     uint n = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
-    if (pc.count == 0u) return;
-    // Lanes past the end compute on the last surfel (the weight loads need
-    // every lane) and write nothing.
-    bool live = n < pc.count;
-    uint m = live ? n : pc.count - 1u;
-    vec3 mean = vec3(means[3u * m], means[3u * m + 1u], means[3u * m + 2u]);
+    if (n >= pc.count) return;
+    vec3 mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
     vec4 g = field_coords(mean);
     uint c = pc.channels, w = pc.width, f = feature_width();
     for (uint k = 0u; k < f; ++k) feat[k] = 1.0;
     for (uint level = 0u; level < pc.levels; ++level) {
         for (uint p = 0u; p < 6u; ++p) {
             Sample s = plane_sample(level, p, g);
-            for (uint k = 0u; k < c; ++k) {
-                vec4 v = vec4(planes[s.corner.x + k], planes[s.corner.y + k], planes[s.corner.z + k], planes[s.corner.w + k]);
-                feat[level * c + k] *= dot(s.weight, v);
+            for (uint k = 0u; k < c; k += 4u) {
+                vec4 v = INTERPOLATE4(s, k);
+                uint at = level * c + k;
+                feat[at] *= v.x;
+                feat[at + 1u] *= v.y;
+                feat[at + 2u] *= v.z;
+                feat[at + 3u] *= v.w;
             }
         }
     }
@@ -62,7 +60,7 @@ void main() {
     for (uint h = 0u; h < 4u; ++h) {
         uint w1 = head_w1(h), b1 = head_b1(h), w2 = head_w2(h), b2 = head_b2(h);
         vec4 acc = vec4(0.0);
-        for (uint j = 0u; j < HEAD_OUT[h]; ++j) acc[j] = mlp[b2 + j];
+        for (uint j = 0u; j < HEAD_OUT[h]; ++j) acc[j] = MLP1(b2 + j);
         for (uint k = 0u; k < w; k += 4u) {
             vec4 z = MLP4(b1 + k);
             for (uint i = 0u; i < w; i += 4u) {
@@ -78,7 +76,6 @@ void main() {
         }
         out_head[h] = acc;
     }
-    if (!live) return;
     for (uint k = 0u; k < 3u; ++k) out_means[3u * n + k] = mean[k] + out_head[0][k];
     out_quats[n] = quats[n] + out_head[1];
     out_log_scales[n] = log_scales[n] + out_head[2].xy;

@@ -24,11 +24,31 @@ layout(push_constant) uniform Push {
     uint part;          // backward only: head 0..3, or 4 = trunk, planes, canonical
 } pc;
 
-// MLP weights a..a+3 as a vector, loaded by lanes 0..3 (quad_load.glsl: the
-// including kernel declares `mlp` and includes it; uniform control flow).
-// Loops over weights advance 4 at a time, which also keeps them far from
-// lavapipe's budget of 65535 loop iterations per invocation.
-#define MLP4(a) quad_gather(mlp[(a) + quad_lane()])
+// The MLP weights, which every invocation reads at the same addresses, come
+// from uniform blocks: 64 KiB chunks of the flat parameter array (the
+// including kernel declares `MlpChunk { vec4 v[MLP_CHUNK_VEC4S]; }
+// mlp_chunk[MLP_CHUNKS]`; the host binds the buffer's consecutive chunks).
+// llvmpipe loads a uniform block without the per-lane loop a storage buffer
+// load costs, and GPUs serve it from their constant caches. Mirrored by
+// src/deform/mod.rs (MLP_CHUNKS).
+const uint MLP_CHUNKS = 6u;
+const uint MLP_CHUNK_VEC4S = 4096u;
+// Weights a..a+3 (a a multiple of 4: every row and block of the layout starts
+// on a vec4). Loops over weights advance 4 at a time, which also keeps them far
+// from lavapipe's budget of 65535 loop iterations per invocation.
+#define MLP4(a) mlp_chunk[(a) >> 14u].v[((a) >> 2u) & 4095u]
+#define MLP1(a) MLP4((a) & ~3u)[(a) & 3u]
+
+// Channels k..k+3 of a plane texel as one vector load (channels is a
+// multiple of 4, so every texel starts on a vec4; the including kernel
+// declares `planes4`). llvmpipe loads a vec4 in one pass over the lanes
+// where four float loads take four.
+#define PLANE4(at) planes4[(at) >> 2u]
+
+// Channels k..k+3 of a bilinear sample.
+#define INTERPOLATE4(s, k) \
+    ((s).weight.x * PLANE4((s).corner.x + (k)) + (s).weight.y * PLANE4((s).corner.y + (k)) + \
+     (s).weight.z * PLANE4((s).corner.z + (k)) + (s).weight.w * PLANE4((s).corner.w + (k)))
 
 // Four consecutive elements of a private array as a vector.
 #define VEC4_AT(A, i) vec4(A[(i)], A[(i) + 1u], A[(i) + 2u], A[(i) + 3u])
@@ -59,12 +79,13 @@ uvec3 plane_layout(uint level, uint p) {
 
 uint feature_width() { return pc.channels * pc.levels; }
 
-// MLP offsets: trunk (W x F) + bias, then per head W1 (W x W), b1, W2 (out x W), b2.
+// MLP offsets: trunk (W x F) + bias, then per head W1 (W x W), b1, W2 (out x W),
+// b2 padded to 4 floats.
 uint trunk_b() { return pc.width * feature_width(); }
 uint head_w1(uint h) {
     uint w = pc.width;
     uint at = w * feature_width() + w;
-    for (uint k = 0u; k < h; ++k) at += w * w + w + HEAD_OUT[k] * w + HEAD_OUT[k];
+    for (uint k = 0u; k < h; ++k) at += w * w + w + HEAD_OUT[k] * w + 4u;
     return at;
 }
 uint head_b1(uint h) { return head_w1(h) + pc.width * pc.width; }

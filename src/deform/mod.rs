@@ -63,6 +63,15 @@ pub fn is_time_plane(p: usize) -> bool {
 /// Outputs of the decoder heads, in order: position, rotation, log-scale, opacity.
 pub const HEADS: [usize; 4] = [3, 4, 2, 1];
 pub const MAX_LEVELS: usize = 4;
+/// The kernels read the MLP from this many uniform blocks of this many floats
+/// (MLP_CHUNKS, MLP_CHUNK_VEC4S in glsl/include/field.glsl).
+pub const MLP_CHUNKS: usize = 6;
+pub const MLP_CHUNK_FLOATS: usize = 16_384;
+// The largest MLP validate() admits fits them.
+const _: () = {
+    let (w, f) = (MAX_WIDTH as usize, MAX_WIDTH as usize);
+    assert!(w * f + w + 4 * (w * w + w + 4) + 10 * w <= MLP_CHUNKS * MLP_CHUNK_FLOATS);
+};
 /// Largest feature width (channels x levels) and MLP width the kernels hold.
 pub const MAX_WIDTH: u32 = 128;
 
@@ -145,7 +154,9 @@ impl FieldConfig {
     }
 
     /// Offsets of the MLP parameters in one flat array: trunk weight (W x F,
-    /// row-major out x in) and bias, then per head W1 (W x W), b1, W2 (out x W), b2.
+    /// row-major out x in) and bias, then per head W1 (W x W), b1, W2 (out x W),
+    /// b2 padded to 4 floats, so every row and block starts on a vec4 (the
+    /// kernels load weights four at a time). Padding stays 0: nothing reads it.
     pub fn mlp_layout(&self) -> MlpLayout {
         let (w, f) = (self.width as usize, self.feature_width());
         let mut at = w * f + w;
@@ -157,7 +168,7 @@ impl FieldConfig {
                 b2: at + w * w + w + out * w,
                 out,
             };
-            at = h.b2 + out;
+            at = h.b2 + 4;
             h
         });
         MlpLayout {
@@ -183,11 +194,10 @@ impl FieldConfig {
                 self.width
             ));
         }
-        if !self.width.is_multiple_of(4) || !self.feature_width().is_multiple_of(4) {
+        if !self.width.is_multiple_of(4) || !self.channels.is_multiple_of(4) {
             return Err(format!(
-                "field MLP width ({}) and feature width (channels x levels = {}) must be multiples of 4",
-                self.width,
-                self.feature_width()
+                "field MLP width ({}) and channels ({}) must be multiples of 4",
+                self.width, self.channels
             ));
         }
         if self.spatial_resolution < 2 || self.time_resolution < 2 || self.multires.contains(&0) {

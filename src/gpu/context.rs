@@ -50,6 +50,7 @@ pub struct DeviceInfo {
     pub subgroup_size: u32,
     pub max_shared_memory: u32,
     pub max_storage_buffer_range: u64,
+    pub max_uniform_buffer_range: u64,
     pub max_allocation_size: u64,
     pub max_workgroup_count: [u32; 3],
     pub max_workgroup_invocations: u32,
@@ -114,6 +115,9 @@ impl DeviceInfo {
 const PUSH_DESCRIPTOR: &CStr = c"VK_KHR_push_descriptor";
 const ATOMIC_FLOAT: &CStr = c"VK_EXT_shader_atomic_float";
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+/// The largest uniform block a kernel declares (the field's MLP chunks,
+/// glsl/include/field.glsl); Vulkan guarantees only 16 KiB, most devices 64.
+pub const UNIFORM_BLOCK_BYTES: u32 = 64 * 1024;
 
 /// A device with its compute queue; cheap to clone (shared).
 #[derive(Clone)]
@@ -235,8 +239,11 @@ impl Context {
             .shader_buffer_float32_atomic_add(true);
         let mut vk13 = vk::PhysicalDeviceVulkan13Features::default().synchronization2(true);
         let mut vk12 = vk::PhysicalDeviceVulkan12Features::default();
+        let core_features = vk::PhysicalDeviceFeatures::default()
+            .shader_uniform_buffer_array_dynamic_indexing(true);
         let device_create = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_info)
+            .enabled_features(&core_features)
             .enabled_extension_names(&device_extensions)
             .push_next(&mut atomic_float)
             .push_next(&mut vk13)
@@ -446,6 +453,10 @@ fn describe(
         .push_next(&mut atomic_float)
         .push_next(&mut vk13);
     unsafe { instance.get_physical_device_features2(pd, &mut features2) };
+    let uniform_arrays = features2
+        .features
+        .shader_uniform_buffer_array_dynamic_indexing
+        == vk::TRUE;
 
     let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
     let family = families
@@ -487,6 +498,10 @@ fn describe(
             (4..=64).contains(&subgroup.subgroup_size),
         ),
         ("timestamp queries on the compute queue", timestamp_bits > 0),
+        (
+            "uniform block arrays, dynamically indexed, 64 KiB per block",
+            uniform_arrays && props.limits.max_uniform_buffer_range >= UNIFORM_BLOCK_BYTES,
+        ),
     ];
     let limits = props.limits;
     let info = DeviceInfo {
@@ -498,6 +513,7 @@ fn describe(
         subgroup_size: subgroup.subgroup_size,
         max_shared_memory: limits.max_compute_shared_memory_size,
         max_storage_buffer_range: limits.max_storage_buffer_range as u64,
+        max_uniform_buffer_range: limits.max_uniform_buffer_range as u64,
         max_allocation_size: vk11.max_memory_allocation_size,
         max_workgroup_count: limits.max_compute_work_group_count,
         max_workgroup_invocations: limits.max_compute_work_group_invocations,

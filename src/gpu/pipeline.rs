@@ -4,7 +4,7 @@
 //! layout drift between Rust and GLSL fails at creation, never at dispatch.
 use super::context::{Context, Shared};
 use super::error::{GpuError, Result, VkContext};
-use super::reflect::{reflect_spirv, Reflected};
+use super::reflect::{reflect_spirv, BindingKind, Reflected};
 use ash::vk;
 use std::marker::PhantomData;
 use std::sync::Arc;
@@ -78,7 +78,7 @@ impl Specialization {
 }
 
 /// Reflects a kernel and checks the conventions every kernel follows:
-/// storage buffers only, in set 0 at bindings 0..n.
+/// buffers in set 0 at bindings 0..n.
 pub fn reflect(kernel: &Kernel) -> Result<Reflected> {
     let fail = |problem: String| GpuError::Reflection {
         kernel: kernel.name.into(),
@@ -129,7 +129,7 @@ pub struct Pipeline<P: ShaderStruct = ()> {
     pub(crate) raw: vk::Pipeline,
     pub(crate) layout: vk::PipelineLayout,
     set_layout: vk::DescriptorSetLayout,
-    pub(crate) bindings: u32,
+    pub(crate) bindings: Vec<BindingKind>,
     pub(crate) workgroup_size: u32,
     _push: PhantomData<P>,
 }
@@ -166,12 +166,33 @@ impl<P: ShaderStruct> Pipeline<P> {
         let device = &shared.device;
         let what = |step: &str| format!("creating pipeline {}: {step}", kernel.name);
 
-        let binding_infos: Vec<_> = (0..reflected.buffers.len() as u32)
-            .map(|i| {
+        for b in &reflected.buffers {
+            if let BindingKind::Uniform { block_bytes, .. } = b.kind {
+                if block_bytes as u64 > limits.max_uniform_buffer_range {
+                    return Err(GpuError::Reflection {
+                        kernel: kernel.name.into(),
+                        problem: format!(
+                            "uniform block {} of {block_bytes} bytes exceeds the device's {}",
+                            b.block, limits.max_uniform_buffer_range
+                        ),
+                    });
+                }
+            }
+        }
+        let binding_infos: Vec<_> = reflected
+            .buffers
+            .iter()
+            .map(|b| {
+                let (ty, count) = match b.kind {
+                    BindingKind::Storage => (vk::DescriptorType::STORAGE_BUFFER, 1),
+                    BindingKind::Uniform { count, .. } => {
+                        (vk::DescriptorType::UNIFORM_BUFFER, count)
+                    }
+                };
                 vk::DescriptorSetLayoutBinding::default()
-                    .binding(i)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                    .descriptor_count(1)
+                    .binding(b.binding)
+                    .descriptor_type(ty)
+                    .descriptor_count(count)
                     .stage_flags(vk::ShaderStageFlags::COMPUTE)
             })
             .collect();
@@ -249,7 +270,7 @@ impl<P: ShaderStruct> Pipeline<P> {
             raw,
             layout,
             set_layout,
-            bindings: reflected.buffers.len() as u32,
+            bindings: reflected.buffers.iter().map(|b| b.kind).collect(),
             workgroup_size: spec.workgroup_size,
             _push: PhantomData,
         })

@@ -5,6 +5,7 @@ use super::buffer::{Binding, Buffer};
 use super::context::{Context, Shared};
 use super::error::{GpuError, Result, VkContext};
 use super::pipeline::{Pipeline, ShaderStruct};
+use super::reflect::BindingKind;
 use ash::vk;
 use bytemuck::Pod;
 use std::sync::Arc;
@@ -129,6 +130,8 @@ impl Recorder {
     }
 
     /// Binds `pipeline` with `buffers` at bindings 0..n, pushes `push`, dispatches.
+    /// A buffer at an array of uniform blocks is viewed in consecutive
+    /// block-sized chunks, one per element; elements past its end view its start.
     pub fn run<P: ShaderStruct>(
         &mut self,
         pipeline: &Pipeline<P>,
@@ -136,32 +139,49 @@ impl Recorder {
         push: &P,
         grid: Grid,
     ) -> Result<()> {
-        if buffers.len() as u32 != pipeline.bindings {
+        if buffers.len() != pipeline.bindings.len() {
             return Err(GpuError::Reflection {
                 kernel: pipeline.name.into(),
                 problem: format!(
                     "{} buffers bound, the kernel declares {}",
                     buffers.len(),
-                    pipeline.bindings
+                    pipeline.bindings.len()
                 ),
             });
         }
-        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
+        let infos: Vec<(vk::DescriptorType, Vec<vk::DescriptorBufferInfo>)> = buffers
             .iter()
-            .map(|b| {
-                [vk::DescriptorBufferInfo::default()
-                    .buffer(b.buffer)
-                    .offset(0)
-                    .range(b.bytes)]
+            .zip(&pipeline.bindings)
+            .map(|(b, kind)| match *kind {
+                BindingKind::Storage => (
+                    vk::DescriptorType::STORAGE_BUFFER,
+                    vec![vk::DescriptorBufferInfo::default()
+                        .buffer(b.buffer)
+                        .offset(0)
+                        .range(b.bytes)],
+                ),
+                BindingKind::Uniform { count, block_bytes } => {
+                    let block = block_bytes as u64;
+                    let chunks = (0..count as u64)
+                        .map(|j| {
+                            let offset = if j * block < b.bytes { j * block } else { 0 };
+                            vk::DescriptorBufferInfo::default()
+                                .buffer(b.buffer)
+                                .offset(offset)
+                                .range(block.min(b.bytes - offset))
+                        })
+                        .collect();
+                    (vk::DescriptorType::UNIFORM_BUFFER, chunks)
+                }
             })
             .collect();
         let writes: Vec<_> = infos
             .iter()
             .enumerate()
-            .map(|(i, info)| {
+            .map(|(i, (ty, info))| {
                 vk::WriteDescriptorSet::default()
                     .dst_binding(i as u32)
-                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                    .descriptor_type(*ty)
                     .buffer_info(info)
             })
             .collect();

@@ -1,6 +1,6 @@
-//! Reads what pipeline creation needs straight from the SPIR-V words: storage
-//! buffer bindings, the push-constant block's members and the declared
-//! specialization-constant ids.
+//! Reads what pipeline creation needs straight from the SPIR-V words: buffer
+//! bindings (storage buffers and arrays of uniform blocks), the push-constant
+//! block's members and the declared specialization-constant ids.
 //!
 //! Written here rather than taken from the spirv-reflect crate: its 0.2.3
 //! release cannot parse SPIR-V 1.4+ interfaces, aborts under Rust's debug UB
@@ -47,6 +47,17 @@ pub struct BufferBinding {
     pub binding: u32,
     /// The GLSL block name, e.g. "Keys".
     pub block: String,
+    pub kind: BindingKind,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BindingKind {
+    Storage,
+    /// `count` uniform blocks of `block_bytes` each (an array, or one block).
+    Uniform {
+        count: u32,
+        block_bytes: u32,
+    },
 }
 
 /// Layout facts of one compute kernel.
@@ -188,11 +199,37 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
         let Some(Type::Pointer(pointee)) = types.get(&pointer).cloned() else {
             continue;
         };
-        let block_name = names.get(&pointee).cloned().unwrap_or_default();
-        let is_storage = class == storage::STORAGE_BUFFER
+        // An array of blocks decorates its element type.
+        let (block, count) = match types.get(&pointee) {
+            Some(Type::Array(elem, len)) => (
+                *elem,
+                *constants
+                    .get(len)
+                    .ok_or("block array length is not a constant")?,
+            ),
+            _ => (pointee, 1),
+        };
+        let block_name = names.get(&block).cloned().unwrap_or_default();
+        let kind = if class == storage::STORAGE_BUFFER
             || (class == storage::UNIFORM
-                && decorations.contains_key(&(pointee, decoration::BUFFER_BLOCK)));
-        if is_storage {
+                && decorations.contains_key(&(block, decoration::BUFFER_BLOCK)))
+        {
+            Some(BindingKind::Storage)
+        } else if class == storage::UNIFORM && decorations.contains_key(&(block, decoration::BLOCK))
+        {
+            Some(BindingKind::Uniform {
+                count,
+                block_bytes: size_of(block)?,
+            })
+        } else {
+            None
+        };
+        if let Some(kind) = kind {
+            if kind == BindingKind::Storage && count != 1 {
+                return Err(format!(
+                    "storage block {block_name}: arrays of storage blocks are not used"
+                ));
+            }
             out.buffers.push(BufferBinding {
                 set: decorations
                     .get(&(id, decoration::DESCRIPTOR_SET))
@@ -203,13 +240,8 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
                     .copied()
                     .unwrap_or(0),
                 block: block_name,
+                kind,
             });
-        } else if class == storage::UNIFORM
-            && decorations.contains_key(&(pointee, decoration::BLOCK))
-        {
-            return Err(format!(
-                "uniform block {block_name}: kernels use storage buffers only"
-            ));
         } else if class == storage::PUSH_CONSTANT {
             let Some(Type::Struct(members)) = types.get(&pointee).cloned() else {
                 return Err("push constant variable is not a struct".into());

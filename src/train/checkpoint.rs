@@ -13,7 +13,8 @@ use serde_json::{json, Value};
 use std::path::Path;
 
 const MAGIC: &[u8] = b"ST2DGS-CHECKPOINT\n";
-const VERSION: u32 = 1;
+/// 2: the MLP layout pads each head's output bias to 4 floats.
+const VERSION: u32 = 2;
 
 /// A trainer snapshot plus whatever the run keeps beside it (`meta`: stage,
 /// sampler state, config ...).
