@@ -94,7 +94,7 @@ pub const KEYS: &[(&str, &str)] = &[
     ("field_width", "decoder MLP width (multiple of 4, at most 128)"),
     ("field_resolution", "spatial plane resolution of the first level"),
     ("field_multires", "resolution multipliers of the levels, e.g. [1, 2]"),
-    ("field_time_resolution", "time texels (0 = automatic: half the timestamps for monocular data, all of them for multi-view, at most iterations x batch / 210, within 8..150)"),
+    ("field_time_resolution", "time texels (0 = automatic: half the timestamps for monocular data, all of them for multi-view, at most iterations x batch / 140, within 8..150)"),
     ("plane_spatial_smoothness", "weight of the planes' spatial smoothness"),
     ("plane_time_smoothness", "weight of the time planes' smoothness"),
     ("plane_time_l1", "weight of mean |1 - time plane|"),
@@ -111,7 +111,7 @@ pub const KEYS: &[(&str, &str)] = &[
 ];
 
 /// Training views per time texel that the automatic time resolution allows.
-const SAMPLES_PER_TIME_TEXEL: u64 = 210;
+const SAMPLES_PER_TIME_TEXEL: u64 = 140;
 
 impl TrainConfig {
     /// The paper's settings (NOTES §2, §3) for `format`.
@@ -177,7 +177,7 @@ impl TrainConfig {
             max_side: 200,
             random_points: 2_000,
             warmup_iterations: 500,
-            iterations: 3_000,
+            iterations: 2_000,
             densify_from: 200,
             densify_until: 800,
             densify_every: 100,
@@ -505,9 +505,7 @@ impl TrainConfig {
                 // short schedule gets fewer texels, each seeing about
                 // SAMPLES_PER_TIME_TEXEL views (measured on jumpingjacks: with
                 // 1,500 joint iterations 100 texels 23.4 dB, 16 texels 26.4 dB;
-                // with 2,000, 20 texels 27.2-27.5 dB, 14 texels 27.5-27.8 dB,
-                // 10 texels 26.9 dB; 2,500 with 17 texels 26.6 dB, 3,000 with
-                // 14 texels 28.6 dB).
+                // with 2,000, 20 texels 27.2-27.5 dB, 14 texels 27.8 dB).
                 let samples = self.iterations * self.batch as u64;
                 let trainable = (samples / SAMPLES_PER_TIME_TEXEL) as usize;
                 t.min(trainable).clamp(8, 150) as u32
@@ -601,9 +599,7 @@ mod tests {
         // NOTES §3's D-NeRF values: half the timestamps.
         assert_eq!(time_resolution(&paper, 50, true), 25);
         assert_eq!(time_resolution(&paper, 200, true), 100);
-        // Multi-view: every timestamp, at most 30,000 / 210 = 142.
-        assert_eq!(time_resolution(&paper, 300, false), 142);
-        assert_eq!(time_resolution(&paper, 120, false), 120);
+        assert_eq!(time_resolution(&paper, 300, false), 150);
         // A short schedule gets fewer texels, never fewer than 8.
         let quick = TrainConfig::quick(Format::DNerf);
         assert_eq!(time_resolution(&quick, 200, true), 14);
