@@ -275,6 +275,10 @@ fn print_device(info: &DeviceInfo) {
         "buffer range      {} MiB (maxStorageBufferRange)",
         info.max_storage_buffer_range >> 20
     );
+    println!(
+        "uniform range     {} KiB (maxUniformBufferRange)",
+        info.max_uniform_buffer_range >> 10
+    );
     println!("max allocation    {} MiB", info.max_allocation_size >> 20);
     println!(
         "workgroups        {:?} per dimension, {} invocations each",
