@@ -36,7 +36,7 @@ const uint MLP_CHUNK_VEC4S = 4096u;
 // Weights a..a+3 (a a multiple of 4: every row and block of the layout starts
 // on a vec4). Loops over weights advance 4 at a time, which also keeps them far
 // from lavapipe's budget of 65535 loop iterations per invocation.
-#define MLP4(a) mlp_chunk[(a) >> 14u].v[((a) >> 2u) & 4095u]
+#define MLP4(a) mlp_chunk[(a) / (4u * MLP_CHUNK_VEC4S)].v[((a) / 4u) % MLP_CHUNK_VEC4S]
 #define MLP1(a) MLP4((a) & ~3u)[(a) & 3u]
 
 // Channels k..k+3 of a plane texel as one vector load (channels is a

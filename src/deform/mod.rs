@@ -66,7 +66,7 @@ pub const MAX_LEVELS: usize = 4;
 /// The kernels read the MLP from this many uniform blocks of this many floats
 /// (MLP_CHUNKS, MLP_CHUNK_VEC4S in glsl/include/field.glsl).
 pub const MLP_CHUNKS: usize = 6;
-pub const MLP_CHUNK_FLOATS: usize = 16_384;
+pub const MLP_CHUNK_FLOATS: usize = crate::gpu::UNIFORM_BLOCK_BYTES as usize / 4;
 // The largest MLP validate() admits fits them.
 const _: () = {
     let (w, f) = (MAX_WIDTH as usize, MAX_WIDTH as usize);

@@ -9,7 +9,7 @@ mod recorder;
 mod reflect;
 
 pub use buffer::{Binding, Buffer};
-pub use context::{Context, ContextOptions, DeviceInfo};
+pub use context::{Context, ContextOptions, DeviceInfo, UNIFORM_BLOCK_BYTES};
 pub use error::{GpuError, Result};
 pub use pipeline::{
     check_layout, kernel, reflect, Kernel, Pipeline, ShaderStruct, Specialization, KERNELS,
