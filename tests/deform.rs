@@ -1,7 +1,9 @@
 //! The deformation field: the f64 reference against finite differences, the
 //! GPU against the reference, and a fitting test (lavapipe).
 mod common;
-use st2dgs_vk::deform::{init_params, FieldConfig, OpacityMode};
+use st2dgs_vk::deform::{
+    init_params, FieldConfig, OpacityMode, MAX_WIDTH, MLP_CHUNKS, MLP_CHUNK_FLOATS,
+};
 use st2dgs_vk::reference::deform::{self as cpu, Geometry};
 use st2dgs_vk::rng::Pcg32;
 
@@ -73,6 +75,26 @@ fn check_fd(name: &str, analytic: &[f64], mut loss_at: impl FnMut(usize, f64) ->
         analytic[worst.1],
         worst.0
     );
+}
+
+#[test]
+fn the_widest_field_validate_admits_fits_the_kernels() {
+    // Feature width and MLP width both at MAX_WIDTH: the MLP must fit the
+    // uniform blocks the kernels read it from.
+    let widest = FieldConfig {
+        channels: 32,
+        multires: vec![1, 2, 3, 4],
+        width: MAX_WIDTH,
+        ..small_config(OpacityMode::Composition)
+    };
+    assert_eq!(widest.feature_width(), MAX_WIDTH as usize);
+    widest.validate().unwrap();
+    assert!(widest.mlp_layout().len <= MLP_CHUNKS * MLP_CHUNK_FLOATS);
+    let wider = FieldConfig {
+        width: MAX_WIDTH + 4,
+        ..widest
+    };
+    assert!(wider.validate().is_err());
 }
 
 #[test]

@@ -67,11 +67,6 @@ pub const MAX_LEVELS: usize = 4;
 /// (MLP_CHUNKS, MLP_CHUNK_VEC4S in glsl/include/field.glsl).
 pub const MLP_CHUNKS: usize = 6;
 pub const MLP_CHUNK_FLOATS: usize = crate::gpu::UNIFORM_BLOCK_BYTES as usize / 4;
-// The largest MLP validate() admits fits them.
-const _: () = {
-    let (w, f) = (MAX_WIDTH as usize, MAX_WIDTH as usize);
-    assert!(w * f + w + 4 * (w * w + w + 4) + 10 * w <= MLP_CHUNKS * MLP_CHUNK_FLOATS);
-};
 /// Largest feature width (channels x levels) and MLP width the kernels hold.
 pub const MAX_WIDTH: u32 = 128;
 
@@ -198,6 +193,12 @@ impl FieldConfig {
             return Err(format!(
                 "field MLP width ({}) and channels ({}) must be multiples of 4",
                 self.width, self.channels
+            ));
+        }
+        let mlp_floats = self.mlp_layout().len;
+        if mlp_floats > MLP_CHUNKS * MLP_CHUNK_FLOATS {
+            return Err(format!(
+                "field MLP of {mlp_floats} floats exceeds the kernels' {MLP_CHUNKS} uniform blocks of {MLP_CHUNK_FLOATS}"
             ));
         }
         if self.spatial_resolution < 2 || self.time_resolution < 2 || self.multires.contains(&0) {
