@@ -41,10 +41,12 @@ const uint STAGE = 8192u;
 const uint PART_ALL = 5u;
 shared vec4 stage[STAGE / 4u];
 
-float feat[MAX_WIDTH];
-float a1[MAX_WIDTH];  // relu(h0)
-float z1[MAX_WIDTH];  // a head's pre-activations, then dL/dz1
-float v_h0[MAX_WIDTH];
+// Per-surfel vectors, four elements per vec4 (one gather per access on
+// llvmpipe, which keeps private arrays in per-lane memory).
+vec4 feat[MAX_WIDTH / 4u];
+vec4 a1[MAX_WIDTH / 4u];  // relu(h0)
+vec4 z1[MAX_WIDTH / 4u];  // a head's pre-activations, then dL/dz1
+vec4 v_h0[MAX_WIDTH / 4u];
 
 // A layer's staged (deltas, activations) of surfel `lid`: deltas padded to
 // 4, then the activations (ins is a multiple of 4), so blocks load as vec4s.
@@ -52,6 +54,7 @@ uint stage_at(uint outs, uint ins) {
     return gl_LocalInvocationID.x * (((outs + 3u) & ~3u) + ins);
 }
 #define STAGE_SET(at, v) stage[(at) >> 2u][(at) & 3u] = (v)
+#define STAGE_SET4(at, v) stage[(at) >> 2u] = (v)
 
 // Sums the staged outer products over the workgroup's surfels into v_mlp.
 // Each invocation owns a 4x4 block of weights: two vector loads per surfel
@@ -84,14 +87,14 @@ void accumulate(uint w_at, uint b_at, uint outs, uint ins) {
 void accumulate_head_output(uint h, vec4 d_out, bool live) {
     uint outs = HEAD_OUT[h], w = pc.width, at = stage_at(outs, w);
     for (uint j = 0u; j < outs; ++j) STAGE_SET(at + j, d_out[j]);
-    for (uint k = 0u; k < w; ++k) STAGE_SET(at + 4u + k, live ? max(z1[k], 0.0) : 0.0);
+    for (uint k = 0u; k < w; k += 4u) STAGE_SET4(at + 4u + k, live ? max(z1[k / 4u], 0.0) : vec4(0.0));
     accumulate(head_w2(h), head_b2(h), outs, w);
 }
 void accumulate_head_hidden(uint h) {
     uint w = pc.width, at = stage_at(w, w);
-    for (uint k = 0u; k < w; ++k) {
-        STAGE_SET(at + k, z1[k]);
-        STAGE_SET(at + w + k, a1[k]);
+    for (uint k = 0u; k < w; k += 4u) {
+        STAGE_SET4(at + k, z1[k / 4u]);
+        STAGE_SET4(at + w + k, a1[k / 4u]);
     }
     accumulate(head_w1(h), head_b1(h), w, w);
 }
@@ -99,18 +102,13 @@ void accumulate_head_hidden(uint h) {
 // Features and relu(trunk) of this surfel (zeros when not live).
 void recompute_trunk(bool live, vec4 g) {
     uint c = pc.channels, w = pc.width, f = feature_width();
-    for (uint k = 0u; k < f; ++k) feat[k] = live ? 1.0 : 0.0;
+    for (uint k = 0u; k < f; k += 4u) feat[k / 4u] = vec4(live ? 1.0 : 0.0);
     if (live) {
         for (uint level = 0u; level < pc.levels; ++level) {
             for (uint p = 0u; p < 6u; ++p) {
                 Sample s = plane_sample(level, p, g);
                 for (uint k = 0u; k < c; k += 4u) {
-                    vec4 v = INTERPOLATE4(s, k);
-                    uint at = level * c + k;
-                    feat[at] *= v.x;
-                    feat[at + 1u] *= v.y;
-                    feat[at + 2u] *= v.z;
-                    feat[at + 3u] *= v.w;
+                    feat[(level * c + k) / 4u] *= INTERPOLATE4(s, k);
                 }
             }
         }
@@ -118,15 +116,11 @@ void recompute_trunk(bool live, vec4 g) {
     for (uint o = 0u; o < w; o += 4u) {
         vec4 z = MLP4(trunk_b() + o);
         for (uint k = 0u; k < f; k += 4u) {
-            vec4 x = VEC4_AT(feat, k);
+            vec4 x = feat[k / 4u];
             z += vec4(dot(MLP4(o * f + k), x), dot(MLP4((o + 1u) * f + k), x),
                       dot(MLP4((o + 2u) * f + k), x), dot(MLP4((o + 3u) * f + k), x));
         }
-        z = live ? max(z, 0.0) : vec4(0.0);
-        a1[o] = z.x;
-        a1[o + 1u] = z.y;
-        a1[o + 2u] = z.z;
-        a1[o + 3u] = z.w;
+        a1[o / 4u] = live ? max(z, 0.0) : vec4(0.0);
     }
 }
 
@@ -138,14 +132,11 @@ vec4 head_forward(uint h) {
     for (uint k = 0u; k < w; k += 4u) {
         vec4 z = MLP4(b1 + k);
         for (uint i = 0u; i < w; i += 4u) {
-            vec4 x = VEC4_AT(a1, i);
+            vec4 x = a1[i / 4u];
             z += vec4(dot(MLP4(w1 + k * w + i), x), dot(MLP4(w1 + (k + 1u) * w + i), x),
                       dot(MLP4(w1 + (k + 2u) * w + i), x), dot(MLP4(w1 + (k + 3u) * w + i), x));
         }
-        z1[k] = z.x;
-        z1[k + 1u] = z.y;
-        z1[k + 2u] = z.z;
-        z1[k + 3u] = z.w;
+        z1[k / 4u] = z;
         vec4 a2 = max(z, 0.0);
         out_h.x += dot(MLP4(w2 + k), a2);
         if (HEAD_OUT[h] > 1u) out_h.y += dot(MLP4(w2 + w + k), a2);
@@ -175,10 +166,7 @@ void head_backward(uint h, vec4 d_out) {
         if (HEAD_OUT[h] > 1u) va += MLP4(w2 + w + k) * d_out.y;
         if (HEAD_OUT[h] > 2u) va += MLP4(w2 + 2u * w + k) * d_out.z;
         if (HEAD_OUT[h] > 3u) va += MLP4(w2 + 3u * w + k) * d_out.w;
-        z1[k] = z1[k] > 0.0 ? va.x : 0.0;
-        z1[k + 1u] = z1[k + 1u] > 0.0 ? va.y : 0.0;
-        z1[k + 2u] = z1[k + 2u] > 0.0 ? va.z : 0.0;
-        z1[k + 3u] = z1[k + 3u] > 0.0 ? va.w : 0.0;
+        z1[k / 4u] = mix(vec4(0.0), va, greaterThan(z1[k / 4u], vec4(0.0)));
     }
 }
 
@@ -207,7 +195,7 @@ void main() {
     // Part 4 (and PART_ALL): dL/dh0 from all heads, then the trunk, planes
     // and canonical gradients; PART_ALL also sums the heads' weight gradients.
     bool all = pc.part == PART_ALL;
-    for (uint i = 0u; i < w; ++i) v_h0[i] = 0.0;
+    for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] = vec4(0.0);
     for (uint h = 0u; h < 4u; ++h) {
         vec4 out_h = head_forward(h);
         float d_o_h;
@@ -217,33 +205,27 @@ void main() {
         head_backward(h, d_out);
         if (all) accumulate_head_hidden(h);
         uint w1 = head_w1(h);
-        for (uint k = 0u; k < w; ++k) {
-            float vz = z1[k];
-            if (subgroupAll(vz == 0.0)) continue;
-            for (uint i = 0u; i < w; i += 4u) {
-                vec4 v = MLP4(w1 + k * w + i) * vz;
-                v_h0[i] += v.x;
-                v_h0[i + 1u] += v.y;
-                v_h0[i + 2u] += v.z;
-                v_h0[i + 3u] += v.w;
+        for (uint k = 0u; k < w; k += 4u) {
+            vec4 vz4 = z1[k / 4u];
+            for (uint r = 0u; r < 4u; ++r) {
+                float vz = vz4[r];
+                if (subgroupAll(vz == 0.0)) continue;
+                for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] += MLP4(w1 + (k + r) * w + i) * vz;
             }
         }
     }
-    for (uint i = 0u; i < w; ++i) if (a1[i] <= 0.0) v_h0[i] = 0.0;
+    for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] = mix(vec4(0.0), v_h0[i / 4u], greaterThan(a1[i / 4u], vec4(0.0)));
     uint at = stage_at(w, f);  // trunk: d = dL/dh0, a = features
-    for (uint o = 0u; o < w; ++o) STAGE_SET(at + o, v_h0[o]);
-    for (uint k = 0u; k < f; ++k) STAGE_SET(at + w + k, feat[k]);
+    for (uint o = 0u; o < w; o += 4u) STAGE_SET4(at + o, v_h0[o / 4u]);
+    for (uint k = 0u; k < f; k += 4u) STAGE_SET4(at + w + k, feat[k / 4u]);
     accumulate(0u, trunk_b(), w, f);
-    for (uint k = 0u; k < f; ++k) z1[k] = 0.0;  // now dL/dfeat
-    for (uint o = 0u; o < w; ++o) {
-        float vh = v_h0[o];
-        if (subgroupAll(vh == 0.0)) continue;
-        for (uint k = 0u; k < f; k += 4u) {
-            vec4 v = MLP4(o * f + k) * vh;
-            z1[k] += v.x;
-            z1[k + 1u] += v.y;
-            z1[k + 2u] += v.z;
-            z1[k + 3u] += v.w;
+    for (uint k = 0u; k < f; k += 4u) z1[k / 4u] = vec4(0.0);  // now dL/dfeat
+    for (uint o = 0u; o < w; o += 4u) {
+        vec4 vh4 = v_h0[o / 4u];
+        for (uint r = 0u; r < 4u; ++r) {
+            float vh = vh4[r];
+            if (subgroupAll(vh == 0.0)) continue;
+            for (uint k = 0u; k < f; k += 4u) z1[k / 4u] += MLP4((o + r) * f + k) * vh;
         }
     }
     if (!live) return;
@@ -254,7 +236,7 @@ void main() {
         Sample s[6];
         for (uint p = 0u; p < 6u; ++p) s[p] = plane_sample(level, p, g);
         for (uint k = 0u; k < c; k += 4u) {
-            vec4 v_f = VEC4_AT(z1, level * c + k);
+            vec4 v_f = z1[(level * c + k) / 4u];
             if (v_f == vec4(0.0)) continue;
             vec4 corners[24];  // [4 p + j]: corner j of sample p
             vec4 val[6];

@@ -20,8 +20,10 @@ layout(set = 0, binding = 7) writeonly buffer OutQuats { vec4 out_quats[]; };
 layout(set = 0, binding = 8) writeonly buffer OutLogScales { vec2 out_log_scales[]; };
 layout(set = 0, binding = 9) writeonly buffer OutOpacityLogits { float out_opacity_logits[]; };
 
-float feat[MAX_WIDTH];
-float h0[MAX_WIDTH];
+// Per-surfel vectors, four elements per vec4: llvmpipe keeps a private array
+// in per-lane memory, so each vec4 access is one gather instead of four.
+vec4 feat[MAX_WIDTH / 4u];
+vec4 h0[MAX_WIDTH / 4u];
 
 void main() {
     uint n = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
@@ -29,32 +31,25 @@ void main() {
     vec3 mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
     vec4 g = field_coords(mean);
     uint c = pc.channels, w = pc.width, f = feature_width();
-    for (uint k = 0u; k < f; ++k) feat[k] = 1.0;
+    for (uint k = 0u; k < f; k += 4u) feat[k / 4u] = vec4(1.0);
     for (uint level = 0u; level < pc.levels; ++level) {
         for (uint p = 0u; p < 6u; ++p) {
             Sample s = plane_sample(level, p, g);
             for (uint k = 0u; k < c; k += 4u) {
                 vec4 v = INTERPOLATE4(s, k);
-                uint at = level * c + k;
-                feat[at] *= v.x;
-                feat[at + 1u] *= v.y;
-                feat[at + 2u] *= v.z;
-                feat[at + 3u] *= v.w;
+                feat[(level * c + k) / 4u] *= v;
             }
         }
     }
     for (uint o = 0u; o < w; o += 4u) {
         vec4 z = MLP4(trunk_b() + o);
         for (uint k = 0u; k < f; k += 4u) {
-            vec4 x = VEC4_AT(feat, k);
+            vec4 x = feat[k / 4u];
             z += vec4(dot(MLP4(o * f + k), x), dot(MLP4((o + 1u) * f + k), x),
                       dot(MLP4((o + 2u) * f + k), x), dot(MLP4((o + 3u) * f + k), x));
         }
         z = max(z, 0.0);  // only relu(h0) is used
-        h0[o] = z.x;
-        h0[o + 1u] = z.y;
-        h0[o + 2u] = z.z;
-        h0[o + 3u] = z.w;
+        h0[o / 4u] = z;
     }
     vec4 out_head[4];
     for (uint h = 0u; h < 4u; ++h) {
@@ -64,7 +59,7 @@ void main() {
         for (uint k = 0u; k < w; k += 4u) {
             vec4 z = MLP4(b1 + k);
             for (uint i = 0u; i < w; i += 4u) {
-                vec4 x = VEC4_AT(h0, i);
+                vec4 x = h0[i / 4u];
                 z += vec4(dot(MLP4(w1 + k * w + i), x), dot(MLP4(w1 + (k + 1u) * w + i), x),
                           dot(MLP4(w1 + (k + 2u) * w + i), x), dot(MLP4(w1 + (k + 3u) * w + i), x));
             }

@@ -50,8 +50,6 @@ const uint MLP_CHUNK_VEC4S = 4096u;
     ((s).weight.x * PLANE4((s).corner.x + (k)) + (s).weight.y * PLANE4((s).corner.y + (k)) + \
      (s).weight.z * PLANE4((s).corner.z + (k)) + (s).weight.w * PLANE4((s).corner.w + (k)))
 
-// Four consecutive elements of a private array as a vector.
-#define VEC4_AT(A, i) vec4(A[(i)], A[(i) + 1u], A[(i) + 2u], A[(i) + 3u])
 
 // Plane p's axes: (width axis, height axis), 3 = time.
 uvec2 plane_axes(uint p) {

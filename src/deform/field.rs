@@ -107,19 +107,26 @@ pub fn fused_backward_iterations(config: &FieldConfig, group: u32) -> u64 {
             + out_blocks.div_ceil(s) * (1 + s + 4)
             + 2
     };
-    let trunk = f + l * 6 * (1 + c) + (w / 4) * (1 + f / 4);
+    let trunk = f / 4 + l * 6 * (1 + c) + (w / 4) * (1 + f / 4);
     let heads: u64 = crate::deform::HEADS
         .iter()
         .map(|&o| {
             let o = o as u64;
             let forward = o + (w / 4) * (1 + w / 4);
-            let output_layer = o + w + accumulate(o, w);
-            let hidden_layer = w + accumulate(w, w);
-            forward + output_layer + w / 4 + hidden_layer + w * (1 + w / 4) + 4
+            let output_layer = o + w / 4 + accumulate(o, w);
+            let hidden_layer = w / 4 + accumulate(w, w);
+            let v_h0 = (w / 4) * (1 + 4 * (1 + w / 4));
+            forward + output_layer + w / 4 + hidden_layer + v_h0 + 4
         })
         .sum();
-    let rest =
-        2 * w + (w + f) + accumulate(w, f) + f + w * (1 + f / 4) + l * (6 + c * (12 + 6 * 7)) + 8;
+    let trunk_backward = (w / 4) * (1 + 4 * (1 + f / 4));
+    let rest = w / 2
+        + (w + f) / 4
+        + accumulate(w, f)
+        + f / 4
+        + trunk_backward
+        + l * (6 + c * (12 + 6 * 7))
+        + 8;
     trunk + heads + rest
 }
 
