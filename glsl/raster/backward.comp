@@ -1,11 +1,12 @@
 #version 450
-// One workgroup per 16x16 tile, one invocation per two pixels, (x, y) and
-// (x, y + 8): each staged record, subgroup sum and atomic serves both, which
-// halves the memory instructions per pixel (lavapipe runs them one lane at a
-// time). Replays the tile's list back to front from each pixel's last
-// contributor, recovering T by division by (1 - alpha), and differentiates
-// every output plane with respect to each surfel's transform rows, 2D centre,
-// opacity, colour and normal. Per surfel, the subgroup sums its lanes'
+// One workgroup per 16x16 tile, one invocation per PIXELS pixels of a tile
+// column, (x, y + q TILE / PIXELS) for q < PIXELS: each staged record, subgroup
+// sum and atomic serves all of them, so more pixels per invocation mean fewer
+// memory instructions per pixel (lavapipe runs those one lane at a time).
+// Replays the tile's list back to front from each pixel's last contributor,
+// recovering T by division by (1 - alpha), and differentiates every output
+// plane with respect to each surfel's transform rows, 2D centre, opacity,
+// colour and normal. Per surfel, the subgroup sums its lanes'
 // gradients and lanes 0..3 add them to v_projected with float atomics
 // (V_PROJECTED floats per surfel, zeroed by the host). Batches are staged in
 // shared memory as in the forward; batches past the tile's largest last
@@ -15,9 +16,10 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_vote : require
 #extension GL_EXT_shader_atomic_float : require
+#extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "surfel.glsl"
-layout(local_size_x = 128) in;
+layout(local_size_x_id = 0) in;  // TILE * TILE / PIXELS
 
 layout(set = 0, binding = 0) readonly buffer In { Projected projected[]; };
 layout(set = 0, binding = 1) readonly buffer EntrySurfels { uint surfel_from_entry[]; };
@@ -28,7 +30,9 @@ layout(set = 0, binding = 5) readonly buffer Cotangents { float v_maps[]; };
 layout(set = 0, binding = 6) buffer VProjected { float v_projected[]; };
 #include "raster_push.glsl"
 
-const uint BATCH = 128u;  // one record per invocation
+// Pixels per invocation, picked by the host per device (a power of two <= TILE).
+layout(constant_id = 1) const uint PIXELS = 2u;
+const uint BATCH = TILE * TILE / PIXELS;  // one record per invocation
 shared Projected batch[BATCH];
 shared uint batch_ids[BATCH];
 shared uint max_last;
@@ -167,13 +171,17 @@ void backprop(Projected s, uint entry, Hit h, inout Pixel px, inout Grad g) {
 void main() {
     uint tile = linear_workgroup();
     uint lid = gl_LocalInvocationID.x;
-    uvec2 first = tile_pixel(tile);  // the top half of the tile: invocations 0..127
-    Pixel px0 = load_pixel(first);
-    Pixel px1 = load_pixel(first + uvec2(0u, TILE / 2u));
+    uvec2 first = tile_pixel(tile);  // the tile's top TILE / PIXELS rows
+    Pixel px[PIXELS];
+    uint last = 0u;
+    [[unroll]] for (uint q = 0u; q < PIXELS; ++q) {
+        px[q] = load_pixel(first + uvec2(0u, q * (TILE / PIXELS)));
+        last = max(last, px[q].last);
+    }
     uvec2 range = ranges[tile];
     if (lid == 0u) max_last = 0u;
     barrier();
-    atomicMax(max_last, max(px0.last, px1.last));
+    atomicMax(max_last, last);
     barrier();
     uint entries = min(range.y - range.x, max_last);
 
@@ -189,12 +197,15 @@ void main() {
         for (uint j = batch_end - batch_start; j-- > 0u;) {
             uint entry = batch_start + j + 1u;
             Projected s = batch[j];
-            Hit h0 = intersect(s, entry, px0);
-            Hit h1 = intersect(s, entry, px1);
-            if (!subgroupAny(h0.hit || h1.hit)) continue;
+            Hit hits[PIXELS];
+            bool any_hit = false;
+            [[unroll]] for (uint q = 0u; q < PIXELS; ++q) {
+                hits[q] = intersect(s, entry, px[q]);
+                any_hit = any_hit || hits[q].hit;
+            }
+            if (!subgroupAny(any_hit)) continue;
             Grad g = Grad(vec3(0.0), vec3(0.0), vec3(0.0), vec3(0.0), vec3(0.0), vec2(0.0), 0.0);
-            backprop(s, entry, h0, px0, g);
-            backprop(s, entry, h1, px1, g);
+            [[unroll]] for (uint q = 0u; q < PIXELS; ++q) backprop(s, entry, hits[q], px[q], g);
             uint base = batch_ids[j] * V_PROJECTED;
             add4(base, 0u, vec4(g.tu, g.tv.x), 4u);
             add4(base, 4u, vec4(g.tv.yz, g.tw.xy), 4u);

@@ -196,6 +196,17 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
 
     let mut out = Reflected::default();
     for (pointer, id, class) in variables {
+        // Only buffers and push constants are interface; shared and private
+        // arrays may be sized by specialization constants.
+        if ![
+            storage::UNIFORM,
+            storage::PUSH_CONSTANT,
+            storage::STORAGE_BUFFER,
+        ]
+        .contains(&class)
+        {
+            continue;
+        }
         let Some(Type::Pointer(pointee)) = types.get(&pointer).cloned() else {
             continue;
         };

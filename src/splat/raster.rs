@@ -11,7 +11,7 @@
 //! Pair counts are only known on the GPU. The pair buffers have a capacity;
 //! emission drops what does not fit and `finish_frame` (after the submit)
 //! grows them and says the frame must be recorded again.
-use super::{channel, tile_grid, ColorModel, Surfels, PIXEL_CENTRE};
+use super::{channel, tile_grid, ColorModel, Surfels, PIXEL_CENTRE, TILE};
 use crate::camera::Camera;
 use crate::gpu::{self, Buffer, Context, Grid, Pipeline, Recorder, Specialization};
 use crate::prims::{Count, GridFromCount, RadixSort, Scan, ScanConfig, SortConfig};
@@ -252,8 +252,26 @@ fn sort_config() -> SortConfig {
 }
 
 impl Rasterizer {
+    /// A rasterizer whose backward runs the device's best pixels per
+    /// invocation: CPU drivers run each shared-memory load, subgroup sum and
+    /// atomic one lane at a time, so a whole 16-pixel tile column per
+    /// invocation amortises them best there; GPUs keep two (128 invocations
+    /// per tile).
     pub fn new(ctx: &Context) -> gpu::Result<Self> {
+        Self::with_backward_pixels(ctx, if ctx.info().is_gpu() { 2 } else { 16 })
+    }
+
+    /// A rasterizer whose backward gives each invocation `pixels` pixels of a
+    /// tile column (1, 2, 4, 8 or 16); the results are the same for all.
+    pub fn with_backward_pixels(ctx: &Context, pixels: u32) -> gpu::Result<Self> {
+        if !(pixels.is_power_of_two() && pixels <= TILE) {
+            return Err(gpu::GpuError::Reflection {
+                kernel: "raster/backward".into(),
+                problem: format!("{pixels} pixels per invocation: a power of two up to {TILE}"),
+            });
+        }
         let spec = Specialization::workgroup(WORKGROUP);
+        let backward_spec = Specialization::workgroup(TILE * TILE / pixels).with(1, pixels);
         Ok(Self {
             ctx: ctx.clone(),
             preprocess: Pipeline::new(ctx, "raster/preprocess", &spec)?,
@@ -261,7 +279,7 @@ impl Rasterizer {
             emit: Pipeline::new(ctx, "raster/emit_keys", &spec)?,
             ranges: Pipeline::new(ctx, "raster/tile_ranges", &spec)?,
             forward: Pipeline::new(ctx, "raster/forward", &spec)?,
-            backward: Pipeline::new(ctx, "raster/backward", &spec)?,
+            backward: Pipeline::new(ctx, "raster/backward", &backward_spec)?,
             preprocess_backward: Pipeline::new(ctx, "raster/preprocess_backward", &spec)?,
             counts: Buffer::new(ctx, "raster pair counts", 3)?,
             surfels: None,
