@@ -705,3 +705,53 @@ fn tile_lists_hold_every_pixel_a_surfel_reaches() {
     );
     assert!(shrunk > 20, "only {shrunk} faint surfels' lists shrank");
 }
+
+#[test]
+fn long_tile_lists_backpropagate_to_their_last_entry() {
+    // One tile whose list is thousands of faint surfels, so every pixel's
+    // replay starts deep in the list. Lavapipe stops a shader's loops after
+    // 65,535 iterations in all, so a loop per pixel inside the replay (16
+    // pixels per invocation there) would cut it short. With a cotangent of 1
+    // on the red channel only, the red gradients sum to the blend weights
+    // over all pixels and surfels, which is the alpha map's sum.
+    let ctx = common::context();
+    let mut raster = Rasterizer::new(&ctx).unwrap();
+    let cam = camera([0.0, -3.0, 0.0], 16, 16);
+    let spec = RandomSurfels {
+        half_extent: 1.2,
+        scale: (0.02, 0.06),
+        opacity: (0.01, 0.03),
+        color_model: ColorModel::Rgb,
+        ..Default::default()
+    };
+    let mut surfels = Surfels::random(&mut Pcg32::new(5), 4_000, &spec);
+    surfels.colors.iter_mut().for_each(|c| *c = 0.5);
+    let pixels = 16 * 16;
+    let mut cot = vec![0.0; channel::OUTPUTS * pixels];
+    cot[channel::RED * pixels..(channel::RED + 1) * pixels].fill(1.0);
+    let zeros = zeros_like(&surfels);
+    let got = gpu_run(
+        &ctx,
+        &mut raster,
+        &surfels,
+        &cam,
+        &settings(),
+        &cot,
+        &zeros,
+        &vec![0.0; STATS_FLOATS * surfels.len()],
+    );
+    let deep = got.contributors[..pixels]
+        .iter()
+        .filter(|&&last| last > 3_000)
+        .count();
+    assert!(deep >= pixels / 4, "{deep} pixels end past entry 3,000");
+    let alpha: f64 = got.maps[channel::ALPHA * pixels..(channel::ALPHA + 1) * pixels]
+        .iter()
+        .map(|&a| a as f64)
+        .sum();
+    let red: f64 = got.grads.colors.iter().step_by(3).map(|&g| g as f64).sum();
+    assert!(
+        (red - alpha).abs() <= 1e-3 * alpha,
+        "red gradients sum to {red}, the alpha map to {alpha}"
+    );
+}

@@ -33,6 +33,10 @@ layout(set = 0, binding = 6) buffer VProjected { float v_projected[]; };
 // Pixels per invocation, picked by the host per device (a power of two <= TILE).
 layout(constant_id = 1) const uint PIXELS = 2u;
 const uint BATCH = TILE * TILE / PIXELS;  // one record per invocation
+// Loops over an invocation's pixels run to TILE and skip q >= PIXELS: a
+// constant trip count unrolls at build time, so no driver runs them as loops
+// (lavapipe's loop budget counts every iteration).
+#define FOR_PIXEL(q) [[unroll]] for (uint q = 0u; q < TILE; ++q) if (q < PIXELS)
 shared Projected batch[BATCH];
 shared uint batch_ids[BATCH];
 shared uint max_last;
@@ -172,9 +176,9 @@ void main() {
     uint tile = linear_workgroup();
     uint lid = gl_LocalInvocationID.x;
     uvec2 first = tile_pixel(tile);  // the tile's top TILE / PIXELS rows
-    Pixel px[PIXELS];
+    Pixel px[TILE];
     uint last = 0u;
-    [[unroll]] for (uint q = 0u; q < PIXELS; ++q) {
+    FOR_PIXEL(q) {
         px[q] = load_pixel(first + uvec2(0u, q * (TILE / PIXELS)));
         last = max(last, px[q].last);
     }
@@ -197,15 +201,15 @@ void main() {
         for (uint j = batch_end - batch_start; j-- > 0u;) {
             uint entry = batch_start + j + 1u;
             Projected s = batch[j];
-            Hit hits[PIXELS];
+            Hit hits[TILE];
             bool any_hit = false;
-            [[unroll]] for (uint q = 0u; q < PIXELS; ++q) {
+            FOR_PIXEL(q) {
                 hits[q] = intersect(s, entry, px[q]);
                 any_hit = any_hit || hits[q].hit;
             }
             if (!subgroupAny(any_hit)) continue;
             Grad g = Grad(vec3(0.0), vec3(0.0), vec3(0.0), vec3(0.0), vec3(0.0), vec2(0.0), 0.0);
-            [[unroll]] for (uint q = 0u; q < PIXELS; ++q) backprop(s, entry, hits[q], px[q], g);
+            FOR_PIXEL(q) backprop(s, entry, hits[q], px[q], g);
             uint base = batch_ids[j] * V_PROJECTED;
             add4(base, 0u, vec4(g.tu, g.tv.x), 4u);
             add4(base, 4u, vec4(g.tv.yz, g.tw.xy), 4u);
