@@ -50,7 +50,6 @@ const uint MLP_CHUNK_VEC4S = 4096u;
     ((s).weight.x * PLANE4((s).corner.x + (k)) + (s).weight.y * PLANE4((s).corner.y + (k)) + \
      (s).weight.z * PLANE4((s).corner.z + (k)) + (s).weight.w * PLANE4((s).corner.w + (k)))
 
-
 // Plane p's axes: (width axis, height axis), 3 = time.
 uvec2 plane_axes(uint p) {
     const uvec2 axes[6] = uvec2[6](uvec2(0, 1), uvec2(0, 2), uvec2(0, 3), uvec2(1, 2), uvec2(1, 3), uvec2(2, 3));
