@@ -262,7 +262,8 @@ impl Rasterizer {
     }
 
     /// A rasterizer whose backward gives each invocation `pixels` pixels of a
-    /// tile column (1, 2, 4, 8 or 16); the results are the same for all.
+    /// tile column (1, 2, 4, 8 or 16); the gradients agree to float rounding
+    /// (the sums run in another order).
     pub fn with_backward_pixels(ctx: &Context, pixels: u32) -> gpu::Result<Self> {
         if !(pixels.is_power_of_two() && pixels <= TILE) {
             return Err(gpu::GpuError::Reflection {
