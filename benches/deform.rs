@@ -119,7 +119,7 @@ fn main() -> Result<()> {
     }
     println!(
         "\nFLOPs per surfel, forward: planes L·6·C·9 + trunk 2·W·F + heads 4·2·W² + outputs 2·W·10 \
-         (D-NeRF {:.0}, multi-view {:.0}); the backward recomputes the forward in each of its five parts.",
+         (D-NeRF {:.0}, multi-view {:.0}); the backward recomputes the forward once.",
         forward_flops(&configs[0].1),
         forward_flops(&configs[1].1)
     );

@@ -77,16 +77,20 @@ fn check_fd(name: &str, analytic: &[f64], mut loss_at: impl FnMut(usize, f64) ->
     );
 }
 
-#[test]
-fn the_widest_field_validate_admits_fits_the_kernels() {
-    // Feature width and MLP width both at MAX_WIDTH: the MLP must fit the
-    // uniform blocks the kernels read it from.
-    let widest = FieldConfig {
+/// Feature width and MLP width both at MAX_WIDTH.
+fn widest_config() -> FieldConfig {
+    FieldConfig {
         channels: 32,
         multires: vec![1, 2, 3, 4],
         width: MAX_WIDTH,
         ..small_config(OpacityMode::Composition)
-    };
+    }
+}
+
+#[test]
+fn the_widest_field_validate_admits_fits_the_kernels() {
+    // The MLP must fit the uniform blocks the kernels read it from.
+    let widest = widest_config();
     assert_eq!(widest.feature_width(), MAX_WIDTH as usize);
     widest.validate().unwrap();
     assert!(widest.mlp_layout().len <= MLP_CHUNKS * MLP_CHUNK_FLOATS);
@@ -387,16 +391,9 @@ fn gpu_field_matches_reference() {
     let aabb = ([-1.3f32; 3], [1.3f32; 3]);
     gpu_field_case(&ctx, &FieldConfig::dnerf(50, aabb), 70, 50);
     gpu_field_case(&ctx, &FieldConfig::multiview(aabb), 40, 51);
-    // Both backward schedules ran: one fused pass (W 64), five parts (W 128 on lavapipe).
-    let fused = |c: &FieldConfig| {
-        st2dgs_vk::deform::Field::new(&ctx, c)
-            .unwrap()
-            .fused_backward()
-    };
-    assert!(fused(&FieldConfig::dnerf(50, aabb)));
-    if ctx.info().loop_budget().is_some() {
-        assert!(!fused(&FieldConfig::multiview(aabb)));
-    }
+    // The widest field validate() admits: within lavapipe's loop budget in
+    // one pass (a loop cut short would drop gradients).
+    gpu_field_case(&ctx, &widest_config(), 24, 52);
 }
 
 #[test]

@@ -1,10 +1,7 @@
 #version 450
-// One invocation per surfel, S = workgroup-size surfels per workgroup. Part
-// PART_ALL (5) does everything in one pass. Where that would near lavapipe's
-// budget of 65535 loop iterations per invocation (wide MLPs), the host runs
-// five parts instead (pc.part): parts 0..3 one decoder head each (its weight
-// gradients), part 4 the trunk, the planes and the canonical gradients, each
-// recomputing the forward it needs.
+// One invocation per surfel, S = workgroup-size surfels per workgroup, one
+// pass (the host checks it stays within lavapipe's budget of 65535 loop
+// iterations per invocation: src/deform/field.rs, backward_loop_iterations).
 // Back-propagates dL/d(deformed mean, quaternion, log-scales, logit) through
 // the opacity mode, the heads, the trunk, the plane products and the
 // bilinear samples. Canonical gradients are ADDED per surfel (no contention).
@@ -17,7 +14,6 @@
 // every invocation runs the MLP loops, live or not, to reach the barriers.
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_shader_atomic_float : require
-#extension GL_KHR_shader_subgroup_vote : require
 #include "common.glsl"
 #include "field.glsl"
 layout(local_size_x_id = 0) in;
@@ -38,7 +34,6 @@ layout(set = 0, binding = 12) buffer VPlanes { float v_planes[]; };
 layout(set = 0, binding = 13) buffer VMlp { float v_mlp[]; };
 
 const uint STAGE = 8192u;
-const uint PART_ALL = 5u;
 shared vec4 stage[STAGE / 4u];
 
 // Per-surfel vectors, four elements per vec4 (one gather per access on
@@ -182,36 +177,28 @@ void main() {
         g = field_coords(mean);
     }
     recompute_trunk(live, g);
+    // dL/dh0 from all heads (summing their weight gradients on the way), then
+    // the trunk, planes and canonical gradients.
     float d_o;
-    if (pc.part < 4u) {
-        uint h = pc.part, outs = HEAD_OUT[h];
-        vec4 out_h = head_forward(h);
-        vec4 d_out = head_delta(h, n, live, out_h, d_o);
-        accumulate_head_output(h, d_out, live);
-        head_backward(h, d_out);
-        accumulate_head_hidden(h);
-        return;
-    }
-    // Part 4 (and PART_ALL): dL/dh0 from all heads, then the trunk, planes
-    // and canonical gradients; PART_ALL also sums the heads' weight gradients.
-    bool all = pc.part == PART_ALL;
     for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] = vec4(0.0);
     for (uint h = 0u; h < 4u; ++h) {
         vec4 out_h = head_forward(h);
         float d_o_h;
         vec4 d_out = head_delta(h, n, live, out_h, d_o_h);
         if (h == 3u) d_o = d_o_h;
-        if (all) accumulate_head_output(h, d_out, live);  // uniform: all reach the barriers
+        accumulate_head_output(h, d_out, live);
         head_backward(h, d_out);
-        if (all) accumulate_head_hidden(h);
+        accumulate_head_hidden(h);
+        // v_h0 += W1^T dL/dz1, four inputs at a time over four rows each.
         uint w1 = head_w1(h);
-        for (uint k = 0u; k < w; k += 4u) {
-            vec4 vz4 = z1[k / 4u];
-            for (uint r = 0u; r < 4u; ++r) {
-                float vz = vz4[r];
-                if (subgroupAll(vz == 0.0)) continue;
-                for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] += MLP4(w1 + (k + r) * w + i) * vz;
+        for (uint i = 0u; i < w; i += 4u) {
+            vec4 v = v_h0[i / 4u];
+            for (uint k = 0u; k < w; k += 4u) {
+                vec4 vz = z1[k / 4u];
+                v += MLP4(w1 + k * w + i) * vz.x + MLP4(w1 + (k + 1u) * w + i) * vz.y +
+                     MLP4(w1 + (k + 2u) * w + i) * vz.z + MLP4(w1 + (k + 3u) * w + i) * vz.w;
             }
+            v_h0[i / 4u] = v;
         }
     }
     for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] = mix(vec4(0.0), v_h0[i / 4u], greaterThan(a1[i / 4u], vec4(0.0)));
@@ -219,14 +206,14 @@ void main() {
     for (uint o = 0u; o < w; o += 4u) STAGE_SET4(at + o, v_h0[o / 4u]);
     for (uint k = 0u; k < f; k += 4u) STAGE_SET4(at + w + k, feat[k / 4u]);
     accumulate(0u, trunk_b(), w, f);
-    for (uint k = 0u; k < f; k += 4u) z1[k / 4u] = vec4(0.0);  // now dL/dfeat
-    for (uint o = 0u; o < w; o += 4u) {
-        vec4 vh4 = v_h0[o / 4u];
-        for (uint r = 0u; r < 4u; ++r) {
-            float vh = vh4[r];
-            if (subgroupAll(vh == 0.0)) continue;
-            for (uint k = 0u; k < f; k += 4u) z1[k / 4u] += MLP4((o + r) * f + k) * vh;
+    for (uint k = 0u; k < f; k += 4u) {  // z1 = dL/dfeat = trunk^T dL/dh0
+        vec4 v = vec4(0.0);
+        for (uint o = 0u; o < w; o += 4u) {
+            vec4 vh = v_h0[o / 4u];
+            v += MLP4(o * f + k) * vh.x + MLP4((o + 1u) * f + k) * vh.y +
+                 MLP4((o + 2u) * f + k) * vh.z + MLP4((o + 3u) * f + k) * vh.w;
         }
+        z1[k / 4u] = v;
     }
     if (!live) return;
     // Planes and coordinates: product rule over each level's six samples,

@@ -21,7 +21,6 @@ layout(push_constant) uniform Push {
     uint width;         // MLP width W
     uint count;
     uint opacity_mode;
-    uint part;          // backward only: head 0..3, or 4 = trunk, planes, canonical
 } pc;
 
 // The MLP weights, which every invocation reads at the same addresses, come

@@ -19,8 +19,6 @@ crate::shader_struct! {
         pub width: u32,
         pub count: u32,
         pub opacity_mode: u32,
-        // Backward only: head 0..3, or 4 = trunk, planes and canonical gradients.
-        pub part: u32,
     }
 }
 
@@ -82,17 +80,12 @@ pub struct Field {
     backward: Pipeline<DeformPush>,
     regularise: Pipeline<RegularisePush>,
     backward_group: u32,
-    /// Run the backward as one pass (`PART_ALL`) rather than five parts.
-    fused_backward: bool,
 }
 
-/// The backward part that does everything in one pass (glsl/deform/backward.comp).
-const PART_ALL: u32 = 5;
-
-/// Loop iterations one invocation of the fused backward runs (an upper
+/// Loop iterations one invocation of the backward runs (an upper
 /// estimate following glsl/deform/backward.comp's loops), for `group`
 /// surfels per workgroup.
-pub fn fused_backward_iterations(config: &FieldConfig, group: u32) -> u64 {
+pub fn backward_loop_iterations(config: &FieldConfig, group: u32) -> u64 {
     let (w, f, c, l) = (
         config.width as u64,
         config.feature_width() as u64,
@@ -115,11 +108,11 @@ pub fn fused_backward_iterations(config: &FieldConfig, group: u32) -> u64 {
             let forward = o + (w / 4) * (1 + w / 4);
             let output_layer = o + w / 4 + accumulate(o, w);
             let hidden_layer = w / 4 + accumulate(w, w);
-            let v_h0 = (w / 4) * (1 + 4 * (1 + w / 4));
+            let v_h0 = (w / 4) * (1 + w / 4);
             forward + output_layer + w / 4 + hidden_layer + v_h0 + 4
         })
         .sum();
-    let trunk_backward = (w / 4) * (1 + 4 * (1 + f / 4));
+    let trunk_backward = (f / 4) * (1 + w / 4);
     let rest = w / 2
         + (w + f) / 4
         + accumulate(w, f)
@@ -143,24 +136,28 @@ impl Field {
             group /= 2;
         }
         let spec = Specialization::workgroup(WORKGROUP);
-        // One pass unless it would come near a loop budget (lavapipe).
-        let fused_backward = match ctx.info().loop_budget() {
-            Some(budget) => fused_backward_iterations(config, group) < budget as u64 / 2,
-            None => true,
-        };
+        // Half the loop budget (lavapipe) as margin; every width validate()
+        // accepts stays under it (the widest needs ~28K of 65,535).
+        if let Some(budget) = ctx.info().loop_budget() {
+            let need = backward_loop_iterations(config, group);
+            if need >= budget as u64 / 2 {
+                return Err(GpuError::Reflection {
+                    kernel: "deform/backward".into(),
+                    problem: format!(
+                        "a field of width {} and {} features needs ~{need} loop iterations per invocation, over half the device's budget of {budget}",
+                        config.width,
+                        config.feature_width()
+                    ),
+                });
+            }
+        }
         Ok(Self {
             config: config.clone(),
             forward: Pipeline::new(ctx, "deform/forward", &spec)?,
             backward: Pipeline::new(ctx, "deform/backward", &Specialization::workgroup(group))?,
             regularise: Pipeline::new(ctx, "deform/regularise", &Specialization::workgroup(256))?,
             backward_group: group,
-            fused_backward,
         })
-    }
-
-    /// Whether the backward runs as one pass (else five).
-    pub fn fused_backward(&self) -> bool {
-        self.fused_backward
     }
 
     pub fn config(&self) -> &FieldConfig {
@@ -184,7 +181,6 @@ impl Field {
             width: c.width,
             count: count as u32,
             opacity_mode: c.opacity_mode.code(),
-            part: 0,
         }
     }
 
@@ -296,20 +292,13 @@ impl Field {
             v_params.planes.binding(),
             v_params.mlp.binding(),
         ];
-        // The parts write disjoint gradients (or add atomically): no barriers between.
-        let parts: &[u32] = if self.fused_backward {
-            &[PART_ALL]
-        } else {
-            &[0, 1, 2, 3, 4]
-        };
-        for &part in parts {
-            let push = DeformPush {
-                part,
-                ..self.push(n, time)
-            };
-            let groups = (n as u64).div_ceil(self.backward_group as u64);
-            rec.run(&self.backward, &bindings, &push, Grid::Groups(groups))?;
-        }
+        let groups = (n as u64).div_ceil(self.backward_group as u64);
+        rec.run(
+            &self.backward,
+            &bindings,
+            &self.push(n, time),
+            Grid::Groups(groups),
+        )?;
         rec.barrier();
         rec.end_scope();
         Ok(())
