@@ -4,7 +4,7 @@
 //! `cargo bench --bench deform` (ST2DGS_BENCH_SURFELS=a,b for other counts).
 use st2dgs_vk::bench::fma_peak_gflops;
 use st2dgs_vk::deform::{init_params, Field, FieldBuffers, FieldConfig};
-use st2dgs_vk::gpu::{Context, ContextOptions, Profile, Recorder, Result};
+use st2dgs_vk::gpu::{Buffer, Context, ContextOptions, Profile, Recorder, Result};
 use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::{ColorModel, RandomSurfels, SurfelBuffers, Surfels};
 
@@ -75,18 +75,34 @@ fn main() -> Result<()> {
             let deformed = SurfelBuffers::new(&ctx, "deformed", n, ColorModel::Rgb)?;
             let v = SurfelBuffers::from_surfels(&ctx, "v_deformed", &s)?; // any cotangent
             let v_canon = SurfelBuffers::new(&ctx, "v_canonical", n, ColorModel::Rgb)?;
+            let acts = Buffer::new(&ctx, "activations", field.activation_floats(n))?;
             let (mut fwd, mut both) = (Vec::new(), Vec::new());
             let mut profile = Profile::default();
             for _ in 0..REPEATS {
                 rec.begin_scope("frame");
-                field.record_forward(&mut rec, &params, &canon.set(), &deformed.set(), 0.4)?;
+                field.record_forward(
+                    &mut rec,
+                    &params,
+                    &canon.set(),
+                    &deformed.set(),
+                    0.4,
+                    None,
+                )?;
                 rec.end_scope();
                 fwd.push(rec.submit()?[0].ns / 1e6);
                 grads.record_zero(&mut rec);
                 v_canon.record_zero(&mut rec);
                 rec.barrier();
                 rec.begin_scope("frame");
-                field.record_forward(&mut rec, &params, &canon.set(), &deformed.set(), 0.4)?;
+                let keep = Some(&acts);
+                field.record_forward(
+                    &mut rec,
+                    &params,
+                    &canon.set(),
+                    &deformed.set(),
+                    0.4,
+                    keep,
+                )?;
                 field.record_backward(
                     &mut rec,
                     &params,
@@ -94,6 +110,7 @@ fn main() -> Result<()> {
                     &v.set(),
                     &v_canon.set(),
                     &grads,
+                    &acts,
                     0.4,
                 )?;
                 rec.end_scope();
@@ -119,7 +136,7 @@ fn main() -> Result<()> {
     }
     println!(
         "\nFLOPs per surfel, forward: planes L·6·C·9 + trunk 2·W·F + heads 4·2·W² + outputs 2·W·10 \
-         (D-NeRF {:.0}, multi-view {:.0}); the backward recomputes the forward once.",
+         (D-NeRF {:.0}, multi-view {:.0}); the backward reads the activations the forward kept.",
         forward_flops(&configs[0].1),
         forward_flops(&configs[1].1)
     );

@@ -149,7 +149,7 @@ fn record_deform<'a>(
     match field {
         Some((field, params)) => {
             if !current {
-                field.record_forward(rec, params, &c, &deformed.set(), time)?;
+                field.record_forward(rec, params, &c, &deformed.set(), time, None)?;
                 rec.barrier();
             }
             Ok(SurfelSet {

@@ -268,13 +268,21 @@ fn gpu_field_case(ctx: &Context, config: &FieldConfig, n: usize, seed: u64) {
     let offset = to_surfels(&random_geometry(&mut rng, n, 1.0));
     let v_canonical = SurfelBuffers::from_surfels(ctx, "v_canonical", &offset).unwrap();
     let v_params = FieldBuffers::new(ctx, "v_field", config).unwrap();
+    let acts = Buffer::new(ctx, "activations", field.activation_floats(n)).unwrap();
     let mut rec = Recorder::new(ctx).unwrap();
     for t in [0.0f32, 0.43, 1.0] {
         v_canonical.upload(&offset).unwrap();
         v_params.record_zero(&mut rec);
         rec.barrier();
         field
-            .record_forward(&mut rec, &params, &canon.set(), &deformed.set(), t)
+            .record_forward(
+                &mut rec,
+                &params,
+                &canon.set(),
+                &deformed.set(),
+                t,
+                Some(&acts),
+            )
             .unwrap();
         field
             .record_backward(
@@ -284,6 +292,7 @@ fn gpu_field_case(ctx: &Context, config: &FieldConfig, n: usize, seed: u64) {
                 &v_deformed.set(),
                 &v_canonical.set(),
                 &v_params,
+                &acts,
                 t,
             )
             .unwrap();
@@ -490,6 +499,7 @@ fn field_learns_a_rotating_ring() {
     let deformed = SurfelBuffers::new(&ctx, "deformed", n, ColorModel::Rgb).unwrap();
     let v_deformed = SurfelBuffers::new(&ctx, "v_deformed", n, ColorModel::Rgb).unwrap();
     let v_canonical = SurfelBuffers::new(&ctx, "v_canonical", n, ColorModel::Rgb).unwrap();
+    let acts = Buffer::new(&ctx, "activations", field.activation_floats(n)).unwrap();
     let adam = Adam::new(&ctx, AdamSettings::default()).unwrap();
     let mut plane_state = AdamGroup::new(&ctx, "planes", config.plane_floats()).unwrap();
     let mut mlp_state = AdamGroup::new(&ctx, "mlp", config.mlp_layout().len).unwrap();
@@ -509,7 +519,7 @@ fn field_learns_a_rotating_ring() {
         for k in 0..5 {
             let t = k as f32 / 4.0;
             field
-                .record_forward(rec, &params, &canon.set(), &deformed.set(), t)
+                .record_forward(rec, &params, &canon.set(), &deformed.set(), t, None)
                 .unwrap();
             rec.submit().unwrap();
             let got = deformed.means.download().unwrap();
@@ -526,7 +536,14 @@ fn field_learns_a_rotating_ring() {
     for step in 0..500 {
         let t = rng.next_f32();
         field
-            .record_forward(&mut rec, &params, &canon.set(), &deformed.set(), t)
+            .record_forward(
+                &mut rec,
+                &params,
+                &canon.set(),
+                &deformed.set(),
+                t,
+                Some(&acts),
+            )
             .unwrap();
         rec.submit().unwrap();
         let got = deformed.means.download().unwrap();
@@ -547,6 +564,7 @@ fn field_learns_a_rotating_ring() {
                 &v_deformed.set(),
                 &v_canonical.set(),
                 &grads,
+                &acts,
                 t,
             )
             .unwrap();
@@ -585,4 +603,48 @@ fn field_learns_a_rotating_ring() {
         after < 0.04 && after < before / 10.0,
         "RMS position error {before} -> {after}"
     );
+}
+
+#[test]
+fn field_activations_of_the_wrong_size_are_errors() {
+    let ctx = common::context();
+    let config = FieldConfig {
+        channels: 4,
+        width: 8,
+        ..small_config(OpacityMode::Composition)
+    };
+    let n = 10;
+    let field = Field::new(&ctx, &config).unwrap();
+    let params = FieldBuffers::new(&ctx, "field", &config).unwrap();
+    let canonical = to_surfels(&random_geometry(&mut Pcg32::new(3), n, 1.0));
+    let canon = SurfelBuffers::from_surfels(&ctx, "canonical", &canonical).unwrap();
+    let deformed = SurfelBuffers::new(&ctx, "deformed", n, ColorModel::Rgb).unwrap();
+    let short = Buffer::new(&ctx, "short activations", field.activation_floats(n) - 4).unwrap();
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let err = field
+        .record_forward(
+            &mut rec,
+            &params,
+            &canon.set(),
+            &deformed.set(),
+            0.5,
+            Some(&short),
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("short activations"), "{err}");
+    let err = field
+        .record_backward(
+            &mut rec,
+            &params,
+            &canon.set(),
+            &deformed.set(),
+            &deformed.set(),
+            &params,
+            &short,
+            0.5,
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("short activations"), "{err}");
 }

@@ -214,7 +214,14 @@ fn dynamic_fit_beats_a_static_fit_of_equal_length() {
             let set = match (&deformed, f) {
                 (Some(d), Some(f)) => {
                     f.field
-                        .record_forward(&mut rec, &f.params, &canonical, &d.set(), v.time as f32)
+                        .record_forward(
+                            &mut rec,
+                            &f.params,
+                            &canonical,
+                            &d.set(),
+                            v.time as f32,
+                            None,
+                        )
                         .unwrap();
                     st2dgs_vk::splat::SurfelSet {
                         colors: canonical.colors,

@@ -4,7 +4,8 @@
 // iterations per invocation: src/deform/field.rs, backward_loop_iterations).
 // Back-propagates dL/d(deformed mean, quaternion, log-scales, logit) through
 // the opacity mode, the heads, the trunk, the plane products and the
-// bilinear samples. Canonical gradients are ADDED per surfel (no contention).
+// bilinear samples, reading the activations the forward kept (act_at,
+// field.glsl) rather than recomputing them. Canonical gradients are ADDED per surfel (no contention).
 // Plane gradients go straight to float atomics (texels rarely collide). MLP
 // weight gradients are outer products summed over surfels: each layer stages
 // every surfel's (output delta, input activation) in shared memory, the
@@ -32,6 +33,7 @@ layout(set = 0, binding = 10) buffer VLogScales { vec2 v_log_scales[]; };
 layout(set = 0, binding = 11) buffer VOpacityLogits { float v_opacity_logits[]; };
 layout(set = 0, binding = 12) buffer VPlanes { float v_planes[]; };
 layout(set = 0, binding = 13) buffer VMlp { float v_mlp[]; };
+layout(set = 0, binding = 14) readonly buffer Activations { vec4 activations[]; };
 
 const uint STAGE = 8192u;
 shared vec4 stage[STAGE / 4u];
@@ -94,51 +96,16 @@ void accumulate_head_hidden(uint h) {
     accumulate(head_w1(h), head_b1(h), w, w);
 }
 
-// Features and relu(trunk) of this surfel (zeros when not live).
-void recompute_trunk(bool live, vec4 g) {
-    uint c = pc.channels, w = pc.width, f = feature_width();
-    for (uint k = 0u; k < f; k += 4u) feat[k / 4u] = vec4(live ? 1.0 : 0.0);
-    if (live) {
-        for (uint level = 0u; level < pc.levels; ++level) {
-            for (uint p = 0u; p < 6u; ++p) {
-                Sample s = plane_sample(level, p, g);
-                for (uint k = 0u; k < c; k += 4u) {
-                    feat[(level * c + k) / 4u] *= INTERPOLATE4(s, k);
-                }
-            }
-        }
-    }
-    for (uint o = 0u; o < w; o += 4u) {
-        vec4 z = MLP4(trunk_b() + o);
-        for (uint k = 0u; k < f; k += 4u) {
-            vec4 x = feat[k / 4u];
-            z += vec4(dot(MLP4(o * f + k), x), dot(MLP4((o + 1u) * f + k), x),
-                      dot(MLP4((o + 2u) * f + k), x), dot(MLP4((o + 3u) * f + k), x));
-        }
-        a1[o / 4u] = live ? max(z, 0.0) : vec4(0.0);
-    }
+// The forward's features and relu(trunk) of this surfel (zeros when not live).
+void load_trunk(bool live, uint n) {
+    uint w = pc.width, f = feature_width();
+    for (uint k = 0u; k < f; k += 4u) feat[k / 4u] = live ? activations[act_at(k / 4u, n)] : vec4(0.0);
+    for (uint o = 0u; o < w; o += 4u) a1[o / 4u] = live ? activations[act_at(act_a1() + o / 4u, n)] : vec4(0.0);
 }
 
-// Head h's pre-activations into z1; returns its outputs.
-vec4 head_forward(uint h) {
-    uint w = pc.width, w1 = head_w1(h), b1 = head_b1(h), w2 = head_w2(h), b2 = head_b2(h);
-    vec4 out_h = vec4(0.0);
-    for (uint j = 0u; j < HEAD_OUT[h]; ++j) out_h[j] = MLP1(b2 + j);
-    for (uint k = 0u; k < w; k += 4u) {
-        vec4 z = MLP4(b1 + k);
-        for (uint i = 0u; i < w; i += 4u) {
-            vec4 x = a1[i / 4u];
-            z += vec4(dot(MLP4(w1 + k * w + i), x), dot(MLP4(w1 + (k + 1u) * w + i), x),
-                      dot(MLP4(w1 + (k + 2u) * w + i), x), dot(MLP4(w1 + (k + 3u) * w + i), x));
-        }
-        z1[k / 4u] = z;
-        vec4 a2 = max(z, 0.0);
-        out_h.x += dot(MLP4(w2 + k), a2);
-        if (HEAD_OUT[h] > 1u) out_h.y += dot(MLP4(w2 + w + k), a2);
-        if (HEAD_OUT[h] > 2u) out_h.z += dot(MLP4(w2 + 2u * w + k), a2);
-        if (HEAD_OUT[h] > 3u) out_h.w += dot(MLP4(w2 + 3u * w + k), a2);
-    }
-    return out_h;
+// Head h's pre-activations into z1 (zeros when not live).
+void load_head(uint h, bool live, uint n) {
+    for (uint k = 0u; k < pc.width; k += 4u) z1[k / 4u] = live ? activations[act_at(act_z1(h) + k / 4u, n)] : vec4(0.0);
 }
 
 // dL/d(head outputs), and dL/do of the opacity mode in .y of the second value.
@@ -176,13 +143,15 @@ void main() {
         mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
         g = field_coords(mean);
     }
-    recompute_trunk(live, g);
+    load_trunk(live, n);
     // dL/dh0 from all heads (summing their weight gradients on the way), then
     // the trunk, planes and canonical gradients.
     float d_o;
     for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] = vec4(0.0);
     for (uint h = 0u; h < 4u; ++h) {
-        vec4 out_h = head_forward(h);
+        load_head(h, live, n);
+        vec4 out_h = vec4(0.0);  // only the opacity head's output is needed
+        if (h == 3u && live) out_h.x = activations[act_at(act_theta(), n)].x;
         float d_o_h;
         vec4 d_out = head_delta(h, n, live, out_h, d_o_h);
         if (h == 3u) d_o = d_o_h;

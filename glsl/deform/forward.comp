@@ -2,7 +2,8 @@
 // One invocation per surfel: samples the six planes of every level at the
 // canonical mean and time t, multiplies them per level into the feature
 // vector, runs the MLP (trunk, then four ReLU heads) and writes the deformed
-// mean, quaternion, log-scales and opacity logit. Every invocation reads the
+// mean, quaternion, log-scales and opacity logit; for training, also the
+// activations the backward reads (act_at, field.glsl) instead of recomputing. Every invocation reads the
 // same MLP weights, four at a time, from uniform blocks (MLP4, field.glsl).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
@@ -19,6 +20,7 @@ layout(set = 0, binding = 6) writeonly buffer OutMeans { float out_means[]; };
 layout(set = 0, binding = 7) writeonly buffer OutQuats { vec4 out_quats[]; };
 layout(set = 0, binding = 8) writeonly buffer OutLogScales { vec2 out_log_scales[]; };
 layout(set = 0, binding = 9) writeonly buffer OutOpacityLogits { float out_opacity_logits[]; };
+layout(set = 0, binding = 10) writeonly buffer Activations { vec4 activations[]; };
 
 // Per-surfel vectors, four elements per vec4: llvmpipe keeps a private array
 // in per-lane memory, so each vec4 access is one gather instead of four.
@@ -31,6 +33,7 @@ void main() {
     vec3 mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
     vec4 g = field_coords(mean);
     uint c = pc.channels, w = pc.width, f = feature_width();
+    bool store = pc.store_activations != 0u;
     for (uint k = 0u; k < f; k += 4u) feat[k / 4u] = vec4(1.0);
     for (uint level = 0u; level < pc.levels; ++level) {
         for (uint p = 0u; p < 6u; ++p) {
@@ -41,6 +44,7 @@ void main() {
             }
         }
     }
+    if (store) for (uint k = 0u; k < f; k += 4u) activations[act_at(k / 4u, n)] = feat[k / 4u];
     for (uint o = 0u; o < w; o += 4u) {
         vec4 z = MLP4(trunk_b() + o);
         for (uint k = 0u; k < f; k += 4u) {
@@ -50,6 +54,7 @@ void main() {
         }
         z = max(z, 0.0);  // only relu(h0) is used
         h0[o / 4u] = z;
+        if (store) activations[act_at(act_a1() + o / 4u, n)] = z;
     }
     vec4 out_head[4];
     for (uint h = 0u; h < 4u; ++h) {
@@ -63,6 +68,7 @@ void main() {
                 z += vec4(dot(MLP4(w1 + k * w + i), x), dot(MLP4(w1 + (k + 1u) * w + i), x),
                           dot(MLP4(w1 + (k + 2u) * w + i), x), dot(MLP4(w1 + (k + 3u) * w + i), x));
             }
+            if (store) activations[act_at(act_z1(h) + k / 4u, n)] = z;
             vec4 a2 = max(z, 0.0);
             acc.x += dot(MLP4(w2 + k), a2);
             if (HEAD_OUT[h] > 1u) acc.y += dot(MLP4(w2 + w + k), a2);
@@ -75,4 +81,5 @@ void main() {
     out_quats[n] = quats[n] + out_head[1];
     out_log_scales[n] = log_scales[n] + out_head[2].xy;
     out_opacity_logits[n] = apply_opacity(opacity_logits[n], out_head[3].x).x;
+    if (store) activations[act_at(act_theta(), n)] = vec4(out_head[3].x, 0.0, 0.0, 0.0);
 }

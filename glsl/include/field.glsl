@@ -21,6 +21,7 @@ layout(push_constant) uniform Push {
     uint width;         // MLP width W
     uint count;
     uint opacity_mode;
+    uint store_activations;  // forward only: 1 = keep what the backward reads
 } pc;
 
 // The MLP weights, which every invocation reads at the same addresses, come
@@ -87,6 +88,15 @@ uint head_w1(uint h) {
 uint head_b1(uint h) { return head_w1(h) + pc.width * pc.width; }
 uint head_w2(uint h) { return head_b1(h) + pc.width; }
 uint head_b2(uint h) { return head_w2(h) + HEAD_OUT[h] * pc.width; }
+
+// The activations the forward keeps for the backward (host:
+// Field::activation_floats), as vec4 slots: the features, relu(trunk), head
+// h's pre-activations, the opacity head's output. Slot k of surfel n lives at
+// k x count + n, so neighbouring surfels' slots sit side by side.
+uint act_at(uint slot, uint n) { return slot * pc.count + n; }
+uint act_a1() { return feature_width() / 4u; }
+uint act_z1(uint h) { return (feature_width() + (1u + h) * pc.width) / 4u; }
+uint act_theta() { return (feature_width() + 5u * pc.width) / 4u; }
 
 // Normalised coordinates: xyz by the box, t from [0, 1] to [-1, 1].
 vec4 field_coords(vec3 mean) {

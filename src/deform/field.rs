@@ -19,6 +19,8 @@ crate::shader_struct! {
         pub width: u32,
         pub count: u32,
         pub opacity_mode: u32,
+        // Forward only: 1 = write the activations the backward reads.
+        pub store_activations: u32,
     }
 }
 
@@ -80,6 +82,8 @@ pub struct Field {
     backward: Pipeline<DeformPush>,
     regularise: Pipeline<RegularisePush>,
     backward_group: u32,
+    /// Bound in place of activations when the forward keeps none.
+    no_activations: Buffer<f32>,
 }
 
 /// Loop iterations one invocation of the backward runs (an upper
@@ -100,12 +104,12 @@ pub fn backward_loop_iterations(config: &FieldConfig, group: u32) -> u64 {
             + out_blocks.div_ceil(s) * (1 + s + 4)
             + 2
     };
-    let trunk = f / 4 + l * 6 * (1 + c) + (w / 4) * (1 + f / 4);
+    let activations = (f + w) / 4;
     let heads: u64 = crate::deform::HEADS
         .iter()
         .map(|&o| {
             let o = o as u64;
-            let forward = o + (w / 4) * (1 + w / 4);
+            let forward = w / 4;
             let output_layer = o + w / 4 + accumulate(o, w);
             let hidden_layer = w / 4 + accumulate(w, w);
             let v_h0 = (w / 4) * (1 + w / 4);
@@ -120,7 +124,7 @@ pub fn backward_loop_iterations(config: &FieldConfig, group: u32) -> u64 {
         + trunk_backward
         + l * (6 + c * (12 + 6 * 7))
         + 8;
-    trunk + heads + rest
+    activations + heads + rest
 }
 
 impl Field {
@@ -157,7 +161,30 @@ impl Field {
             backward: Pipeline::new(ctx, "deform/backward", &Specialization::workgroup(group))?,
             regularise: Pipeline::new(ctx, "deform/regularise", &Specialization::workgroup(256))?,
             backward_group: group,
+            no_activations: Buffer::new(ctx, "no field activations", 4)?,
         })
+    }
+
+    /// Floats of the activations the forward keeps for the backward: per
+    /// surfel the features, relu(trunk), each head's pre-activations and the
+    /// opacity head's output (glsl/include/field.glsl, act_slot).
+    pub fn activation_floats(&self, count: usize) -> usize {
+        let c = &self.config;
+        count * (c.feature_width() + 5 * c.width as usize + 4)
+    }
+
+    fn check_activations(&self, activations: &Buffer<f32>, count: usize) -> gpu::Result<()> {
+        let want = self.activation_floats(count);
+        if activations.len() < want {
+            return Err(GpuError::BufferSize {
+                name: activations.name().into(),
+                problem: format!(
+                    "{} floats, {count} surfels' field activations need {want}",
+                    activations.len()
+                ),
+            });
+        }
+        Ok(())
     }
 
     pub fn config(&self) -> &FieldConfig {
@@ -181,6 +208,7 @@ impl Field {
             width: c.width,
             count: count as u32,
             opacity_mode: c.opacity_mode.code(),
+            store_activations: 0,
         }
     }
 
@@ -217,7 +245,9 @@ impl Field {
         Ok(())
     }
 
-    /// Records deforming `canonical` to time `t` into `deformed` (geometry only).
+    /// Records deforming `canonical` to time `t` into `deformed` (geometry
+    /// only). With `activations` (at least `activation_floats(count)`), also
+    /// keeps what `record_backward` reads at the same parameters and time.
     pub fn record_forward(
         &self,
         rec: &mut Recorder,
@@ -225,9 +255,17 @@ impl Field {
         canonical: &SurfelSet,
         deformed: &SurfelSet,
         time: f32,
+        activations: Option<&Buffer<f32>>,
     ) -> gpu::Result<()> {
         self.check(params, &[("canonical", canonical), ("deformed", deformed)])?;
         let n = canonical.count;
+        if let Some(a) = activations {
+            self.check_activations(a, n)?;
+        }
+        let push = DeformPush {
+            store_activations: activations.is_some() as u32,
+            ..self.push(n, time)
+        };
         rec.begin_scope("field forward");
         rec.run(
             &self.forward,
@@ -242,8 +280,9 @@ impl Field {
                 deformed.quats.binding(),
                 deformed.log_scales.binding(),
                 deformed.opacity_logits.binding(),
+                activations.unwrap_or(&self.no_activations).binding(),
             ],
-            &self.push(n, time),
+            &push,
             Grid::Groups((n as u64).div_ceil(WORKGROUP as u64)),
         )?;
         rec.barrier();
@@ -253,7 +292,8 @@ impl Field {
 
     /// Records the backward: from dL/d(deformed geometry) `v_deformed`,
     /// ADDS gradients to the canonical geometry (`v_canonical`) and to the
-    /// planes and MLP (`v_params`).
+    /// planes and MLP (`v_params`). `activations` are those a forward at the
+    /// same parameters, surfels and time kept.
     #[allow(clippy::too_many_arguments)]
     pub fn record_backward(
         &self,
@@ -263,6 +303,7 @@ impl Field {
         v_deformed: &SurfelSet,
         v_canonical: &SurfelSet,
         v_params: &FieldBuffers,
+        activations: &Buffer<f32>,
         time: f32,
     ) -> gpu::Result<()> {
         self.check(
@@ -275,6 +316,7 @@ impl Field {
         )?;
         self.check(v_params, &[("canonical", canonical)])?;
         let n = canonical.count;
+        self.check_activations(activations, n)?;
         rec.begin_scope("field backward");
         let bindings = [
             params.planes.binding(),
@@ -291,6 +333,7 @@ impl Field {
             v_canonical.opacity_logits.binding(),
             v_params.planes.binding(),
             v_params.mlp.binding(),
+            activations.binding(),
         ];
         let groups = (n as u64).div_ceil(self.backward_group as u64);
         rec.run(

@@ -118,6 +118,8 @@ pub struct FieldStage {
     adam_mlp: AdamGroup,
     deformed: SurfelBuffers,
     v_deformed: SurfelBuffers,
+    /// What the field's forward keeps for its backward.
+    activations: Buffer<f32>,
 }
 
 pub struct Trainer {
@@ -204,8 +206,10 @@ impl Trainer {
         self.rec.submit()?;
         let n = self.state.count();
         let model = self.state.params.color_model;
+        let activations = Buffer::new(&self.ctx, "field activations", field.activation_floats(n))?;
         self.field = Some(FieldStage {
             field,
+            activations,
             adam_planes: AdamGroup::new(&self.ctx, "planes", params.planes.len())?,
             adam_mlp: AdamGroup::new(&self.ctx, "mlp", params.mlp.len())?,
             params,
@@ -224,6 +228,8 @@ impl Trainer {
             if f.deformed.count != n {
                 f.deformed = SurfelBuffers::new(&self.ctx, "deformed", n, model)?;
                 f.v_deformed = SurfelBuffers::new(&self.ctx, "v_deformed", n, model)?;
+                let floats = f.field.activation_floats(n);
+                f.activations = Buffer::new(&self.ctx, "field activations", floats)?;
             }
         }
         Ok(())
@@ -370,8 +376,14 @@ impl Trainer {
             Some(f) => {
                 f.v_deformed.record_zero(rec);
                 rec.barrier();
-                f.field
-                    .record_forward(rec, &f.params, &canonical, &f.deformed.set(), view.time)?;
+                f.field.record_forward(
+                    rec,
+                    &f.params,
+                    &canonical,
+                    &f.deformed.set(),
+                    view.time,
+                    Some(&f.activations),
+                )?;
                 (
                     SurfelSet {
                         colors: canonical.colors,
@@ -415,6 +427,7 @@ impl Trainer {
                 &f.v_deformed.set(),
                 &self.state.grads.set(),
                 &f.grads,
+                &f.activations,
                 view.time,
             )?;
         }
