@@ -169,7 +169,10 @@ impl TrainConfig {
     }
 
     /// Sized for lavapipe: images at most 200 pixels on a side, fewer
-    /// iterations with the schedule compressed in proportion, a smaller field.
+    /// iterations with the schedule compressed in proportion, a smaller field
+    /// (monocular D-NeRF data keeps the paper's decoder width 64: its large
+    /// motion needs it, measured on hellwarrior +1.8 dB and standup +1.0 dB
+    /// over width 24; multi-view data gets 24, not the paper's 128).
     pub fn quick(format: Format) -> Self {
         let paper = Self::paper(format);
         Self {
@@ -186,7 +189,7 @@ impl TrainConfig {
             distortion_from: 500,
             normal_from: 1_000,
             field_channels: 16,
-            field_width: 24,
+            field_width: if format == Format::DNerf { 64 } else { 24 },
             field_resolution: 32,
             field_multires: vec![1, 2],
             checkpoint_every: 500,
