@@ -94,14 +94,13 @@ fn main() -> Result<()> {
                 v_canon.record_zero(&mut rec);
                 rec.barrier();
                 rec.begin_scope("frame");
-                let keep = Some(&acts);
                 field.record_forward(
                     &mut rec,
                     &params,
                     &canon.set(),
                     &deformed.set(),
                     0.4,
-                    keep,
+                    Some(&acts),
                 )?;
                 field.record_backward(
                     &mut rec,

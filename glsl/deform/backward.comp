@@ -5,7 +5,8 @@
 // Back-propagates dL/d(deformed mean, quaternion, log-scales, logit) through
 // the opacity mode, the heads, the trunk, the plane products and the
 // bilinear samples, reading the activations the forward kept (act_at,
-// field.glsl) rather than recomputing them. Canonical gradients are ADDED per surfel (no contention).
+// field.glsl) rather than recomputing them. Canonical gradients are ADDED per
+// surfel (no contention).
 // Plane gradients go straight to float atomics (texels rarely collide). MLP
 // weight gradients are outer products summed over surfels: each layer stages
 // every surfel's (output delta, input activation) in shared memory, the

@@ -3,8 +3,9 @@
 // canonical mean and time t, multiplies them per level into the feature
 // vector, runs the MLP (trunk, then four ReLU heads) and writes the deformed
 // mean, quaternion, log-scales and opacity logit; for training, also the
-// activations the backward reads (act_at, field.glsl) instead of recomputing. Every invocation reads the
-// same MLP weights, four at a time, from uniform blocks (MLP4, field.glsl).
+// activations the backward reads (act_at, field.glsl) instead of recomputing.
+// Every invocation reads the same MLP weights, four at a time, from uniform
+// blocks (MLP4, field.glsl).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "field.glsl"

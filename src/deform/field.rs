@@ -109,11 +109,11 @@ pub fn backward_loop_iterations(config: &FieldConfig, group: u32) -> u64 {
         .iter()
         .map(|&o| {
             let o = o as u64;
-            let forward = w / 4;
+            let load = w / 4;
             let output_layer = o + w / 4 + accumulate(o, w);
             let hidden_layer = w / 4 + accumulate(w, w);
             let v_h0 = (w / 4) * (1 + w / 4);
-            forward + output_layer + w / 4 + hidden_layer + v_h0 + 4
+            load + output_layer + w / 4 + hidden_layer + v_h0 + 4
         })
         .sum();
     let trunk_backward = (f / 4) * (1 + w / 4);
@@ -167,24 +167,15 @@ impl Field {
 
     /// Floats of the activations the forward keeps for the backward: per
     /// surfel the features, relu(trunk), each head's pre-activations and the
-    /// opacity head's output (glsl/include/field.glsl, act_slot).
+    /// opacity head's output (glsl/include/field.glsl, act_at).
     pub fn activation_floats(&self, count: usize) -> usize {
         let c = &self.config;
         count * (c.feature_width() + 5 * c.width as usize + 4)
     }
 
     fn check_activations(&self, activations: &Buffer<f32>, count: usize) -> gpu::Result<()> {
-        let want = self.activation_floats(count);
-        if activations.len() < want {
-            return Err(GpuError::BufferSize {
-                name: activations.name().into(),
-                problem: format!(
-                    "{} floats, {count} surfels' field activations need {want}",
-                    activations.len()
-                ),
-            });
-        }
-        Ok(())
+        let what = format!("field activations of {count} surfels");
+        activations.require_len(&what, self.activation_floats(count))
     }
 
     pub fn config(&self) -> &FieldConfig {

@@ -130,6 +130,18 @@ impl<T: Pod> Buffer<T> {
         &self.name
     }
 
+    /// Fails, naming the buffer, unless it holds at least `len` elements
+    /// (`what` says who needs them).
+    pub fn require_len(&self, what: &str, len: usize) -> Result<()> {
+        if self.len < len {
+            return Err(GpuError::BufferSize {
+                name: self.name.clone(),
+                problem: format!("{what} needs {len} elements, the buffer has {}", self.len),
+            });
+        }
+        Ok(())
+    }
+
     pub fn bytes(&self) -> u64 {
         self.bytes
     }

@@ -71,18 +71,9 @@ fn check_capacity<T: bytemuck::Pod>(
     capacity: usize,
     buffers: &[&Buffer<T>],
 ) -> gpu::Result<()> {
-    for b in buffers {
-        if b.len() < capacity {
-            return Err(GpuError::BufferSize {
-                name: b.name().into(),
-                problem: format!(
-                    "{what} needs {capacity} elements, the buffer has {}",
-                    b.len()
-                ),
-            });
-        }
-    }
-    Ok(())
+    buffers
+        .iter()
+        .try_for_each(|b| b.require_len(what, capacity))
 }
 
 /// Turns a host or GPU element count into indirect dispatch arguments, on the
