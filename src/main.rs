@@ -129,6 +129,10 @@ enum Command {
         /// Stop after iteration N with a checkpoint (continue with --resume).
         #[arg(long, value_name = "N")]
         pause_at: Option<u64>,
+        /// The best model in this many minutes of wall time: the same as
+        /// --set time_budget=MINUTES (the quick preset has 20; 0: none).
+        #[arg(long, value_name = "MINUTES")]
+        time_budget: Option<f64>,
     },
     /// Time training steps on the GPU: per-pass times (mean, min, max, share
     /// of the step) from timestamp queries, host time, surfel and pair counts;
@@ -268,6 +272,9 @@ fn print_device(info: &DeviceInfo) {
         info.kind_name()
     );
     println!("driver            {}", info.driver);
+    if let Some(warning) = info.driver_warning() {
+        println!("warning           {warning}");
+    }
     println!("Vulkan API        {}", info.api_version_string());
     println!("subgroup size     {}", info.subgroup_size);
     println!("shared memory     {} KiB", info.max_shared_memory / 1024);
@@ -484,13 +491,18 @@ fn run(cli: Cli) -> Result<(), String> {
             resume,
             export_frames,
             pause_at,
+            time_budget,
         } => {
+            let mut overrides = set.clone();
+            if let Some(minutes) = time_budget {
+                overrides.push(format!("time_budget={minutes}"));
+            }
             let run = st2dgs_vk::train::run::TrainRun {
                 data: data.clone(),
                 out: out.clone(),
                 preset: preset.clone(),
                 config_file: config.clone(),
-                overrides: set.clone(),
+                overrides,
                 resume,
                 export_frames,
                 pause_at,
@@ -655,6 +667,9 @@ fn pick_views(spec: &str, count: usize) -> Result<Vec<usize>, String> {
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
+        // A job that stopped on Ctrl-C or SIGTERM (after saving its state)
+        // did not finish: 128 + SIGINT, as a shell reports it.
+        Ok(()) if st2dgs_vk::interrupt::requested() => ExitCode::from(130),
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
             eprintln!("error: {message}");

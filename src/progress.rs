@@ -25,6 +25,11 @@ impl Progress {
         }
     }
 
+    /// The job's length changed (a time budget cut it).
+    pub fn set_total(&mut self, total: u64) {
+        self.total = total;
+    }
+
     /// Reports `done` units with `status` (loss, PSNR, ...).
     pub fn update(&mut self, done: u64, status: &str) {
         let percent = done * 100 / self.total.max(1);

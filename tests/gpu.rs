@@ -238,3 +238,22 @@ fn wrong_binding_counts_are_errors_not_dispatches() {
     assert!(err.to_string().contains("indirect"), "{err}");
     rec.submit().unwrap();
 }
+
+#[test]
+fn mesa_releases_older_than_24_are_warned_about() {
+    let mut info = common::context().info().clone();
+    for (driver, version, warned) in [
+        ("llvmpipe Mesa 22.3.6 (LLVM 15.0.6)", Some((22, 3)), true),
+        (
+            "llvmpipe Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)",
+            Some((25, 0)),
+            false,
+        ),
+        ("RADV Mesa 24.2.8-1ubuntu1~24.04.1", Some((24, 2)), false),
+        ("NVIDIA 550.54.14", None, false),
+    ] {
+        info.driver = driver.into();
+        assert_eq!(info.mesa_version(), version, "{driver}");
+        assert_eq!(info.driver_warning().is_some(), warned, "{driver}");
+    }
+}

@@ -267,3 +267,43 @@ fn divergence_stops_with_the_last_checkpoint_intact() {
     assert!(c.trainer.iteration >= 20 || c.trainer.field.is_none());
     c.trainer.surfels.validate().unwrap();
 }
+
+#[test]
+fn a_time_budget_cuts_each_stage_and_resume_keeps_the_plan() {
+    let ctx = common::context();
+    let data = dataset("budget");
+    let out = temp("budget");
+    // 1.2 s: less than loading and the first steps take, so each stage ends
+    // at its first plan, after the 10 steps that measure the step time.
+    let overrides = [
+        "warmup_iterations=200",
+        "iterations=400",
+        "checkpoint_every=0",
+        "time_budget=0.02",
+    ];
+    let mut run = job(&data, &out, &overrides);
+    run.pause_at = Some(15);
+    let paused = train(&ctx, &run).unwrap();
+    assert!(paused.interrupted);
+    let meta = checkpoint::read(&out.join("checkpoint.bin")).unwrap().meta;
+    assert_eq!(meta["stage_iterations"], serde_json::json!([10, 400]));
+    assert_eq!(meta["iteration"], 15);
+    let resumed = TrainRun {
+        resume: true,
+        preset: None,
+        overrides: Vec::new(),
+        pause_at: None,
+        ..run
+    };
+    let summary = train(&ctx, &resumed).unwrap();
+    // The resumed session measures its steps again: 10 more joint steps.
+    assert_eq!(summary.iterations, 25, "10 warm-up and 15 joint iterations");
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["iterations"], 25);
+    assert_eq!(metrics["configured_iterations"], 600);
+    let log = std::fs::read_to_string(out.join("log.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 25);
+    let meta = checkpoint::read(&out.join("checkpoint.bin")).unwrap().meta;
+    assert_eq!(meta["stage_iterations"], serde_json::json!([10, 15]));
+}

@@ -91,6 +91,28 @@ impl DeviceInfo {
         self.name.contains("llvmpipe").then_some(65_535)
     }
 
+    /// Mesa's (major, minor) release from the driver string ("... Mesa
+    /// 25.0.7 (LLVM 15.0.6)"), for Mesa drivers.
+    pub fn mesa_version(&self) -> Option<(u32, u32)> {
+        let rest = &self.driver[self.driver.find("Mesa ")? + 5..];
+        let mut parts = rest.split(|c: char| !c.is_ascii_digit());
+        let major = parts.next()?.parse().ok()?;
+        let minor = parts.next()?.parse().ok()?;
+        Some((major, minor))
+    }
+
+    /// A warning for drivers much slower than current ones: Mesa older than
+    /// 24 (Debian 12's own 22.3 runs a training step ~3x slower than 25).
+    pub fn driver_warning(&self) -> Option<String> {
+        let (major, minor) = self.mesa_version()?;
+        (major < 24).then(|| {
+            format!(
+                "Mesa {major}.{minor} is older than 24: lavapipe runs training several times slower than on current Mesa \
+                 (on Debian 12, `bash .ci/install-deps` installs Mesa 25 from the backports suite)"
+            )
+        })
+    }
+
     pub fn api_version_string(&self) -> String {
         let v = self.api_version;
         format!(

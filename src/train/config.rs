@@ -57,6 +57,7 @@ pub struct TrainConfig {
     pub lr_rotation: f64,
     pub checkpoint_every: u64,
     pub eval_every: u64,
+    pub time_budget: f64,
     pub seed: u64,
 }
 
@@ -107,6 +108,7 @@ pub const KEYS: &[(&str, &str)] = &[
     ("lr_rotation", "rotation learning rate"),
     ("checkpoint_every", "iterations between checkpoints (0 = only at the end and on Ctrl-C)"),
     ("eval_every", "iterations between evaluations of the model on the evaluation views, appended to evaluation.jsonl with the training time (0 = only at the end)"),
+    ("time_budget", "minutes of wall time the whole train command may take (0 = none): the joint stage ends early, with its schedule compressed to fit, and densification stops growing the surfels once the budget affords fewer than half the joint iterations at the measured step time"),
     ("seed", "random seed: same seed and data, same run"),
 ];
 
@@ -164,6 +166,7 @@ impl TrainConfig {
             lr_rotation: s.lr_rotation,
             checkpoint_every: 1_000,
             eval_every: 0,
+            time_budget: 0.0,
             seed: 0,
         }
     }
@@ -193,6 +196,7 @@ impl TrainConfig {
             field_resolution: 32,
             field_multires: vec![1, 2],
             checkpoint_every: 500,
+            time_budget: 20.0,
             ..paper
         }
     }
@@ -332,6 +336,7 @@ impl TrainConfig {
             "lr_rotation" => self.lr_rotation = num(v)?,
             "checkpoint_every" => self.checkpoint_every = uint(v)?,
             "eval_every" => self.eval_every = uint(v)?,
+            "time_budget" => self.time_budget = num(v)?,
             "seed" => self.seed = uint(v)?,
             _ => {
                 return Err(format!(
@@ -373,6 +378,11 @@ impl TrainConfig {
             "0 or at least 16",
         )?;
         check(self.random_points > 0, "random_points", "at least 1")?;
+        check(
+            self.time_budget >= 0.0,
+            "time_budget",
+            "0 (none) or positive minutes",
+        )?;
         check((1..=64).contains(&self.batch), "batch", "between 1 and 64")?;
         check(self.densify_every > 0, "densify_every", "at least 1")?;
         check(self.sh_degree_every > 0, "sh_degree_every", "at least 1")?;
@@ -581,6 +591,7 @@ impl TrainConfig {
         put("lr_rotation", self.lr_rotation.into());
         put("checkpoint_every", self.checkpoint_every.into());
         put("eval_every", self.eval_every.into());
+        put("time_budget", self.time_budget.into());
         put("seed", self.seed.into());
         Value::Object(m)
     }

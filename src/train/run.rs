@@ -353,6 +353,7 @@ fn lock_run_folder(dir: &Path) -> Result<std::fs::File, String> {
 }
 
 pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
+    let command_start = std::time::Instant::now();
     std::fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
     let _lock = lock_run_folder(&run.out)?;
     let ckpt_path = run.out.join(CHECKPOINT);
@@ -399,7 +400,6 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         .map_err(|e| format!("{}: {e}", run.out.display()))?;
     let views = load_views(&data_dir, format, &config)?;
     let cameras: Vec<Camera> = views.train.iter().map(|v| v.camera.clone()).collect();
-    let total = config.warmup_iterations + config.iterations;
     let (centre, up) = rig_centre_and_up(&cameras);
     let log_path = run.out.join(LOG);
     let eval_path = run.out.join(EVALUATION_LOG);
@@ -414,9 +414,22 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                 ],
                 _ => return Err(format!("{}: meta.rng is missing", ckpt_path.display())),
             };
+            let stage_iterations = match m["stage_iterations"].as_array().map(|a| a.as_slice()) {
+                None => [config.warmup_iterations, config.iterations],
+                Some([w, j]) if w.is_u64() && j.is_u64() => {
+                    [w.as_u64().unwrap(), j.as_u64().unwrap()]
+                }
+                Some(_) => {
+                    return Err(format!(
+                        "{}: meta.stage_iterations must be two iteration counts",
+                        ckpt_path.display()
+                    ))
+                }
+            };
             let state = SessionState {
                 stage: m["stage"].as_u64().unwrap_or(0) as usize,
                 rng,
+                stage_iterations,
             };
             let session = Session::restore(
                 ctx,
@@ -463,12 +476,13 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         .append(true)
         .open(&log_path)
         .map_err(|e| format!("{}: {e}", log_path.display()))?;
-    let mut progress = Progress::new(total, done_before);
+    let mut progress = Progress::new(session.total(), done_before);
     crate::interrupt::install();
     let session_start = std::time::Instant::now();
     // Training time excludes the periodic evaluations.
     let mut eval_seconds = 0.0;
     let mut interrupted = false;
+    let mut budget_noted = false;
 
     let save = |session: &Session, elapsed: f64| -> Result<(), String> {
         let state = session.state();
@@ -478,6 +492,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
             "format": format!("{format:?}"),
             "config": config.to_json(),
             "stage": state.stage,
+            "stage_iterations": state.stage_iterations,
             "iteration": session.iteration(),
             "rng": [a.to_string(), b.to_string()],
             "elapsed_s": elapsed,
@@ -521,6 +536,31 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                     entry.loss, entry.psnr, entry.surfels
                 ),
             );
+        }
+        if config.time_budget > 0.0 {
+            let budget_s = config.time_budget * 60.0;
+            let spent_s = elapsed_before + command_start.elapsed().as_secs_f64();
+            // What follows training: the evaluation renders and exports, at
+            // about half a training step each, and a margin.
+            let finishing = views.test.len()
+                + if run.export_frames {
+                    session.times().len()
+                } else {
+                    0
+                };
+            let reserve_s =
+                10.0 + finishing as f64 * session.recent_step_ms().unwrap_or(0.0) * 0.5e-3;
+            if let Some(planned) = session.fit_to_budget(budget_s, spent_s, reserve_s) {
+                progress.set_total(session.total());
+                if !run.quiet && !budget_noted {
+                    budget_noted = true;
+                    eprintln!(
+                        "\ntime budget {}: {stage} stage planned to {planned} iterations at {:.0} ms per step",
+                        crate::progress::format_duration(budget_s),
+                        session.recent_step_ms().unwrap_or(0.0)
+                    );
+                }
+            }
         }
         if crate::interrupt::requested() || run.pause_at == Some(iteration) {
             interrupted = true;
@@ -576,6 +616,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         &views,
         session.times(),
         &session.trainer,
+        session.iteration(),
         background,
         elapsed,
     )
@@ -630,6 +671,7 @@ fn finish_run(
     views: &Views,
     times: &[f64],
     trainer: &Trainer,
+    iterations: u64,
     background: [f32; 3],
     train_seconds: f64,
 ) -> Result<RunSummary, String> {
@@ -647,7 +689,6 @@ fn finish_run(
         background,
         Some(&run.out.join("test")),
     )?;
-    let iterations = config.warmup_iterations + config.iterations;
     if config.eval_every > 0 && iterations.is_multiple_of(config.eval_every) {
         let path = run.out.join(EVALUATION_LOG);
         append_evaluation(&path, iterations, train_seconds, test_psnr, test_ssim)?;
@@ -666,7 +707,8 @@ fn finish_run(
         "evaluated_on": views.evaluated_on,
         "views": views.test.len(),
         "per_view": per_view,
-        "iterations": config.warmup_iterations + config.iterations,
+        "iterations": iterations,
+        "configured_iterations": config.warmup_iterations + config.iterations,
         "surfels": snapshot.surfels.len(),
         "train_seconds": train_seconds,
         "preset": config.preset,
@@ -707,7 +749,7 @@ fn finish_run(
         test_psnr,
         test_ssim,
         surfels: snapshot.surfels.len(),
-        iterations: config.warmup_iterations + config.iterations,
+        iterations,
         wall_seconds: train_seconds,
         interrupted: false,
     })

@@ -29,13 +29,24 @@ pub struct Session {
     stage: usize,
     rng: Pcg32,
     monocular: bool,
+    /// Step times (ms) of the current stage's last steps, for the budget.
+    recent_ms: std::collections::VecDeque<f64>,
 }
 
 /// Where a session is, for its checkpoint.
 pub struct SessionState {
     pub stage: usize,
     pub rng: [u64; 2],
+    /// Each stage's length, as configured or as a time budget cut it.
+    pub stage_iterations: [u64; 2],
 }
+
+/// Steps a stage runs before its measured step time plans it.
+const BUDGET_WARMUP_STEPS: usize = 10;
+/// Step times the budget averages.
+const BUDGET_WINDOW: usize = 32;
+/// The share of a time budget the canonical warm-up may take.
+const BUDGET_WARMUP_SHARE: f64 = 0.25;
 
 fn stages(
     config: &TrainConfig,
@@ -122,6 +133,7 @@ impl Session {
             stage: 0,
             rng,
             monocular,
+            recent_ms: Default::default(),
         };
         Ok((session, method, count))
     }
@@ -140,7 +152,10 @@ impl Session {
     ) -> Result<Self, String> {
         let monocular = format == Format::DNerf;
         let times = distinct_times(&views);
-        let stages = stages(config, &views, &times, monocular)?;
+        let mut stages = stages(config, &views, &times, monocular)?;
+        for (stage, &iterations) in stages.iter_mut().zip(&state.stage_iterations) {
+            stage.iterations = iterations;
+        }
         let cameras: Vec<Camera> = views.iter().map(|v| v.camera.clone()).collect();
         let stage = state.stage.min(2);
         let iterations = stages[stage.min(1)].iterations;
@@ -163,20 +178,63 @@ impl Session {
             stage,
             rng: Pcg32::from_parts(state.rng),
             monocular,
+            recent_ms: Default::default(),
         })
     }
 
+    /// Iterations of both stages (as a time budget may have cut them).
     pub fn total(&self) -> u64 {
-        self.config.warmup_iterations + self.config.iterations
+        self.stages[0].iterations + self.stages[1].iterations
     }
 
     /// Iterations done over both stages.
     pub fn iteration(&self) -> u64 {
         match self.stage {
             0 => self.trainer.iteration,
-            1 => self.config.warmup_iterations + self.trainer.iteration,
+            1 => self.stages[0].iterations + self.trainer.iteration,
             _ => self.total(),
         }
+    }
+
+    /// Mean time of the current stage's recent steps (ms), once measured.
+    pub fn recent_step_ms(&self) -> Option<f64> {
+        (self.recent_ms.len() >= BUDGET_WARMUP_STEPS)
+            .then(|| self.recent_ms.iter().sum::<f64>() / self.recent_ms.len() as f64)
+    }
+
+    /// Fits the current stage into a wall-clock budget of `budget_s`, of
+    /// which `spent_s` is gone and `reserve_s` must stay for what follows
+    /// training (evaluation, exports). From the measured step time the stage
+    /// ends where the budget runs out, never later than configured, and its
+    /// schedule (learning-rate and mask decay) compresses to the new length;
+    /// densification stops growing the surfels while the budget affords
+    /// fewer than half the configured iterations (a bigger model would only
+    /// get fewer steps). The warm-up may take a quarter of the budget.
+    /// Returns the stage's planned length when it changed.
+    pub fn fit_to_budget(&mut self, budget_s: f64, spent_s: f64, reserve_s: f64) -> Option<u64> {
+        let ms = self.recent_step_ms()?;
+        if self.stage > 1 || (self.stage == 1 && self.trainer.field.is_none()) {
+            return None;
+        }
+        let (configured, left_s) = if self.stage == 0 {
+            (
+                self.config.warmup_iterations,
+                BUDGET_WARMUP_SHARE * budget_s - spent_s,
+            )
+        } else {
+            (self.config.iterations, budget_s - spent_s - reserve_s)
+        };
+        let done = self.trainer.iteration;
+        let affordable = (left_s.max(0.0) * 1e3 / ms) as u64;
+        let planned = (done + affordable).min(configured);
+        self.trainer.surfel_growth = 2 * (done + affordable) >= configured;
+        let stage = &mut self.stages[self.stage];
+        if planned == stage.iterations {
+            return None;
+        }
+        stage.iterations = planned;
+        self.trainer.config.iterations = planned;
+        Some(planned)
     }
 
     pub fn finished(&self) -> bool {
@@ -187,6 +245,7 @@ impl Session {
         SessionState {
             stage: if self.finished() { 2 } else { self.stage },
             rng: self.rng.parts(),
+            stage_iterations: [self.stages[0].iterations, self.stages[1].iterations],
         }
     }
 
@@ -207,9 +266,10 @@ impl Session {
             {
                 break;
             }
+            self.recent_ms.clear();
             if self.stage == 0 {
                 self.stage = 1;
-                if self.config.iterations > 0 {
+                if self.stages[1].iterations > 0 {
                     // The field over the warm-up's surfels.
                     let surfels = self
                         .trainer
@@ -220,8 +280,9 @@ impl Session {
                     let field =
                         self.config
                             .field(field_box(&surfels), self.times.len(), self.monocular);
-                    self.trainer.config =
-                        self.config.stage(self.config.iterations, self.background);
+                    self.trainer.config = self
+                        .config
+                        .stage(self.stages[1].iterations, self.background);
                     self.trainer
                         .enable_field(&field, self.config.seed)
                         .map_err(|e| e.to_string())?;
@@ -247,6 +308,10 @@ impl Session {
         let result = self.trainer.step_batch(&step_views);
         let entry = result
             .map_err(|e| format!("{name} stage, overall iteration {}: {e}", self.iteration()))?;
+        if self.recent_ms.len() == BUDGET_WINDOW {
+            self.recent_ms.pop_front();
+        }
+        self.recent_ms.push_back(entry.step_ms);
         Ok((self.iteration(), name, entry))
     }
 }

@@ -147,6 +147,8 @@ pub struct Trainer {
     pub last_pairs: u32,
     /// Pixels of the largest training image.
     max_pixels: usize,
+    /// Whether densification may add surfels (a time budget stops it).
+    pub surfel_growth: bool,
 }
 
 impl Trainer {
@@ -181,16 +183,22 @@ impl Trainer {
             last_times: Vec::new(),
             last_pairs: 0,
             max_pixels,
+            surfel_growth: true,
         })
     }
 
     /// Densification's surfel limit (0: none).
     fn max_surfels(&self) -> usize {
         let per_pixel = self.config.densify.max_per_pixel as f64;
-        if per_pixel > 0.0 {
+        let limit = if per_pixel > 0.0 {
             ((per_pixel * self.max_pixels as f64) as usize).max(1)
         } else {
             0
+        };
+        match (self.surfel_growth, limit) {
+            (true, _) => limit,
+            (false, 0) => self.state.count().max(1),
+            (false, _) => limit.min(self.state.count().max(1)),
         }
     }
 
