@@ -121,8 +121,9 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
         "warm-up (no field)"
     };
     println!(
-        "device: {}; {} {stage_name} steps at {}x{} on {} views, {} surfels, {} surfel-tile pairs in the last frame",
+        "device: {} ({}); {} {stage_name} steps at {}x{} on {} views, {} surfels, {} surfel-tile pairs in the last frame",
         ctx.info().name,
+        ctx.info().driver,
         p.steps,
         cam.width,
         cam.height,
