@@ -104,6 +104,7 @@ fn gpu_losses_match_reference() {
     for (seed, (w, h), depth) in [
         (1, (40u32, 30u32), DepthSource::Median),
         (2, (67, 45), DepthSource::Expected),
+        (3, (9, 5), DepthSource::Median), // smaller than a blur strip and its window
     ] {
         let n = (w * h) as usize;
         let cam = camera(w, h);

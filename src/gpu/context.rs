@@ -101,13 +101,14 @@ impl DeviceInfo {
         Some((major, minor))
     }
 
-    /// A warning for drivers much slower than current ones: Mesa older than
-    /// 24 (Debian 12's own 22.3 runs a training step ~3x slower than 25).
+    /// A warning for drivers slower than current ones: Mesa older than 24
+    /// (Debian 12's own 22.3 ran a fresh training step 1.1-1.3x slower than
+    /// 25 on one 2-core machine and ~3x slower on another).
     pub fn driver_warning(&self) -> Option<String> {
         let (major, minor) = self.mesa_version()?;
         (major < 24).then(|| {
             format!(
-                "Mesa {major}.{minor} is older than 24: lavapipe runs training several times slower than on current Mesa \
+                "Mesa {major}.{minor} is older than 24: lavapipe trains up to ~3x slower than on current Mesa \
                  (on Debian 12, `bash .ci/install-deps` installs Mesa 25 from the backports suite)"
             )
         })

@@ -8,6 +8,8 @@ use crate::gpu::{self, Buffer, Context, GpuError, Grid, Pipeline, Recorder, Spec
 use crate::splat::channel;
 
 const WORKGROUP: u32 = 256;
+/// Pixels one blur invocation filters along its pass (glsl/loss/blur.comp).
+const BLUR_STRIP: u32 = 16;
 
 crate::shader_struct! {
     /// glsl/include/loss_push.glsl
@@ -188,11 +190,16 @@ impl Losses {
                 direction,
                 ..base
             };
+            let (along, lines) = match direction {
+                0 => (camera.width, camera.height),
+                _ => (camera.height, camera.width),
+            };
+            let strips = along.div_ceil(BLUR_STRIP) as usize * lines as usize;
             rec.run(
                 blur,
                 &[src.binding(), dst.binding()],
                 &push,
-                groups(planes * pixels),
+                groups(planes * strips),
             )
         };
         rec.begin_scope("losses");
