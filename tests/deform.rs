@@ -391,7 +391,9 @@ fn gpu_field_matches_reference() {
             channels: 4,
             spatial_resolution: 6,
             time_resolution: 5,
-            width: 16,
+            // A width that is not a multiple of 8 too (the kernels compute
+            // two blocks of four outputs per pass).
+            width: if i % 2 == 0 { 16 } else { 12 },
             ..small_config(mode)
         };
         gpu_field_case(&ctx, &config, 150, 40 + i as u64);

@@ -159,16 +159,24 @@ void main() {
         accumulate_head_output(h, d_out, live);
         head_backward(h, d_out);
         accumulate_head_hidden(h);
-        // v_h0 += W1^T dL/dz1, four inputs at a time over four rows each.
+        // v_h0 += W1^T dL/dz1 over four rows at a time, two blocks of four
+        // inputs per pass so that each load of dL/dz1 (a private-array
+        // gather on llvmpipe) serves eight; where the width is not a
+        // multiple of 8 the last pass computes its one block twice (the same
+        // sums from the same start, stored twice).
         uint w1 = head_w1(h);
-        for (uint i = 0u; i < w; i += 4u) {
-            vec4 v = v_h0[i / 4u];
+        for (uint i = 0u; i < w; i += 8u) {
+            uint i1 = min(i + 4u, w - 4u);
+            vec4 v0 = v_h0[i / 4u], v1 = v_h0[i1 / 4u];
             for (uint k = 0u; k < w; k += 4u) {
                 vec4 vz = z1[k / 4u];
-                v += MLP4(w1 + k * w + i) * vz.x + MLP4(w1 + (k + 1u) * w + i) * vz.y +
-                     MLP4(w1 + (k + 2u) * w + i) * vz.z + MLP4(w1 + (k + 3u) * w + i) * vz.w;
+                v0 += MLP4(w1 + k * w + i) * vz.x + MLP4(w1 + (k + 1u) * w + i) * vz.y +
+                      MLP4(w1 + (k + 2u) * w + i) * vz.z + MLP4(w1 + (k + 3u) * w + i) * vz.w;
+                v1 += MLP4(w1 + k * w + i1) * vz.x + MLP4(w1 + (k + 1u) * w + i1) * vz.y +
+                      MLP4(w1 + (k + 2u) * w + i1) * vz.z + MLP4(w1 + (k + 3u) * w + i1) * vz.w;
             }
-            v_h0[i / 4u] = v;
+            v_h0[i / 4u] = v0;
+            v_h0[i1 / 4u] = v1;
         }
     }
     for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] = mix(vec4(0.0), v_h0[i / 4u], greaterThan(a1[i / 4u], vec4(0.0)));
@@ -176,14 +184,18 @@ void main() {
     for (uint o = 0u; o < w; o += 4u) STAGE_SET4(at + o, v_h0[o / 4u]);
     for (uint k = 0u; k < f; k += 4u) STAGE_SET4(at + w + k, feat[k / 4u]);
     accumulate(0u, trunk_b(), w, f);
-    for (uint k = 0u; k < f; k += 4u) {  // z1 = dL/dfeat = trunk^T dL/dh0
-        vec4 v = vec4(0.0);
+    for (uint k = 0u; k < f; k += 8u) {  // z1 = dL/dfeat = trunk^T dL/dh0, as above
+        uint k1 = min(k + 4u, f - 4u);
+        vec4 v0 = vec4(0.0), v1 = vec4(0.0);
         for (uint o = 0u; o < w; o += 4u) {
             vec4 vh = v_h0[o / 4u];
-            v += MLP4(o * f + k) * vh.x + MLP4((o + 1u) * f + k) * vh.y +
-                 MLP4((o + 2u) * f + k) * vh.z + MLP4((o + 3u) * f + k) * vh.w;
+            v0 += MLP4(o * f + k) * vh.x + MLP4((o + 1u) * f + k) * vh.y +
+                  MLP4((o + 2u) * f + k) * vh.z + MLP4((o + 3u) * f + k) * vh.w;
+            v1 += MLP4(o * f + k1) * vh.x + MLP4((o + 1u) * f + k1) * vh.y +
+                  MLP4((o + 2u) * f + k1) * vh.z + MLP4((o + 3u) * f + k1) * vh.w;
         }
-        z1[k / 4u] = v;
+        z1[k / 4u] = v0;
+        z1[k1 / 4u] = v1;
     }
     if (!live) return;
     // Planes and coordinates: product rule over each level's six samples,

@@ -112,11 +112,11 @@ pub fn backward_loop_iterations(config: &FieldConfig, group: u32) -> u64 {
             let load = w / 4;
             let output_layer = o + w / 4 + accumulate(o, w);
             let hidden_layer = w / 4 + accumulate(w, w);
-            let v_h0 = (w / 4) * (1 + w / 4);
+            let v_h0 = w.div_ceil(8) * (1 + w / 4);
             load + output_layer + w / 4 + hidden_layer + v_h0 + 4
         })
         .sum();
-    let trunk_backward = (f / 4) * (1 + w / 4);
+    let trunk_backward = f.div_ceil(8) * (1 + w / 4);
     let rest = w / 2
         + (w + f) / 4
         + accumulate(w, f)

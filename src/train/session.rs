@@ -208,8 +208,10 @@ impl Session {
     /// ends where the budget runs out, never later than configured, and its
     /// schedule (learning-rate and mask decay) compresses to the new length;
     /// densification stops growing the surfels while the budget affords
-    /// fewer than half the configured iterations (a bigger model would only
-    /// get fewer steps). The warm-up may take a quarter of the budget.
+    /// fewer iterations than the stage's configured length or twice its
+    /// densification window, whichever is less (so that at least as many
+    /// steps refine the model as densify it: a bigger model would only get
+    /// fewer steps). The warm-up may take a quarter of the budget.
     /// Returns the stage's planned length when it changed.
     pub fn fit_to_budget(&mut self, budget_s: f64, spent_s: f64, reserve_s: f64) -> Option<u64> {
         let ms = self.recent_step_ms()?;
@@ -227,7 +229,8 @@ impl Session {
         let done = self.trainer.iteration;
         let affordable = (left_s.max(0.0) * 1e3 / ms) as u64;
         let planned = (done + affordable).min(configured);
-        self.trainer.surfel_growth = 2 * (done + affordable) >= configured;
+        let growth_needs = configured.min(2 * self.config.densify_until);
+        self.trainer.surfel_growth = done + affordable >= growth_needs;
         let stage = &mut self.stages[self.stage];
         if planned == stage.iterations {
             return None;
