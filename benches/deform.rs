@@ -43,7 +43,7 @@ fn main() -> Result<()> {
     let mut rng = Pcg32::new(3);
     let mut rec = Recorder::new(&ctx)?;
     println!(
-        "\n{:<22} {:>8} {:>11} {:>12} {:>13} {:>13} {:>10} {:>10}",
+        "\n{:<22} {:>8} {:>11} {:>12} {:>13} {:>13} {:>10} {:>10} {:>10}",
         "config",
         "surfels",
         "forward ms",
@@ -51,11 +51,12 @@ fn main() -> Result<()> {
         "K surfels/s",
         "K surfels/s",
         "fwd % of",
+        "f+b % of",
         "bwd/fwd"
     );
     println!(
-        "{:<22} {:>8} {:>11} {:>12} {:>13} {:>13} {:>10}",
-        "", "", "", "", "(forward)", "(fwd+bwd)", "peak"
+        "{:<22} {:>8} {:>11} {:>12} {:>13} {:>13} {:>10} {:>10}",
+        "", "", "", "", "(forward)", "(fwd+bwd)", "peak", "peak"
     );
     let mut profiles = Vec::new();
     for (name, config) in &configs {
@@ -119,8 +120,11 @@ fn main() -> Result<()> {
             }
             let (f_ms, b_ms) = (median(fwd), median(both));
             let gflops = forward_flops(config) * n as f64 / (f_ms * 1e6);
+            // The backward does twice the forward's work (input and weight
+            // gradients of every layer, values and weights of every sample).
+            let both_gflops = 3.0 * forward_flops(config) * n as f64 / (b_ms * 1e6);
             println!(
-                "{:<22} {:>8} {:>11.1} {:>12.1} {:>13.1} {:>13.1} {:>9.1}% {:>10.2}",
+                "{:<22} {:>8} {:>11.1} {:>12.1} {:>13.1} {:>13.1} {:>9.1}% {:>9.1}% {:>10.2}",
                 name,
                 n,
                 f_ms,
@@ -128,6 +132,7 @@ fn main() -> Result<()> {
                 n as f64 / f_ms,
                 n as f64 / b_ms,
                 100.0 * gflops / peak,
+                100.0 * both_gflops / peak,
                 (b_ms - f_ms) / f_ms
             );
             profiles.push((format!("{name}, {n} surfels"), profile));
@@ -135,7 +140,8 @@ fn main() -> Result<()> {
     }
     println!(
         "\nFLOPs per surfel, forward: planes L·6·C·9 + trunk 2·W·F + heads 4·2·W² + outputs 2·W·10 \
-         (D-NeRF {:.0}, multi-view {:.0}); the backward reads the activations the forward kept.",
+         (D-NeRF {:.0}, multi-view {:.0}); fwd+bwd counts 3x the forward's FLOPs (the backward forms input and \
+         weight gradients of every layer); the backward reads the activations the forward kept.",
         forward_flops(&configs[0].1),
         forward_flops(&configs[1].1)
     );
