@@ -69,11 +69,12 @@ fn main() -> Result<()> {
         .and_then(|v| v.split(',').map(|x| x.trim().parse().ok()).collect())
         .unwrap_or(vec![0]);
     for n in sizes {
+        // One scene for every pixel count, so their times compare.
+        let scene = Surfels::random(&mut rng, n, &spec);
+        let surfels = SurfelBuffers::from_surfels(&ctx, "surfels", &scene)?;
+        let grads = SurfelBuffers::new(&ctx, "grads", n, scene.color_model)?;
+        let stats = Buffer::<f32>::new(&ctx, "stats", STATS_FLOATS * n)?;
         for &px in &pixel_counts {
-            let scene = Surfels::random(&mut rng, n, &spec);
-            let surfels = SurfelBuffers::from_surfels(&ctx, "surfels", &scene)?;
-            let grads = SurfelBuffers::new(&ctx, "grads", n, scene.color_model)?;
-            let stats = Buffer::<f32>::new(&ctx, "stats", STATS_FLOATS * n)?;
             let mut raster = match px {
                 0 => Rasterizer::new(&ctx)?,
                 px => Rasterizer::with_backward_pixels(&ctx, px)?,

@@ -1,11 +1,14 @@
 //! `train` end to end on a tiny synthetic multi-view scene: outputs and a
 //! PSNR bar, bad configs and checkpoints are clear errors, divergence keeps
-//! the last checkpoint. (Resume: tests/resume.rs.)
+//! the last checkpoint, a time budget cuts the schedule, SIGINT exits 130.
+//! (Resume: tests/resume.rs.)
 mod common;
 use common::run::{dataset, job, temp};
 use st2dgs_vk::train::checkpoint;
 use st2dgs_vk::train::run::{train, TrainRun};
 use st2dgs_vk::train::TrainConfig;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 #[test]
 fn trains_end_to_end_above_a_psnr_bar() {
@@ -306,4 +309,71 @@ fn a_time_budget_cuts_each_stage_and_resume_keeps_the_plan() {
     assert_eq!(log.lines().count(), 25);
     let meta = checkpoint::read(&out.join("checkpoint.bin")).unwrap().meta;
     assert_eq!(meta["stage_iterations"], serde_json::json!([10, 15]));
+}
+
+/// Lines of a training log (0 before it exists).
+fn log_lines(log: &std::path::Path) -> usize {
+    std::fs::read_to_string(log)
+        .map(|s| s.lines().count())
+        .unwrap_or(0)
+}
+
+/// `train` as a process: Ctrl-C saves the state and is not a success.
+#[test]
+fn sigint_saves_a_checkpoint_and_exits_130() {
+    let data = dataset("sigint");
+    let run = temp("sigint");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
+        .args(["train", "--data"])
+        .arg(&data)
+        .arg("--out")
+        .arg(&run)
+        .args(["--preset", "quick"])
+        .args([
+            "--set",
+            "warmup_iterations=100000",
+            "--set",
+            "checkpoint_every=0",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while log_lines(&run.join("log.jsonl")) < 3 {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "training did not start"
+        );
+        assert!(child.try_wait().unwrap().is_none(), "train exited early");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let pid = child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-INT", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(240),
+            "train did not stop on SIGINT"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert_eq!(status.code(), Some(130), "{stderr}");
+    assert!(
+        stderr.contains("--resume"),
+        "says how to continue: {stderr}"
+    );
+    assert!(run.join("checkpoint.bin").is_file(), "the state is saved");
+    assert!(
+        !run.join("metrics.json").exists(),
+        "no results from an unfinished run"
+    );
 }

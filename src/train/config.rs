@@ -108,7 +108,7 @@ pub const KEYS: &[(&str, &str)] = &[
     ("lr_rotation", "rotation learning rate"),
     ("checkpoint_every", "iterations between checkpoints (0 = only at the end and on Ctrl-C)"),
     ("eval_every", "iterations between evaluations of the model on the evaluation views, appended to evaluation.jsonl with the training time (0 = only at the end)"),
-    ("time_budget", "minutes of wall time the whole train command may take (0 = none): the joint stage ends early, with its schedule compressed to fit, and densification stops adding surfels while the budget affords fewer of a stage's iterations than configured or twice densify_until, whichever is less"),
+    ("time_budget", "minutes of wall time the whole train command may take (0 = none): each stage ends where it runs out (the warm-up may take a quarter), its schedule compressed to fit, and densification stops adding surfels while the budget affords fewer of a stage's iterations than configured or twice densify_until, whichever is less"),
     ("seed", "random seed: same seed and data, same run"),
 ];
 
