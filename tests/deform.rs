@@ -250,13 +250,21 @@ fn check_close(what: &str, got: &[f64], want: &[f64], tol: f64) {
     }
 }
 
+/// Every kernel variant: one surfel per invocation (GPUs) and four (CPU
+/// drivers), or fewer where the loop budget needs it.
 fn gpu_field_case(ctx: &Context, config: &FieldConfig, n: usize, seed: u64) {
+    for spi in [1, 4] {
+        gpu_field_case_with(ctx, config, n, seed, spi);
+    }
+}
+
+fn gpu_field_case_with(ctx: &Context, config: &FieldConfig, n: usize, seed: u64, spi: u32) {
     let mut rng = Pcg32::new(seed);
     let (planes, mlp) = random_params(config, &mut rng);
     let (planes, mlp) = (rounded(&planes), rounded(&mlp));
     let canonical = to_surfels(&random_geometry(&mut rng, n, 1.4));
     let g = geometry_of(&canonical);
-    let field = Field::new(ctx, config).unwrap();
+    let field = Field::with_surfels_per_invocation(ctx, config, spi).unwrap();
     let params = FieldBuffers::new(ctx, "field", config).unwrap();
     let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
     params.planes.upload(&f32s(&planes)).unwrap();
@@ -297,7 +305,12 @@ fn gpu_field_case(ctx: &Context, config: &FieldConfig, n: usize, seed: u64) {
             )
             .unwrap();
         rec.submit().unwrap();
-        let what = format!("C{} W{} t={t}", config.channels, config.width);
+        let what = format!(
+            "C{} W{} t={t}, (forward, backward) surfels per invocation {:?}",
+            config.channels,
+            config.width,
+            field.surfels_per_invocation()
+        );
         let want = cpu::forward(config, &planes, &mlp, &g, t as f64);
         let got = geometry_of(&deformed.download().unwrap());
         check_close(

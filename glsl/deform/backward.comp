@@ -1,5 +1,7 @@
 #version 450
-// One invocation per surfel, S = workgroup-size surfels per workgroup, one
+// One invocation per SPI surfels (a specialization constant, as in
+// forward.comp, where the multiply-add loops share each weight load between
+// an invocation's surfels), S = workgroup-size surfels staged at a time, one
 // pass (the host checks it stays within lavapipe's budget of 65535 loop
 // iterations per invocation: src/deform/field.rs, backward_loop_iterations).
 // Back-propagates dL/d(deformed mean, quaternion, log-scales, logit) through
@@ -15,6 +17,7 @@
 // Weights are read four at a time from uniform blocks (MLP4, field.glsl);
 // every invocation runs the MLP loops, live or not, to reach the barriers.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
 #include "field.glsl"
@@ -39,15 +42,20 @@ layout(set = 0, binding = 14) readonly buffer Activations { vec4 activations[]; 
 const uint STAGE = 8192u;
 shared vec4 stage[STAGE / 4u];
 
-// Per-surfel vectors, four elements per vec4 (one gather per access on
-// llvmpipe, which keeps private arrays in per-lane memory).
-vec4 feat[MAX_WIDTH / 4u];
-vec4 a1[MAX_WIDTH / 4u];  // relu(h0)
-vec4 z1[MAX_WIDTH / 4u];  // a head's pre-activations, then dL/dz1
-vec4 v_h0[MAX_WIDTH / 4u];
+// Each invocation back-propagates SPI surfels (workgroup-size apart), so
+// every weight it loads serves SPI multiply-adds (glsl/deform/forward.comp).
+layout(constant_id = 1) const uint SPI = 1u;
 
-// A layer's staged (deltas, activations) of surfel `lid`: deltas padded to
-// 4, then the activations (ins is a multiple of 4), so blocks load as vec4s.
+// Per-surfel vectors, four elements per vec4 (one vector access on
+// llvmpipe, which keeps private arrays in per-lane memory).
+vec4 feat[SPI][MAX_WIDTH / 4u];
+vec4 a1[SPI][MAX_WIDTH / 4u];  // relu(h0)
+vec4 z1[SPI][MAX_WIDTH / 4u];  // a head's pre-activations, then dL/dz1
+vec4 v_h0[SPI][MAX_WIDTH / 4u];
+
+// A layer's staged (deltas, activations) of this invocation's surfel: deltas
+// padded to 4, then the activations (ins is a multiple of 4), so blocks load
+// as vec4s.
 uint stage_at(uint outs, uint ins) {
     return gl_LocalInvocationID.x * (((outs + 3u) & ~3u) + ins);
 }
@@ -64,8 +72,16 @@ void accumulate(uint w_at, uint b_at, uint outs, uint ins) {
     for (uint e = lid; e < out_blocks * in_blocks; e += groups) {
         uint ob = e / in_blocks, ib = e - ob * in_blocks;
         mat4 sum = mat4(0.0);  // sum[r][c]: output 4 ob + r, input 4 ib + c
-        for (uint s = 0u; s < groups; ++s)
-            sum += outerProduct(stage[s * stride + out_blocks + ib], stage[s * stride + ob]);
+        for (uint s = 0u; s < groups; s += 4u) {  // groups is a multiple of 4 (>= 32)
+            uint at = s * stride;
+            sum += outerProduct(stage[at + out_blocks + ib], stage[at + ob]);
+            at += stride;
+            sum += outerProduct(stage[at + out_blocks + ib], stage[at + ob]);
+            at += stride;
+            sum += outerProduct(stage[at + out_blocks + ib], stage[at + ob]);
+            at += stride;
+            sum += outerProduct(stage[at + out_blocks + ib], stage[at + ob]);
+        }
         for (uint r = 0u; r < 4u && 4u * ob + r < outs; ++r) {
             uint at = w_at + (4u * ob + r) * ins + 4u * ib;
             for (uint c = 0u; c < 4u; ++c) if (sum[r][c] != 0.0) atomicAdd(v_mlp[at + c], sum[r][c]);
@@ -73,7 +89,9 @@ void accumulate(uint w_at, uint b_at, uint outs, uint ins) {
     }
     for (uint ob = lid; ob < out_blocks; ob += groups) {
         vec4 sum = vec4(0.0);
-        for (uint s = 0u; s < groups; ++s) sum += stage[s * stride + ob];
+        for (uint s = 0u; s < groups; s += 4u)
+            sum += stage[s * stride + ob] + stage[(s + 1u) * stride + ob] + stage[(s + 2u) * stride + ob] +
+                   stage[(s + 3u) * stride + ob];
         for (uint r = 0u; r < 4u && 4u * ob + r < outs; ++r)
             if (sum[r] != 0.0) atomicAdd(v_mlp[b_at + 4u * ob + r], sum[r]);
     }
@@ -81,131 +99,46 @@ void accumulate(uint w_at, uint b_at, uint outs, uint ins) {
 }
 
 // Weight gradients of head h's output layer (d = dL/d outputs, a = relu(z1))
-// and hidden layer (d = dL/dz1, a = relu(h0)); z1 holds what each needs.
-void accumulate_head_output(uint h, vec4 d_out, bool live) {
+// and hidden layer (d = dL/dz1, a = relu(h0)) for surfel m of every
+// invocation; z1[m] holds what each needs.
+void accumulate_head_output(uint h, uint m, vec4 d_out, bool live) {
     uint outs = HEAD_OUT[h], w = pc.width, at = stage_at(outs, w);
     for (uint j = 0u; j < outs; ++j) STAGE_SET(at + j, d_out[j]);
-    for (uint k = 0u; k < w; k += 4u) STAGE_SET4(at + 4u + k, live ? max(z1[k / 4u], 0.0) : vec4(0.0));
+    for (uint k = 0u; k < w; k += 4u) STAGE_SET4(at + 4u + k, live ? max(z1[m][k / 4u], 0.0) : vec4(0.0));
     accumulate(head_w2(h), head_b2(h), outs, w);
 }
-void accumulate_head_hidden(uint h) {
+void accumulate_head_hidden(uint h, uint m) {
     uint w = pc.width, at = stage_at(w, w);
     for (uint k = 0u; k < w; k += 4u) {
-        STAGE_SET4(at + k, z1[k / 4u]);
-        STAGE_SET4(at + w + k, a1[k / 4u]);
+        STAGE_SET4(at + k, z1[m][k / 4u]);
+        STAGE_SET4(at + w + k, a1[m][k / 4u]);
     }
     accumulate(head_w1(h), head_b1(h), w, w);
 }
 
-// The forward's features and relu(trunk) of this surfel (zeros when not live).
-void load_trunk(bool live, uint n) {
-    uint w = pc.width, f = feature_width();
-    for (uint k = 0u; k < f; k += 4u) feat[k / 4u] = live ? activations[act_at(k / 4u, n)] : vec4(0.0);
-    for (uint o = 0u; o < w; o += 4u) a1[o / 4u] = live ? activations[act_at(act_a1() + o / 4u, n)] : vec4(0.0);
-}
-
-// Head h's pre-activations into z1 (zeros when not live).
-void load_head(uint h, bool live, uint n) {
-    for (uint k = 0u; k < pc.width; k += 4u) z1[k / 4u] = live ? activations[act_at(act_z1(h) + k / 4u, n)] : vec4(0.0);
-}
-
-// dL/d(head outputs), and dL/do of the opacity mode in .y of the second value.
-vec4 head_delta(uint h, uint n, bool live, vec4 out_h, out float d_o) {
+// dL/d(head outputs), and dL/do of the opacity mode in d_o.
+vec4 head_delta(uint h, uint n, bool live, float theta, out float d_o) {
     d_o = 0.0;
     if (!live) return vec4(0.0);
     if (h == 0u) return vec4(v_out_means[3u * n], v_out_means[3u * n + 1u], v_out_means[3u * n + 2u], 0.0);
     if (h == 1u) return v_out_quats[n];
     if (h == 2u) return vec4(v_out_log_scales[n], 0.0, 0.0);
-    vec3 op = apply_opacity(opacity_logits[n], out_h.x);
+    vec3 op = apply_opacity(opacity_logits[n], theta);
     d_o = op.y;
     return vec4(v_out_opacity_logits[n] * op.z, 0.0, 0.0, 0.0);
 }
 
-// z1 becomes dL/dz1 from the head's output deltas.
-void head_backward(uint h, vec4 d_out) {
-    uint w = pc.width, w2 = head_w2(h);
-    for (uint k = 0u; k < w; k += 4u) {
-        vec4 va = MLP4(w2 + k) * d_out.x;
-        if (HEAD_OUT[h] > 1u) va += MLP4(w2 + w + k) * d_out.y;
-        if (HEAD_OUT[h] > 2u) va += MLP4(w2 + 2u * w + k) * d_out.z;
-        if (HEAD_OUT[h] > 3u) va += MLP4(w2 + 3u * w + k) * d_out.w;
-        z1[k / 4u] = mix(vec4(0.0), va, greaterThan(z1[k / 4u], vec4(0.0)));
-    }
-}
-
-void main() {
-    uint lid = gl_LocalInvocationID.x;
-    uint n = linear_workgroup() * gl_WorkGroupSize.x + lid;
-    bool live = n < pc.count;
-    uint c = pc.channels, w = pc.width, f = feature_width();
-    vec3 mean = vec3(0.0);
-    vec4 g = vec4(0.0);
-    if (live) {
-        mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
-        g = field_coords(mean);
-    }
-    load_trunk(live, n);
-    // dL/dh0 from all heads (summing their weight gradients on the way), then
-    // the trunk, planes and canonical gradients.
-    float d_o;
-    for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] = vec4(0.0);
-    for (uint h = 0u; h < 4u; ++h) {
-        load_head(h, live, n);
-        vec4 out_h = vec4(0.0);  // only the opacity head's output is needed
-        if (h == 3u && live) out_h.x = activations[act_at(act_theta(), n)].x;
-        float d_o_h;
-        vec4 d_out = head_delta(h, n, live, out_h, d_o_h);
-        if (h == 3u) d_o = d_o_h;
-        accumulate_head_output(h, d_out, live);
-        head_backward(h, d_out);
-        accumulate_head_hidden(h);
-        // v_h0 += W1^T dL/dz1 over four rows at a time, two blocks of four
-        // inputs per pass so that each load of dL/dz1 (a private-array
-        // gather on llvmpipe) serves eight; where the width is not a
-        // multiple of 8 the last pass computes its one block twice (the same
-        // sums from the same start, stored twice).
-        uint w1 = head_w1(h);
-        for (uint i = 0u; i < w; i += 8u) {
-            uint i1 = min(i + 4u, w - 4u);
-            vec4 v0 = v_h0[i / 4u], v1 = v_h0[i1 / 4u];
-            for (uint k = 0u; k < w; k += 4u) {
-                vec4 vz = z1[k / 4u];
-                v0 += MLP4(w1 + k * w + i) * vz.x + MLP4(w1 + (k + 1u) * w + i) * vz.y +
-                      MLP4(w1 + (k + 2u) * w + i) * vz.z + MLP4(w1 + (k + 3u) * w + i) * vz.w;
-                v1 += MLP4(w1 + k * w + i1) * vz.x + MLP4(w1 + (k + 1u) * w + i1) * vz.y +
-                      MLP4(w1 + (k + 2u) * w + i1) * vz.z + MLP4(w1 + (k + 3u) * w + i1) * vz.w;
-            }
-            v_h0[i / 4u] = v0;
-            v_h0[i1 / 4u] = v1;
-        }
-    }
-    for (uint i = 0u; i < w; i += 4u) v_h0[i / 4u] = mix(vec4(0.0), v_h0[i / 4u], greaterThan(a1[i / 4u], vec4(0.0)));
-    uint at = stage_at(w, f);  // trunk: d = dL/dh0, a = features
-    for (uint o = 0u; o < w; o += 4u) STAGE_SET4(at + o, v_h0[o / 4u]);
-    for (uint k = 0u; k < f; k += 4u) STAGE_SET4(at + w + k, feat[k / 4u]);
-    accumulate(0u, trunk_b(), w, f);
-    for (uint k = 0u; k < f; k += 8u) {  // z1 = dL/dfeat = trunk^T dL/dh0, as above
-        uint k1 = min(k + 4u, f - 4u);
-        vec4 v0 = vec4(0.0), v1 = vec4(0.0);
-        for (uint o = 0u; o < w; o += 4u) {
-            vec4 vh = v_h0[o / 4u];
-            v0 += MLP4(o * f + k) * vh.x + MLP4((o + 1u) * f + k) * vh.y +
-                  MLP4((o + 2u) * f + k) * vh.z + MLP4((o + 3u) * f + k) * vh.w;
-            v1 += MLP4(o * f + k1) * vh.x + MLP4((o + 1u) * f + k1) * vh.y +
-                  MLP4((o + 2u) * f + k1) * vh.z + MLP4((o + 3u) * f + k1) * vh.w;
-        }
-        z1[k / 4u] = v0;
-        z1[k1 / 4u] = v1;
-    }
-    if (!live) return;
-    // Planes and coordinates: product rule over each level's six samples,
-    // four channels at a time.
+// Planes and coordinates of surfel n (its dL/dfeatures in z1[m]): product
+// rule over each level's six samples, four channels at a time. Returns
+// dL/d(normalised coordinates).
+vec4 planes_backward(uint m, vec4 g) {
+    uint c = pc.channels;
     vec4 v_coord = vec4(0.0);
     for (uint level = 0u; level < pc.levels; ++level) {
         Sample s[6];
         for (uint p = 0u; p < 6u; ++p) s[p] = plane_sample(level, p, g);
         for (uint k = 0u; k < c; k += 4u) {
-            vec4 v_f = z1[(level * c + k) / 4u];
+            vec4 v_f = z1[m][(level * c + k) / 4u];
             if (v_f == vec4(0.0)) continue;
             vec4 corners[24];  // [4 p + j]: corner j of sample p
             vec4 val[6];
@@ -237,10 +170,119 @@ void main() {
             }
         }
     }
-    vec3 v_mean = v_coord.xyz * 2.0 / (pc.aabb_max.xyz - pc.aabb_min.xyz);
-    v_mean += vec3(v_out_means[3u * n], v_out_means[3u * n + 1u], v_out_means[3u * n + 2u]);
-    for (uint k = 0u; k < 3u; ++k) v_means[3u * n + k] += v_mean[k];
-    v_quats[n] += v_out_quats[n];
-    v_log_scales[n] += v_out_log_scales[n];
-    v_opacity_logits[n] += v_out_opacity_logits[n] * d_o;
+    return v_coord;
+}
+
+void main() {
+    uint base = linear_workgroup() * gl_WorkGroupSize.x * SPI + gl_LocalInvocationID.x;
+    uint n[SPI];
+    bool live[SPI];
+    for (uint m = 0u; m < SPI; ++m) {
+        n[m] = base + m * gl_WorkGroupSize.x;
+        live[m] = n[m] < pc.count;
+    }
+    uint w = pc.width, f = feature_width();
+    // The forward's features and relu(trunk) (zeros when not live).
+    [[dont_unroll]] for (uint m = 0u; m < SPI; ++m) {
+        for (uint k = 0u; k < f; k += 4u) feat[m][k / 4u] = live[m] ? activations[act_at(k / 4u, n[m])] : vec4(0.0);
+        for (uint o = 0u; o < w; o += 4u) {
+            a1[m][o / 4u] = live[m] ? activations[act_at(act_a1() + o / 4u, n[m])] : vec4(0.0);
+            v_h0[m][o / 4u] = vec4(0.0);
+        }
+    }
+    // dL/dh0 from all heads (summing their weight gradients on the way), then
+    // the trunk, planes and canonical gradients.
+    float d_o[SPI];
+    [[dont_unroll]] for (uint h = 0u; h < 4u; ++h) {
+        uint w1 = head_w1(h), w2 = head_w2(h);
+        vec4 d_out[SPI];
+        [[dont_unroll]] for (uint m = 0u; m < SPI; ++m) {
+            for (uint k = 0u; k < w; k += 4u) z1[m][k / 4u] = live[m] ? activations[act_at(act_z1(h) + k / 4u, n[m])] : vec4(0.0);
+            float theta = h == 3u && live[m] ? activations[act_at(act_theta(), n[m])].x : 0.0;
+            float d_o_h;
+            d_out[m] = head_delta(h, n[m], live[m], theta, d_o_h);
+            if (h == 3u) d_o[m] = d_o_h;
+            accumulate_head_output(h, m, d_out[m], live[m]);
+        }
+        // z1 becomes dL/dz1 from the head's output deltas.
+        for (uint k = 0u; k < w; k += 4u) {
+            vec4 r0 = MLP4(w2 + k);
+            vec4 r1 = HEAD_OUT[h] > 1u ? MLP4(w2 + w + k) : vec4(0.0);
+            vec4 r2 = HEAD_OUT[h] > 2u ? MLP4(w2 + 2u * w + k) : vec4(0.0);
+            vec4 r3 = HEAD_OUT[h] > 3u ? MLP4(w2 + 3u * w + k) : vec4(0.0);
+            for (uint m = 0u; m < SPI; ++m) {
+                vec4 va = r0 * d_out[m].x;
+                if (HEAD_OUT[h] > 1u) va += r1 * d_out[m].y;
+                if (HEAD_OUT[h] > 2u) va += r2 * d_out[m].z;
+                if (HEAD_OUT[h] > 3u) va += r3 * d_out[m].w;
+                z1[m][k / 4u] = mix(vec4(0.0), va, greaterThan(z1[m][k / 4u], vec4(0.0)));
+            }
+        }
+        [[dont_unroll]] for (uint m = 0u; m < SPI; ++m) accumulate_head_hidden(h, m);
+        // v_h0 += W1^T dL/dz1 over four rows at a time, two blocks of four
+        // inputs per pass so that each load of dL/dz1 serves eight; where
+        // the width is not a multiple of 8 the last pass computes its one
+        // block twice (the same sums from the same start, stored twice).
+        for (uint i = 0u; i < w; i += 8u) {
+            uint i1 = min(i + 4u, w - 4u);
+            vec4 v0[SPI], v1[SPI];
+            for (uint m = 0u; m < SPI; ++m) {
+                v0[m] = v_h0[m][i / 4u];
+                v1[m] = v_h0[m][i1 / 4u];
+            }
+            for (uint k = 0u; k < w; k += 4u) {
+                for (uint m = 0u; m < SPI; ++m) {
+                    vec4 vz = z1[m][k / 4u];
+                    v0[m] += MLP4(w1 + k * w + i) * vz.x + MLP4(w1 + (k + 1u) * w + i) * vz.y +
+                             MLP4(w1 + (k + 2u) * w + i) * vz.z + MLP4(w1 + (k + 3u) * w + i) * vz.w;
+                    v1[m] += MLP4(w1 + k * w + i1) * vz.x + MLP4(w1 + (k + 1u) * w + i1) * vz.y +
+                             MLP4(w1 + (k + 2u) * w + i1) * vz.z + MLP4(w1 + (k + 3u) * w + i1) * vz.w;
+                }
+            }
+            for (uint m = 0u; m < SPI; ++m) {
+                v_h0[m][i / 4u] = v0[m];
+                v_h0[m][i1 / 4u] = v1[m];
+            }
+        }
+    }
+    [[dont_unroll]] for (uint m = 0u; m < SPI; ++m) {
+        for (uint i = 0u; i < w; i += 4u) v_h0[m][i / 4u] = mix(vec4(0.0), v_h0[m][i / 4u], greaterThan(a1[m][i / 4u], vec4(0.0)));
+        uint at = stage_at(w, f);  // trunk: d = dL/dh0, a = features
+        for (uint o = 0u; o < w; o += 4u) STAGE_SET4(at + o, v_h0[m][o / 4u]);
+        for (uint k = 0u; k < f; k += 4u) STAGE_SET4(at + w + k, feat[m][k / 4u]);
+        accumulate(0u, trunk_b(), w, f);
+    }
+    for (uint k = 0u; k < f; k += 8u) {  // z1 = dL/dfeat = trunk^T dL/dh0, as above
+        uint k1 = min(k + 4u, f - 4u);
+        vec4 v0[SPI], v1[SPI];
+        for (uint m = 0u; m < SPI; ++m) {
+            v0[m] = vec4(0.0);
+            v1[m] = vec4(0.0);
+        }
+        for (uint o = 0u; o < w; o += 4u) {
+            for (uint m = 0u; m < SPI; ++m) {
+                vec4 vh = v_h0[m][o / 4u];
+                v0[m] += MLP4(o * f + k) * vh.x + MLP4((o + 1u) * f + k) * vh.y +
+                         MLP4((o + 2u) * f + k) * vh.z + MLP4((o + 3u) * f + k) * vh.w;
+                v1[m] += MLP4(o * f + k1) * vh.x + MLP4((o + 1u) * f + k1) * vh.y +
+                         MLP4((o + 2u) * f + k1) * vh.z + MLP4((o + 3u) * f + k1) * vh.w;
+            }
+        }
+        for (uint m = 0u; m < SPI; ++m) {
+            z1[m][k / 4u] = v0[m];
+            z1[m][k1 / 4u] = v1[m];
+        }
+    }
+    [[dont_unroll]] for (uint m = 0u; m < SPI; ++m) {
+        if (!live[m]) continue;
+        uint i = n[m];
+        vec3 mean = vec3(means[3u * i], means[3u * i + 1u], means[3u * i + 2u]);
+        vec4 v_coord = planes_backward(m, field_coords(mean));
+        vec3 v_mean = v_coord.xyz * 2.0 / (pc.aabb_max.xyz - pc.aabb_min.xyz);
+        v_mean += vec3(v_out_means[3u * i], v_out_means[3u * i + 1u], v_out_means[3u * i + 2u]);
+        for (uint k = 0u; k < 3u; ++k) v_means[3u * i + k] += v_mean[k];
+        v_quats[i] += v_out_quats[i];
+        v_log_scales[i] += v_out_log_scales[i];
+        v_opacity_logits[i] += v_out_opacity_logits[i] * d_o[m];
+    }
 }

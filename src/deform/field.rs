@@ -82,53 +82,77 @@ pub struct Field {
     backward: Pipeline<DeformPush>,
     regularise: Pipeline<RegularisePush>,
     backward_group: u32,
+    /// Surfels each forward / backward invocation carries (SPI in the kernels).
+    forward_spi: u32,
+    backward_spi: u32,
     /// Bound in place of activations when the forward keeps none.
     no_activations: Buffer<f32>,
 }
 
 /// Loop iterations one invocation of the backward runs (an upper
 /// estimate following glsl/deform/backward.comp's loops), for `group`
-/// surfels per workgroup.
-pub fn backward_loop_iterations(config: &FieldConfig, group: u32) -> u64 {
+/// invocations per workgroup carrying `spi` surfels each. The loops over an
+/// invocation's surfels count as loops too (the driver may not unroll them).
+pub fn backward_loop_iterations(config: &FieldConfig, group: u32, spi: u32) -> u64 {
     let (w, f, c, l) = (
         config.width as u64,
         config.feature_width() as u64,
         config.channels as u64,
         config.levels() as u64,
     );
-    let s = group as u64;
-    // Per invocation: ceil(blocks / s) 4x4 blocks of s surfels and 16 atomics, then the biases.
+    let (s, m) = (group as u64, spi as u64);
+    // Per invocation: ceil(blocks / s) 4x4 blocks of s surfels (four per
+    // iteration) and 16 atomics, then the biases.
     let accumulate = |outs: u64, ins: u64| {
         let out_blocks = outs.div_ceil(4);
-        (out_blocks * (ins / 4)).div_ceil(s) * (1 + s + 20)
-            + out_blocks.div_ceil(s) * (1 + s + 4)
+        (out_blocks * (ins / 4)).div_ceil(s) * (1 + s / 4 + 20)
+            + out_blocks.div_ceil(s) * (1 + s / 4 + 4)
             + 2
     };
-    let activations = (f + w) / 4;
+    let activations = m * (1 + (f + w) / 4);
     let heads: u64 = crate::deform::HEADS
         .iter()
         .map(|&o| {
             let o = o as u64;
-            let load = w / 4;
-            let output_layer = o + w / 4 + accumulate(o, w);
-            let hidden_layer = w / 4 + accumulate(w, w);
-            let v_h0 = w.div_ceil(8) * (1 + w / 4);
-            load + output_layer + w / 4 + hidden_layer + v_h0 + 4
+            let output_layer = m * (1 + w / 4 + o + w / 4 + accumulate(o, w));
+            let delta = (w / 4) * (1 + m);
+            let hidden_layer = m * (1 + w / 4 + accumulate(w, w));
+            let v_h0 = w.div_ceil(8) * (3 + 2 * m + (w / 4) * (1 + m));
+            output_layer + delta + hidden_layer + v_h0 + 4
         })
         .sum();
-    let trunk_backward = f.div_ceil(8) * (1 + w / 4);
-    let rest = w / 2
-        + (w + f) / 4
-        + accumulate(w, f)
-        + f / 4
-        + trunk_backward
-        + l * (6 + c * (12 + 6 * 7))
-        + 8;
-    activations + heads + rest
+    let trunk = m * (1 + w / 2 + (w + f) / 4 + accumulate(w, f));
+    let trunk_backward = f.div_ceil(8) * (3 + 2 * m + (w / 4) * (1 + m));
+    let planes = m * (1 + l * (6 + c * (12 + 6 * 7)) + 8);
+    m + activations + heads + trunk + trunk_backward + planes
+}
+
+/// Surfels per invocation the field kernels carry on this device. On a CPU
+/// driver a weight is a broadcast load each invocation pays per use, so four
+/// surfels share each (forward 2.0-2.5x faster on lavapipe 25 than one); a
+/// GPU reads weights from its constant cache and wants the parallelism.
+pub fn preferred_surfels_per_invocation(ctx: &Context) -> u32 {
+    if ctx.info().is_gpu() {
+        1
+    } else {
+        4
+    }
 }
 
 impl Field {
+    /// The field's kernels for `config`, carrying the device's preferred
+    /// number of surfels per invocation (`preferred_surfels_per_invocation`).
     pub fn new(ctx: &Context, config: &FieldConfig) -> gpu::Result<Self> {
+        Self::with_surfels_per_invocation(ctx, config, preferred_surfels_per_invocation(ctx))
+    }
+
+    /// The kernels with each invocation carrying up to `surfels_per_invocation`
+    /// surfels (fewer where lavapipe's loop budget needs it).
+    pub fn with_surfels_per_invocation(
+        ctx: &Context,
+        config: &FieldConfig,
+        surfels_per_invocation: u32,
+    ) -> gpu::Result<Self> {
         config.validate().map_err(|problem| GpuError::Reflection {
             kernel: "deform/forward".into(),
             problem,
@@ -139,11 +163,16 @@ impl Field {
         while group as usize * stride > STAGE {
             group /= 2;
         }
-        let spec = Specialization::workgroup(WORKGROUP);
         // Half the loop budget (lavapipe) as margin; every width validate()
-        // accepts stays under it (the widest needs ~28K of 65,535).
+        // accepts stays under it at one surfel per invocation (the widest
+        // needs ~18K of 65,535), and wider fields' backward carries fewer.
+        let forward_spi = surfels_per_invocation.max(1);
+        let mut spi = forward_spi;
         if let Some(budget) = ctx.info().loop_budget() {
-            let need = backward_loop_iterations(config, group);
+            while spi > 1 && backward_loop_iterations(config, group, spi) >= budget as u64 / 2 {
+                spi /= 2;
+            }
+            let need = backward_loop_iterations(config, group, spi);
             if need >= budget as u64 / 2 {
                 return Err(GpuError::Reflection {
                     kernel: "deform/backward".into(),
@@ -157,12 +186,27 @@ impl Field {
         }
         Ok(Self {
             config: config.clone(),
-            forward: Pipeline::new(ctx, "deform/forward", &spec)?,
-            backward: Pipeline::new(ctx, "deform/backward", &Specialization::workgroup(group))?,
+            forward: Pipeline::new(
+                ctx,
+                "deform/forward",
+                &Specialization::workgroup(WORKGROUP).with(1, forward_spi),
+            )?,
+            backward: Pipeline::new(
+                ctx,
+                "deform/backward",
+                &Specialization::workgroup(group).with(1, spi),
+            )?,
             regularise: Pipeline::new(ctx, "deform/regularise", &Specialization::workgroup(256))?,
             backward_group: group,
+            forward_spi,
+            backward_spi: spi,
             no_activations: Buffer::new(ctx, "no field activations", 4)?,
         })
+    }
+
+    /// Surfels each (forward, backward) invocation carries.
+    pub fn surfels_per_invocation(&self) -> (u32, u32) {
+        (self.forward_spi, self.backward_spi)
     }
 
     /// Floats of the activations the forward keeps for the backward: per
@@ -274,7 +318,7 @@ impl Field {
                 activations.unwrap_or(&self.no_activations).binding(),
             ],
             &push,
-            Grid::Groups((n as u64).div_ceil(WORKGROUP as u64)),
+            Grid::Groups((n as u64).div_ceil(WORKGROUP as u64 * self.forward_spi as u64)),
         )?;
         rec.barrier();
         rec.end_scope();
@@ -326,7 +370,8 @@ impl Field {
             v_params.mlp.binding(),
             activations.binding(),
         ];
-        let groups = (n as u64).div_ceil(self.backward_group as u64);
+        let per_group = self.backward_group as u64 * self.backward_spi as u64;
+        let groups = (n as u64).div_ceil(per_group);
         rec.run(
             &self.backward,
             &bindings,

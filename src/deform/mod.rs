@@ -11,7 +11,10 @@
 //! coordinate).
 mod field;
 
-pub use field::{DeformPush, Field, FieldBuffers, RegularisePush, RegulariserWeights};
+pub use field::{
+    preferred_surfels_per_invocation, DeformPush, Field, FieldBuffers, RegularisePush,
+    RegulariserWeights,
+};
 
 /// How the opacity term Θ changes a canonical opacity logit o (paper §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
