@@ -70,7 +70,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Time in [0, 1] at which a run's surfels are deformed.
-        #[arg(long, default_value_t = 0.0)]
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         time: f64,
         /// Frames of a sequence per camera (numbered <view>_<frame>_rgb.png ...).
         #[arg(long, default_value_t = 1)]
@@ -92,7 +92,7 @@ enum Command {
         #[arg(long, default_value = "median")]
         depth: String,
         /// Resolution factor applied to the cameras (e.g. 0.5).
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
         scale: f64,
     },
     /// Train a space-time surfel model: canonical warm-up, then surfels and
@@ -216,7 +216,7 @@ enum Command {
         #[arg(long, default_value_t = 100_000)]
         points: usize,
         /// Millimetres per scene unit: also report distances in mm.
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         mm_per_unit: Option<f64>,
     },
     /// Write a built-in synthetic dynamic scene as a dataset (D-NeRF or the
@@ -390,8 +390,11 @@ fn run(cli: Cli) -> Result<(), String> {
             if !(0.0..=1.0).contains(&time) {
                 return Err(format!("--time {time}: in [0, 1]"));
             }
-            if frames == 0 || (frames > 1 && !sweep && !orbit) {
-                return Err("--frames N > 1 needs --sweep and/or --orbit".into());
+            if frames == 0 {
+                return Err("--frames 0: a sequence has at least 1 frame".into());
+            }
+            if frames > 1 && !sweep && !orbit {
+                return Err(format!("--frames {frames} needs --sweep and/or --orbit"));
             }
             let ctx = open(&cli)?;
             let (mut model, meta) = match (run, splats) {

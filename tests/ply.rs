@@ -80,7 +80,7 @@ fn f_rest_is_channel_major() {
 #[test]
 fn reads_ascii_low_degree_files_with_extra_properties() {
     let mut props = BASIC.to_vec();
-    props.insert(3, "scale_2"); // a 3DGS-style extra: ignored
+    props.insert(3, "confidence"); // an extra property: ignored
     let mut text = header(&props, 2, "ascii");
     text += "1 2 3 9 0.1 0.2 0.3 -1 -2 -3 1 0 0 0\n";
     text += "4 5 6 9 0.4 0.5 0.6 1 2 3 0 1 0 0\n";
@@ -109,7 +109,10 @@ fn malformed_files_are_errors_that_name_the_problem() {
     let mut bytes = header(BASIC, 3, "binary_little_endian").into_bytes();
     bytes.extend(std::iter::repeat_n(0u8, 4 * BASIC.len() * 2 + 7));
     let e = error_of(&bytes);
-    assert!(e.contains("ends after 2 of 3 vertex rows"), "{e}");
+    assert!(
+        e.contains("element vertex declares 3 rows, more than the 111 bytes"),
+        "{e}"
+    );
 
     let mut rest = BASIC.to_vec();
     let names: Vec<String> = (0..10).map(|i| format!("f_rest_{i}")).collect();
@@ -128,8 +131,27 @@ fn malformed_files_are_errors_that_name_the_problem() {
     text += "1 2 nan 0.1 0.2 0.3 -1 -2 -3 1 0 0 0\n";
     let e = error_of(text.as_bytes());
     assert!(e.contains("surfel 0") && e.contains("not finite"), "{e}");
+    let mut text = header(BASIC, 2, "ascii");
+    text += "1 2 3 0.1 0.2 0.3 -1 -2 -3 1 0 0 0\n1 2 3 0.1 0.2 0.3 -1 -2 -3 0 0 0 0\n";
+    let e = error_of(text.as_bytes());
+    assert!(e.contains("surfel 1 has the rotation (0, 0, 0, 0)"), "{e}");
+    let mut gaussians = BASIC.to_vec();
+    gaussians.push("scale_2");
+    let e = error_of(header(&gaussians, 0, "binary_little_endian").as_bytes());
+    assert!(
+        e.contains("scale_2") && e.contains("3D Gaussian splatting"),
+        "{e}"
+    );
 
     assert!(error_of(b"PLY\n").contains("not a PLY file"));
+    // Random bytes: not text at all.
+    let noise: Vec<u8> = (0..4000u32)
+        .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+        .collect();
+    assert!(error_of(&noise).contains("not a PLY file"));
+    let mut bytes = b"ply\nformat ascii 1.0\ncomment ".to_vec();
+    bytes.extend([0xffu8, 0xfe, b'\n']);
+    assert!(error_of(&bytes).contains("header line 3 is not text"));
     assert!(error_of(b"ply\nformat ascii 1.0\nelement vertex x\n").contains("bad count"));
     assert!(error_of(b"ply\nformat ascii 1.0\nelement vertex 1\n").contains("no end_header"));
     let e = error_of(b"ply\nformat ascii 1.0\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n3 0 1 2\n");
@@ -140,4 +162,48 @@ fn malformed_files_are_errors_that_name_the_problem() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("/nonexistent/splats.ply"), "{e}");
+}
+
+/// Counts a header declares are checked against the bytes after it before
+/// anything is allocated from them (a 2^32-1 count aborted on a 2 TB
+/// allocation, 2^64-1 panicked on capacity overflow).
+#[test]
+fn huge_declared_counts_are_errors_not_allocations() {
+    for count in ["4294967295", "18446744073709551615"] {
+        for format in ["binary_little_endian", "ascii"] {
+            let mut bytes = header(BASIC, 0, format)
+                .replace("element vertex 0", &format!("element vertex {count}"))
+                .into_bytes();
+            bytes.extend([0u8; 64]);
+            let e = error_of(&bytes);
+            assert!(
+                e.contains("test.ply")
+                    && e.contains(&format!("element vertex declares {count} rows"))
+                    && e.contains("64 bytes after the header"),
+                "{e}"
+            );
+            let path = temp(&format!("huge-{count}-{format}.ply"));
+            std::fs::write(&path, &bytes).unwrap();
+            let e = ply::read_mesh(&path).unwrap_err().to_string();
+            assert!(
+                e.contains(&path.display().to_string()) && e.contains("declares"),
+                "{e}"
+            );
+        }
+    }
+    // A face list: each row takes at least its count.
+    let mut bytes = b"ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nelement face 1000000000\nproperty list uchar int vertex_indices\nend_header\n".to_vec();
+    bytes.extend([3u8, 0, 0, 0, 0]);
+    let path = temp("huge-faces.ply");
+    std::fs::write(&path, &bytes).unwrap();
+    let e = ply::read_mesh(&path).unwrap_err().to_string();
+    assert!(e.contains("element face declares 1000000000 rows"), "{e}");
+    // Rows without properties would take no bytes at all.
+    let e = error_of(
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 18446744073709551615\nend_header\n",
+    );
+    assert!(
+        e.contains("has 18446744073709551615 rows but no properties"),
+        "{e}"
+    );
 }

@@ -203,6 +203,31 @@ fn render_errors_name_the_problem() {
         s(&root),
     ]);
     assert!(!ok && text.contains("--background"), "{text}");
+    // Negative numbers reach the range checks (clap took -1 for a flag), and
+    // --frames 0 says what is wrong with it.
+    for (flag, value, says) in [
+        ("--scale", "-1", "--scale -1: in (0, 16]"),
+        ("--time", "-0.5", "--time -0.5: in [0, 1]"),
+        (
+            "--frames",
+            "0",
+            "--frames 0: a sequence has at least 1 frame",
+        ),
+    ] {
+        let (ok, text) = st2dgs(&[
+            "render",
+            "--splats",
+            s(&good),
+            "--camera",
+            "c.json",
+            flag,
+            value,
+            "--sweep",
+            "--out",
+            s(&root),
+        ]);
+        assert!(!ok && text.contains(says), "{flag} {value}: {text}");
+    }
 }
 
 #[test]

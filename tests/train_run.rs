@@ -138,6 +138,43 @@ fn trains_end_to_end_above_a_psnr_bar() {
     let eval: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap();
     assert!(eval["geometry"]["mean"]["overall_mm"].as_f64().unwrap() > 0.0);
+    // Arguments that would give negative or NaN tables, or skip the geometry silently.
+    let bad = |job: st2dgs_vk::mesh::job::EvalRun| match st2dgs_vk::mesh::job::eval(&ctx, &job) {
+        Ok(_) => panic!(
+            "accepted {:?} / {:?} / {:?}",
+            job.mm_per_unit, job.meshes, job.gt
+        ),
+        Err(e) => e,
+    };
+    let job = || st2dgs_vk::mesh::job::EvalRun {
+        run: out.clone(),
+        meshes: None,
+        gt: None,
+        points: 100,
+        mm_per_unit: None,
+        quiet: true,
+    };
+    for mm in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
+        let e = bad(st2dgs_vk::mesh::job::EvalRun {
+            mm_per_unit: Some(mm),
+            ..job()
+        });
+        assert!(e.contains("--mm-per-unit must be a positive number"), "{e}");
+    }
+    let missing = out.join("no-such-meshes");
+    let e = bad(st2dgs_vk::mesh::job::EvalRun {
+        meshes: Some(missing.clone()),
+        ..job()
+    });
+    assert!(
+        e.contains(&missing.display().to_string()) && e.contains("no meshes.json"),
+        "{e}"
+    );
+    let e = bad(st2dgs_vk::mesh::job::EvalRun {
+        gt: Some(out.clone()),
+        ..job()
+    });
+    assert!(e.contains("no frames.json"), "{e}");
 }
 
 fn error_of(ctx: &st2dgs_vk::gpu::Context, run: &TrainRun) -> String {
@@ -216,6 +253,29 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
     train(&ctx, &short).unwrap();
     let e = error_of(&ctx, &short);
     assert!(e.contains("--resume"), "{e}");
+    // A pause the run would never reach (it was silently ignored).
+    let never = TrainRun {
+        pause_at: Some(0),
+        ..job(&data, &out.join("never"), &[])
+    };
+    let e = error_of(&ctx, &never);
+    assert!(e.contains("--pause-at 0"), "{e}");
+    assert!(!out.join("never").exists());
+    let e = error_of(
+        &ctx,
+        &TrainRun {
+            pause_at: Some(6),
+            ..job(
+                &data,
+                &out.join("past"),
+                &["warmup_iterations=5", "iterations=0"],
+            )
+        },
+    );
+    assert!(
+        e.contains("--pause-at 6") && e.contains("from iteration 1 to 5"),
+        "{e}"
+    );
     // A folder another trainer is using (it holds train.lock).
     let busy = out.join("busy");
     std::fs::create_dir_all(&busy).unwrap();

@@ -304,6 +304,29 @@ fn read_json(path: &Path) -> Result<Value, String> {
 }
 
 pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, String> {
+    if let Some(mm) = job.mm_per_unit.filter(|mm| !(mm.is_finite() && *mm > 0.0)) {
+        return Err(format!(
+            "--mm-per-unit must be a positive number of millimetres, not {mm}"
+        ));
+    }
+    // Folders given explicitly must hold what they are for; the defaults
+    // may be absent (no meshes yet, no ground truth for real data).
+    if let Some(dir) = job
+        .meshes
+        .as_ref()
+        .filter(|d| !d.join("meshes.json").is_file())
+    {
+        return Err(format!(
+            "{}: no meshes.json (`st2dgs-vk mesh` writes one)",
+            dir.display()
+        ));
+    }
+    if let Some(dir) = job.gt.as_ref().filter(|d| !d.join("frames.json").is_file()) {
+        return Err(format!(
+            "{}: no frames.json (ground truth as `st2dgs-vk synth` writes it under gt/)",
+            dir.display()
+        ));
+    }
     let mut info = open_run(ctx, &job.run)?;
     // Image metrics on the run's evaluation views.
     let views = load_views(&info.data, info.format, &info.config)?;

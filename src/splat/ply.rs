@@ -7,7 +7,7 @@
 //! property type, extra properties (ignored) and 0, 3, 8 or 15 f_rest
 //! coefficients per channel; anything else is an error naming the problem.
 use super::{ColorModel, Surfels, SH_C0, SH_COEFFS, SH_FLOATS};
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, Read, Write};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -103,6 +103,61 @@ struct Header {
     elements: Vec<Element>,
 }
 
+impl Header {
+    /// Checks the declared row counts against the `available` bytes after
+    /// the header, before anything is allocated from them: every row takes
+    /// at least its binary size (a list its count), or two bytes per value
+    /// in ASCII.
+    fn check_counts(&self, available: usize, path: &Path) -> Result<(), PlyError> {
+        let mut need: u128 = 0;
+        for e in &self.elements {
+            if e.count > 0 && e.list.is_none() && e.properties.is_empty() {
+                return Err(PlyError::Format {
+                    path: path.into(),
+                    problem: format!("element {} has {} rows but no properties", e.name, e.count),
+                });
+            }
+            let row = match (self.encoding, e.list) {
+                (Encoding::Ascii, Some(_)) => 2,
+                (Encoding::Ascii, None) => 2 * e.properties.len(),
+                (_, Some((count_ty, _))) => count_ty.size(),
+                (_, None) => e.properties.iter().map(|(_, t)| t.size()).sum(),
+            };
+            need += e.count as u128 * row as u128;
+            if need > available as u128 {
+                return Err(PlyError::Format {
+                    path: path.into(),
+                    problem: format!(
+                        "element {} declares {} rows, more than the {available} bytes after the header can hold",
+                        e.name, e.count
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The whole file in memory, so declared counts can be checked against the
+/// bytes that are there.
+fn read_bytes(path: &Path) -> Result<Vec<u8>, PlyError> {
+    std::fs::read(path).map_err(|source| PlyError::Io {
+        path: path.into(),
+        source,
+    })
+}
+
+/// The header of `bytes`, checked against the rest, and the rest.
+fn split_header<'a>(bytes: &'a [u8], path: &Path) -> Result<(Header, &'a [u8]), PlyError> {
+    let mut body = bytes;
+    let header = read_header(&mut body, path)?;
+    header.check_counts(body.len(), path)?;
+    Ok((header, body))
+}
+
+/// Longest header line read (comments included).
+const MAX_HEADER_LINE: usize = 4096;
+
 fn read_header(r: &mut impl BufRead, path: &Path) -> Result<Header, PlyError> {
     let fail = |problem: String| PlyError::Format {
         path: path.into(),
@@ -113,9 +168,32 @@ fn read_header(r: &mut impl BufRead, path: &Path) -> Result<Header, PlyError> {
         source,
     };
     let mut line = String::new();
+    let mut raw = Vec::new();
+    let mut number = 0;
+    // Header lines as bytes first: a binary file read as PLY is "not a
+    // PLY file", not an I/O error about UTF-8.
     let mut next = |line: &mut String| -> Result<bool, PlyError> {
+        raw.clear();
         line.clear();
-        Ok(r.read_line(line).map_err(io)? > 0)
+        number += 1;
+        let n = (&mut *r)
+            .take(MAX_HEADER_LINE as u64)
+            .read_until(b'\n', &mut raw)
+            .map_err(io)?;
+        if n == 0 {
+            return Ok(false);
+        }
+        match std::str::from_utf8(&raw) {
+            Ok(text) if n < MAX_HEADER_LINE || raw.ends_with(b"\n") => {
+                line.push_str(text);
+                Ok(true)
+            }
+            _ if number == 1 => Err(fail("not a PLY file (no 'ply' magic line)".into())),
+            Ok(_) => Err(fail(format!(
+                "header line {number} is over {MAX_HEADER_LINE} bytes"
+            ))),
+            Err(_) => Err(fail(format!("header line {number} is not text"))),
+        }
     };
     if !next(&mut line)? || line.trim_end() != "ply" {
         return Err(fail("not a PLY file (no 'ply' magic line)".into()));
@@ -183,19 +261,26 @@ fn read_header(r: &mut impl BufRead, path: &Path) -> Result<Header, PlyError> {
 
 /// Reads a 2DGS surfel PLY.
 pub fn read(path: &Path) -> Result<Surfels, PlyError> {
-    let file = std::fs::File::open(path).map_err(|source| PlyError::Io {
+    read_surfels(&read_bytes(path)?, path)
+}
+
+/// Reads a 2DGS surfel PLY from `r`; `path` names it in errors.
+pub fn read_from(r: &mut impl Read, path: &Path) -> Result<Surfels, PlyError> {
+    let mut bytes = Vec::new();
+    r.read_to_end(&mut bytes).map_err(|source| PlyError::Io {
         path: path.into(),
         source,
     })?;
-    read_from(&mut BufReader::new(file), path)
+    read_surfels(&bytes, path)
 }
 
-pub fn read_from(r: &mut impl BufRead, path: &Path) -> Result<Surfels, PlyError> {
+fn read_surfels(bytes: &[u8], path: &Path) -> Result<Surfels, PlyError> {
     let fail = |problem: String| PlyError::Format {
         path: path.into(),
         problem,
     };
-    let header = read_header(r, path)?;
+    let (header, mut r) = split_header(bytes, path)?;
+    let r = &mut r;
     let mut rows: Option<(Vec<String>, Vec<f64>, usize)> = None;
     for e in &header.elements {
         let values = read_element(r, e, header.encoding, path)?;
@@ -216,6 +301,11 @@ pub fn read_from(r: &mut impl BufRead, path: &Path) -> Result<Surfels, PlyError>
             .position(|n| n == name)
             .ok_or_else(|| fail(format!("vertex property {name} is missing")))
     };
+    if names.iter().any(|n| n == "scale_2") {
+        return Err(fail(
+            "vertex property scale_2: this is a 3D Gaussian splatting file; 2DGS surfels have two scales (scale_0, scale_1)".into(),
+        ));
+    }
     let rest = names.iter().filter(|n| n.starts_with("f_rest_")).count();
     let per_channel = rest / 3;
     if rest % 3 != 0 || ![0, 3, 8, 15].contains(&per_channel) {
@@ -254,6 +344,15 @@ pub fn read_from(r: &mut impl BufRead, path: &Path) -> Result<Surfels, PlyError>
         );
     }
     s.validate().map_err(|e| fail(e.to_string()))?;
+    if let Some(i) = s
+        .quats
+        .chunks_exact(4)
+        .position(|q| q.iter().all(|&c| c == 0.0))
+    {
+        return Err(fail(format!(
+            "surfel {i} has the rotation (0, 0, 0, 0), which is no orientation"
+        )));
+    }
     Ok(s)
 }
 
@@ -397,12 +496,8 @@ pub fn read_mesh(path: &Path) -> Result<(Vec<[f32; 3]>, Vec<Triangle>), PlyError
         path: path.into(),
         problem,
     };
-    let file = std::fs::File::open(path).map_err(|source| PlyError::Io {
-        path: path.into(),
-        source,
-    })?;
-    let mut r = BufReader::new(file);
-    let header = read_header(&mut r, path)?;
+    let bytes = read_bytes(path)?;
+    let (header, mut r) = split_header(&bytes, path)?;
     let mut points = None;
     let mut triangles = Vec::new();
     for e in &header.elements {

@@ -354,6 +354,9 @@ fn lock_run_folder(dir: &Path) -> Result<std::fs::File, String> {
 
 pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     let command_start = std::time::Instant::now();
+    if run.pause_at == Some(0) {
+        return Err("--pause-at 0: iterations count from 1, so the run would never pause".into());
+    }
     std::fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
     let _lock = lock_run_folder(&run.out)?;
     let ckpt_path = run.out.join(CHECKPOINT);
@@ -471,6 +474,16 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         }
     };
     let done_before = session.iteration();
+    if let Some(n) = run
+        .pause_at
+        .filter(|&n| n <= done_before || n > session.total())
+    {
+        return Err(format!(
+            "--pause-at {n}: this run goes from iteration {} to {}, so it would never pause there",
+            done_before + 1,
+            session.total()
+        ));
+    }
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
