@@ -191,21 +191,10 @@ fn render_errors_name_the_problem() {
         s(&root),
     ]);
     assert!(!ok && text.contains("not a D-NeRF"), "{text}");
-    let (ok, text) = st2dgs(&[
-        "render",
-        "--splats",
-        s(&good),
-        "--camera",
-        "c.json",
-        "--background",
-        "pink",
-        "--out",
-        s(&root),
-    ]);
-    assert!(!ok && text.contains("--background"), "{text}");
-    // Negative numbers reach the range checks (clap took -1 for a flag), and
-    // --frames 0 says what is wrong with it.
+    // A bad background; negative numbers reach the range checks (clap took
+    // -1 for a flag); --frames 0 says what is wrong with it.
     for (flag, value, says) in [
+        ("--background", "pink", "--background"),
         ("--scale", "-1", "--scale -1: in (0, 16]"),
         ("--time", "-0.5", "--time -0.5: in [0, 1]"),
         (
@@ -222,7 +211,6 @@ fn render_errors_name_the_problem() {
             "c.json",
             flag,
             value,
-            "--sweep",
             "--out",
             s(&root),
         ]);

@@ -233,10 +233,8 @@ void main() {
             for (uint k = 0u; k < w; k += 4u) {
                 for (uint m = 0u; m < SPI; ++m) {
                     vec4 vz = z1[m][k / 4u];
-                    v0[m] += MLP4(w1 + k * w + i) * vz.x + MLP4(w1 + (k + 1u) * w + i) * vz.y +
-                             MLP4(w1 + (k + 2u) * w + i) * vz.z + MLP4(w1 + (k + 3u) * w + i) * vz.w;
-                    v1[m] += MLP4(w1 + k * w + i1) * vz.x + MLP4(w1 + (k + 1u) * w + i1) * vz.y +
-                             MLP4(w1 + (k + 2u) * w + i1) * vz.z + MLP4(w1 + (k + 3u) * w + i1) * vz.w;
+                    v0[m] += LAYER4_T(w1, w, k, i, vz);
+                    v1[m] += LAYER4_T(w1, w, k, i1, vz);
                 }
             }
             for (uint m = 0u; m < SPI; ++m) {
@@ -262,10 +260,8 @@ void main() {
         for (uint o = 0u; o < w; o += 4u) {
             for (uint m = 0u; m < SPI; ++m) {
                 vec4 vh = v_h0[m][o / 4u];
-                v0[m] += MLP4(o * f + k) * vh.x + MLP4((o + 1u) * f + k) * vh.y +
-                         MLP4((o + 2u) * f + k) * vh.z + MLP4((o + 3u) * f + k) * vh.w;
-                v1[m] += MLP4(o * f + k1) * vh.x + MLP4((o + 1u) * f + k1) * vh.y +
-                         MLP4((o + 2u) * f + k1) * vh.z + MLP4((o + 3u) * f + k1) * vh.w;
+                v0[m] += LAYER4_T(0u, f, o, k, vh);
+                v1[m] += LAYER4_T(0u, f, o, k1, vh);
             }
         }
         for (uint m = 0u; m < SPI; ++m) {

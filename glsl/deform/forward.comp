@@ -45,10 +45,6 @@ vec4 head_output(uint w2, uint w, uint h, uint k, vec4 a2) {
     return acc;
 }
 
-// Four outputs o..o+3 of a layer with rows of `ins` weights from `at`, at input x.
-#define LAYER4(at, ins, o, k, x) vec4(dot(MLP4((at) + (o) * (ins) + (k)), x), dot(MLP4((at) + ((o) + 1u) * (ins) + (k)), x), \
-                                     dot(MLP4((at) + ((o) + 2u) * (ins) + (k)), x), dot(MLP4((at) + ((o) + 3u) * (ins) + (k)), x))
-
 void main() {
     uint base = linear_workgroup() * gl_WorkGroupSize.x * SPI + gl_LocalInvocationID.x;
     uint n[SPI];

@@ -39,6 +39,14 @@ const uint MLP_CHUNK_VEC4S = 4096u;
 #define MLP4(a) mlp_chunk[(a) / (4u * MLP_CHUNK_VEC4S)].v[((a) / 4u) % MLP_CHUNK_VEC4S]
 #define MLP1(a) MLP4((a) & ~3u)[(a) & 3u]
 
+// A layer's weights from `at` in rows of `ins`: LAYER4 is the contribution of
+// inputs k..k+3 (x) to outputs o..o+3; LAYER4_T, of rows o..o+3 (deltas d) to
+// the transposed product's outputs k..k+3, as the backward needs.
+#define LAYER4(at, ins, o, k, x) vec4(dot(MLP4((at) + (o) * (ins) + (k)), x), dot(MLP4((at) + ((o) + 1u) * (ins) + (k)), x), \
+                                     dot(MLP4((at) + ((o) + 2u) * (ins) + (k)), x), dot(MLP4((at) + ((o) + 3u) * (ins) + (k)), x))
+#define LAYER4_T(at, ins, o, k, d) (MLP4((at) + (o) * (ins) + (k)) * (d).x + MLP4((at) + ((o) + 1u) * (ins) + (k)) * (d).y + \
+                                    MLP4((at) + ((o) + 2u) * (ins) + (k)) * (d).z + MLP4((at) + ((o) + 3u) * (ins) + (k)) * (d).w)
+
 // Channels k..k+3 of a plane texel as one vector load (channels is a
 // multiple of 4, so every texel starts on a vec4; the including kernel
 // declares `planes4`). llvmpipe loads a vec4 in one pass over the lanes
