@@ -224,7 +224,9 @@ enum Command {
     /// ground-truth surface points and normals under gt/.
     Synth {
         /// Scene preset: simple (one deforming object), occlusion (objects
-        /// crossing, one appearing at t = 0.5) or thin (thin parts).
+        /// crossing, one appearing at t = 0.5), thin (thin parts) or walkers
+        /// (three articulated figures walking past each other across the
+        /// scene, one thin: large motion with occlusions).
         #[arg(long, default_value = "simple")]
         preset: String,
         /// dnerf (monocular: one moving camera) or panoptic (multi-view ring).

@@ -244,6 +244,60 @@ fn ground_truth_points_lie_on_the_traced_surface() {
 }
 
 #[test]
+fn walkers_limbs_stay_on_their_figure_and_travel_across_the_scene() {
+    let scene = Scene::preset("walkers").unwrap();
+    assert_eq!(scene.objects.len(), 18, "three figures of six parts");
+    for figure in scene.objects.chunks(6) {
+        let torso = &figure[0];
+        for t in [0.0, 0.21, 0.5, 0.83, 1.0] {
+            let travel =
+                torso.pose(t).to_world(DVec3::ZERO) - torso.pose(0.0).to_world(DVec3::ZERO);
+            assert!((travel.length() - 1.8 * t).abs() < 1e-9, "walks 1.8 units");
+            for limb in &figure[2..] {
+                let pose = limb.pose(t);
+                // The limb's top end (its pivot) moves with the torso, whatever the swing.
+                let pivot = limb.motion.swing.pivot;
+                let moved = pose.to_world(pivot) - limb.pose(0.0).to_world(pivot);
+                assert!((moved - travel).length() < 1e-9, "pivot follows the figure");
+            }
+        }
+        // The legs swing: the foot moves relative to the hip.
+        let leg = &figure[2];
+        let foot = |t: f64| {
+            let p = leg.pose(t);
+            p.to_world(-leg.motion.swing.pivot) - p.to_world(leg.motion.swing.pivot)
+        };
+        assert!((foot(0.1) - foot(0.0)).length() > 0.05, "legs swing");
+    }
+    // Ground truth lies on the union's surface: on one part, inside none.
+    let opts = SynthOptions {
+        gt_points: 3000,
+        ..options("walkers", Format::Panoptic, 3)
+    };
+    let dir = generate("walkers", &opts);
+    let index = json(&dir.join("gt/frames.json"));
+    for (f, t) in [(0usize, 0.0), (2, 1.0)] {
+        let points = read_ply_points(&dir.join(index["frames"][f]["points"].as_str().unwrap()));
+        assert!(
+            points.len() > 2000 && points.len() < 3000,
+            "{}",
+            points.len()
+        );
+        for (p, _) in points {
+            let sdf: Vec<f64> = scene
+                .objects
+                .iter()
+                .map(|o| o.world_sdf(&o.pose(t), p))
+                .collect();
+            let min = sdf.iter().copied().fold(f64::MAX, f64::min);
+            assert!(min.abs() < 1e-5, "on a surface: {min}");
+            assert!(sdf.iter().all(|&d| d > -1e-6), "inside no part");
+        }
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
 fn same_seed_same_bytes_and_clear_errors() {
     let opts = options("simple", Format::Panoptic, 9);
     let a = generate("det-a", &opts);
@@ -288,5 +342,8 @@ fn same_seed_same_bytes_and_clear_errors() {
         &mut |_| {},
     )
     .unwrap_err();
-    assert!(err.to_string().contains("simple, occlusion, thin"), "{err}");
+    assert!(
+        err.to_string().contains("simple, occlusion, thin, walkers"),
+        "{err}"
+    );
 }

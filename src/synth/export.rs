@@ -1,6 +1,6 @@
 //! Writes a synthetic scene as a dataset: cameras, images, masks, ground truth.
 use super::render::{render, Frame};
-use super::scene::Scene;
+use super::scene::{Object, Scene};
 use crate::camera::Camera;
 use crate::rng::Pcg32;
 use glam::DVec3;
@@ -289,9 +289,13 @@ fn write_panoptic(
     // Initial point cloud: surface samples at t = 0 with their texture colour, seg = 1.
     let mut data = Vec::new();
     let per_object = (opts.gt_points / scene.objects.len().max(1)).max(1);
-    for object in scene.objects.iter().filter(|o| o.visible(0.0)) {
+    let visible: Vec<_> = scene.objects.iter().filter(|o| o.visible(0.0)).collect();
+    for (i, object) in visible.iter().enumerate() {
         let pose = object.pose(0.0);
         for (p, _) in object.surface_samples(0.0, per_object / 4, rng) {
+            if inside_another(&visible, i, 0.0, p) {
+                continue;
+            }
             let c = object.albedo(pose.to_local(p));
             data.extend([p.x, p.y, p.z, c.x, c.y, c.z, 1.0].map(|v| v as f32));
         }
@@ -337,6 +341,16 @@ fn mask_png(path: &Path, frame: &Frame) -> Result<(), SynthError> {
     write_file(path, &bytes)
 }
 
+/// Whether `p` (on object `own`'s surface) lies inside another object: such
+/// points are hidden inside the union (a limb's end in a torso) and are not
+/// part of the scene's surface.
+fn inside_another(objects: &[&Object], own: usize, t: f64, p: DVec3) -> bool {
+    objects
+        .iter()
+        .enumerate()
+        .any(|(j, o)| j != own && o.world_sdf(&o.pose(t), p) < -1e-9)
+}
+
 fn write_ground_truth(
     out: &Path,
     scene: &Scene,
@@ -351,9 +365,14 @@ fn write_ground_truth(
         let visible: Vec<_> = scene.objects.iter().filter(|o| o.visible(time)).collect();
         let total_area: f64 = visible.iter().map(|o| o.shape.area()).sum();
         let mut points = Vec::new();
-        for o in &visible {
+        for (i, o) in visible.iter().enumerate() {
             let count = (opts.gt_points as f64 * o.shape.area() / total_area).round() as usize;
-            points.extend(o.surface_samples(time, count, rng));
+            let samples = o.surface_samples(time, count, rng);
+            points.extend(
+                samples
+                    .into_iter()
+                    .filter(|(p, _)| !inside_another(&visible, i, time, *p)),
+            );
         }
         let name = format!("gt/frame_{f:06}.ply");
         write_file(&out.join(&name), &points_ply(&points))?;

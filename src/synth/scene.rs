@@ -28,6 +28,30 @@ pub struct Motion {
     pub stretch_amplitude: f64,
     /// The object exists only from this time on (a sudden appearance).
     pub appears_at: f64,
+    /// A periodic swing about a pivot, after every motion above (a limb).
+    pub swing: Swing,
+}
+
+/// Rotation by `amplitude * sin(2 pi (cycles t) + phase)` radians about the
+/// world `axis` through the object's local point `pivot`, which stays where
+/// the rest of the motion puts it (a hip or a shoulder).
+#[derive(Clone, Copy, Debug)]
+pub struct Swing {
+    pub axis: DVec3,
+    pub amplitude: f64,
+    pub cycles: f64,
+    pub phase: f64,
+    pub pivot: DVec3,
+}
+
+impl Swing {
+    pub const NONE: Swing = Swing {
+        axis: DVec3::Z,
+        amplitude: 0.0,
+        cycles: 0.0,
+        phase: 0.0,
+        pivot: DVec3::ZERO,
+    };
 }
 
 impl Motion {
@@ -38,6 +62,7 @@ impl Motion {
             twist: (0.0, 0.0),
             stretch_amplitude: 0.0,
             appears_at: 0.0,
+            swing: Swing::NONE,
         }
     }
 }
@@ -93,12 +118,26 @@ impl Object {
     pub fn pose(&self, t: f64) -> Pose {
         let m = &self.motion;
         let (axis, turns) = m.spin;
-        let spin = DMat3::from_axis_angle(axis.normalize(), turns * std::f64::consts::TAU * t);
-        Pose {
+        let tau = std::f64::consts::TAU;
+        let spin = DMat3::from_axis_angle(axis.normalize(), turns * tau * t);
+        let pose = Pose {
             centre: m.path.0.lerp(m.path.1, t),
             rotation: spin * self.base_rotation,
             twist: m.twist.0 + (m.twist.1 - m.twist.0) * t,
-            stretch: 1.0 + m.stretch_amplitude * (std::f64::consts::TAU * t).sin(),
+            stretch: 1.0 + m.stretch_amplitude * (tau * t).sin(),
+        };
+        let sw = &m.swing;
+        if sw.amplitude == 0.0 {
+            return pose;
+        }
+        let angle = sw.amplitude * (tau * sw.cycles * t + sw.phase).sin();
+        let rotate = DMat3::from_axis_angle(sw.axis.normalize(), angle);
+        // Turn the posed object about the pivot's world position.
+        let pivot = pose.to_world(sw.pivot);
+        Pose {
+            centre: pivot - rotate * (pivot - pose.centre),
+            rotation: rotate * pose.rotation,
+            ..pose
         }
     }
 
@@ -186,7 +225,86 @@ pub struct Scene {
     pub objects: Vec<Object>,
 }
 
-pub const PRESETS: &[&str] = &["simple", "occlusion", "thin"];
+pub const PRESETS: &[&str] = &["simple", "occlusion", "thin", "walkers"];
+
+/// One articulated walker: torso, head, two legs and two arms (capsules and
+/// a sphere) walking in a straight line from `from` to `to` (ground points)
+/// with `steps` full walk cycles.
+struct Walker {
+    height: f64,
+    /// Radius of the torso and of the limbs.
+    radius: (f64, f64),
+    from: DVec3,
+    to: DVec3,
+    steps: f64,
+    texture: Texture,
+    colours: [DVec3; 2],
+}
+
+impl Walker {
+    fn objects(&self) -> Vec<Object> {
+        let h = self.height;
+        let (r_torso, r_limb) = self.radius;
+        let up = DVec3::Z;
+        let forward = (self.to - self.from).normalize();
+        let side = up.cross(forward);
+        let vertical = DMat3::from_rotation_x(std::f64::consts::FRAC_PI_2); // local y -> world z
+        let part = |shape: Shape, at: DVec3, swing: Swing| Object {
+            shape,
+            texture: self.texture,
+            colours: self.colours,
+            base_rotation: vertical,
+            motion: Motion {
+                path: (self.from + at, self.to + at),
+                swing,
+                ..Motion::fixed(DVec3::ZERO)
+            },
+        };
+        // A capsule hanging from `top`, swinging about it.
+        let limb = |top: DVec3, length: f64, phase: f64, amplitude: f64| {
+            let half = 0.5 * (length - r_limb);
+            part(
+                Shape::Capsule {
+                    half_length: half,
+                    radius: r_limb,
+                },
+                top - up * half,
+                Swing {
+                    axis: side,
+                    amplitude,
+                    cycles: self.steps,
+                    phase,
+                    pivot: DVec3::new(0.0, half, 0.0),
+                },
+            )
+        };
+        let (hip, shoulder) = (0.5 * h, 0.8 * h);
+        let half_torso = 0.5 * (shoulder - hip);
+        let pi = std::f64::consts::PI;
+        let (leg, arm) = (0.5 * h, 0.36 * h);
+        let hip_side = side * (0.5 * r_torso + r_limb).max(1.2 * r_limb);
+        let arm_side = side * (r_torso + 1.1 * r_limb);
+        vec![
+            part(
+                Shape::Capsule {
+                    half_length: half_torso,
+                    radius: r_torso,
+                },
+                up * (hip + half_torso),
+                Swing::NONE,
+            ),
+            part(
+                Shape::Sphere { radius: 0.085 * h },
+                up * (0.915 * h),
+                Swing::NONE,
+            ),
+            limb(up * hip + hip_side, leg, 0.0, 0.45),
+            limb(up * hip - hip_side, leg, pi, 0.45),
+            limb(up * shoulder + arm_side, arm, pi, 0.5),
+            limb(up * shoulder - arm_side, arm, 0.0, 0.5),
+        ]
+    }
+}
 
 impl Scene {
     pub fn preset(name: &str) -> Option<Scene> {
@@ -212,7 +330,7 @@ impl Scene {
                     spin: (DVec3::Z, 0.25),
                     twist: (0.0, 1.5),
                     stretch_amplitude: 0.15,
-                    appears_at: 0.0,
+                    ..Motion::fixed(DVec3::ZERO)
                 },
             }],
             // Two objects crossing in depth order, a torus appearing at t = 0.5.
@@ -302,6 +420,46 @@ impl Scene {
                     },
                 },
             ],
+            // Three articulated figures walking across most of the scene,
+            // past each other (occluding from many cameras); one is thin.
+            "walkers" => {
+                let floor = -0.55;
+                let ground = |x: f64, y: f64| DVec3::new(x, y, floor);
+                [
+                    Walker {
+                        height: 1.0,
+                        radius: (0.13, 0.06),
+                        from: ground(-0.9, -0.25),
+                        to: ground(0.9, -0.25),
+                        steps: 2.0,
+                        texture: Texture::Checker {
+                            cells_per_unit: 8.0,
+                        },
+                        colours: orange,
+                    },
+                    Walker {
+                        height: 0.8,
+                        radius: (0.1, 0.05),
+                        from: ground(0.9, 0.25),
+                        to: ground(-0.9, 0.25),
+                        steps: 2.5,
+                        texture: Texture::Noise { per_unit: 10.0 },
+                        colours: blue,
+                    },
+                    Walker {
+                        height: 0.9,
+                        radius: (0.045, 0.025),
+                        from: ground(-0.5, 0.9),
+                        to: ground(-0.5, -0.9),
+                        steps: 2.0,
+                        texture: Texture::Stripes { per_unit: 12.0 },
+                        colours: green,
+                    },
+                ]
+                .iter()
+                .flat_map(Walker::objects)
+                .collect()
+            }
             _ => return None,
         };
         let name = PRESETS.iter().find(|p| **p == name)?;
