@@ -8,7 +8,7 @@ use st2dgs_vk::camera::Camera;
 use st2dgs_vk::gpu::{Buffer, Recorder};
 use st2dgs_vk::mesh::chamfer::{chamfer, chamfer_brute_force, KdTree};
 use st2dgs_vk::mesh::extract::extract;
-use st2dgs_vk::mesh::{TriMesh, TsdfVolume};
+use st2dgs_vk::mesh::{TriMesh, TsdfGrid, TsdfVolume};
 use st2dgs_vk::render::DepthKind;
 use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::channel;
@@ -208,6 +208,107 @@ fn sphere_and_torus_from_analytic_depth() {
     let (positions, triangles) = st2dgs_vk::splat::ply::read_mesh(&dir.join("torus.ply")).unwrap();
     assert_eq!(positions, mesh.positions);
     assert_eq!(triangles, mesh.triangles);
+}
+
+/// A grid of the given values (x fastest), every voxel observed.
+fn grid_of(dims: [u32; 3], tsdf: Vec<f32>) -> TsdfGrid {
+    let n = tsdf.len();
+    TsdfGrid {
+        origin: [0.0; 3],
+        voxel: 1.0,
+        dims,
+        tsdf,
+        weight: vec![1.0; n],
+        colour: vec![0; n],
+    }
+}
+
+/// Volume enclosed by a closed mesh (positive when it winds outwards).
+fn signed_volume(mesh: &TriMesh) -> f64 {
+    mesh.triangles
+        .iter()
+        .map(|t| {
+            let p = t.map(|v| DVec3::from_array(mesh.positions[v as usize].map(f64::from)));
+            p[0].dot(p[1].cross(p[2])) / 6.0
+        })
+        .sum()
+}
+
+#[test]
+fn marching_cubes_closes_every_case_and_winds_outwards() {
+    // Each of the 256 sign patterns of one cube, with random magnitudes,
+    // inside a grid that is outside everywhere else: one closed surface
+    // around the inside corners, every triangle wound outwards.
+    let mut rng = Pcg32::new(11);
+    for case in 1..255u32 {
+        for _ in 0..4 {
+            let mut tsdf = vec![1.0f32; 64];
+            for c in 0..8u32 {
+                let v = ((1 + (c & 1)) + 4 * (1 + ((c >> 1) & 1)) + 16 * (1 + (c >> 2))) as usize;
+                let m = 0.05 + rng.next_f32();
+                tsdf[v] = if case >> c & 1 == 1 { -m } else { m };
+            }
+            let mesh = extract(&grid_of([4, 4, 4], tsdf));
+            assert!(mesh.is_watertight(), "case {case:#010b}: not closed");
+            assert!(
+                signed_volume(&mesh) > 0.0,
+                "case {case:#010b}: winds inwards"
+            );
+        }
+    }
+    // Random fields: many components and ambiguous faces, still closed, and
+    // never more than five triangles per cube.
+    for seed in 0..20 {
+        let mut rng = Pcg32::new(100 + seed);
+        let n = 10u32;
+        let tsdf: Vec<f32> = (0..n * n * n)
+            .map(|v| {
+                let (i, j, k) = (v % n, v / n % n, v / (n * n));
+                if [i, j, k].iter().any(|&c| c == 0 || c == n - 1) {
+                    1.0
+                } else {
+                    rng.next_f32() - 0.6
+                }
+            })
+            .collect();
+        // The trilinear interpolant of the values (voxel centres at i + 0.5).
+        let field = |p: DVec3| {
+            let q = p - DVec3::splat(0.5);
+            let c = q.floor().clamp(DVec3::ZERO, DVec3::splat(n as f64 - 2.0));
+            let f = q - c;
+            let mut sum = 0.0;
+            for corner in 0..8u32 {
+                let o = [corner & 1, corner >> 1 & 1, corner >> 2];
+                let v = (c.x as u32 + o[0]) + n * (c.y as u32 + o[1]) + n * n * (c.z as u32 + o[2]);
+                let w: f64 = (0..3)
+                    .map(|a| if o[a] == 1 { f[a] } else { 1.0 - f[a] })
+                    .product();
+                sum += w * tsdf[v as usize] as f64;
+            }
+            sum
+        };
+        let mesh = extract(&grid_of([n, n, n], tsdf.clone()));
+        assert!(mesh.is_watertight(), "seed {seed}: not closed");
+        assert!(signed_volume(&mesh) > 0.0, "seed {seed}: winds inwards");
+        // Each triangle faces up the field (towards the outside).
+        let outward = mesh
+            .triangles
+            .iter()
+            .filter(|t| {
+                let p = t.map(|v| DVec3::from_array(mesh.positions[v as usize].map(f64::from)));
+                let normal = (p[1] - p[0]).cross(p[2] - p[0]);
+                let centre = (p[0] + p[1] + p[2]) / 3.0;
+                let e = 1e-3 * normal.normalize_or_zero();
+                normal.length() < 1e-9 || field(centre + e) > field(centre - e)
+            })
+            .count();
+        assert!(
+            outward as f64 >= 0.97 * mesh.triangles.len() as f64,
+            "seed {seed}: {outward} of {} triangles face outwards",
+            mesh.triangles.len()
+        );
+        assert!(mesh.triangles.len() <= 5 * ((n - 1) * (n - 1) * (n - 1)) as usize);
+    }
 }
 
 #[test]

@@ -1,73 +1,80 @@
-//! Surface extraction from a TSDF grid by marching tetrahedra: each cube of
-//! eight voxel centres is cut into the six tetrahedra of the Kuhn
-//! triangulation (the same diagonal on every cube face, so neighbouring cubes
-//! agree and the surface is closed wherever the volume is observed), and
-//! each tetrahedron holds zero, one or two triangles at the zero crossing.
-//! Vertices are shared per grid edge. Cubes with an unobserved corner
-//! (weight 0) hold none. (Marching tetrahedra instead of the 256-case cube
-//! table: the same surface up to triangulation, no ambiguous cases.)
+//! Surface extraction from a TSDF grid by marching cubes. Each cube of eight
+//! voxel centres holds the zero crossings on its twelve edges; on each of its
+//! six faces the crossings are joined in pairs by segments, and the segments
+//! chain into closed polygons inside the cube, triangulated as fans. A face
+//! with two diagonal inside corners is ambiguous: the asymptotic decider
+//! (the sign of the bilinear interpolant's saddle) picks whether its inside
+//! corners are joined. Every rule reads only the face's four values, so
+//! neighbouring cubes cut their shared face alike and the surface is closed
+//! wherever the volume is observed. (The case table follows from these rules
+//! instead of being written out: 256 cases, no holes.) Vertices are shared
+//! per grid edge; cubes with an unobserved corner (weight 0) hold none.
 use super::{TriMesh, TsdfGrid};
 use rayon::prelude::*;
 use std::collections::HashMap;
 
-/// The six Kuhn tetrahedra of a unit cube: corners as (dx, dy, dz) bits.
-const TETS: [[u8; 4]; 6] = {
-    // Paths 000 -> +a -> +a+b -> 111 over the permutations (a, b, c).
-    const fn bit(axis: u8) -> u8 {
-        1 << axis
-    }
-    let perms = [
-        [0, 1, 2],
-        [0, 2, 1],
-        [1, 0, 2],
-        [1, 2, 0],
-        [2, 0, 1],
-        [2, 1, 0],
-    ];
-    let mut out = [[0u8; 4]; 6];
-    let mut p = 0;
-    while p < 6 {
-        let [a, b, _] = perms[p];
-        out[p] = [0, bit(a), bit(a) | bit(b), 7];
-        p += 1;
-    }
-    out
-};
+/// The cube's faces, corners (bits x | y << 1 | z << 2) counter-clockwise
+/// seen from outside the cube: -x, +x, -y, +y, -z, +z.
+const FACES: [[u8; 4]; 6] = [
+    [0, 4, 6, 2],
+    [1, 3, 7, 5],
+    [0, 1, 5, 4],
+    [2, 6, 7, 3],
+    [0, 2, 3, 1],
+    [4, 5, 7, 6],
+];
 
-/// A triangle as three grid edges, each (lower voxel index, higher voxel index).
-type EdgeTri = [(u32, u32); 3];
+/// A vertex of the extracted surface: the crossing on a grid edge (lower
+/// voxel index, higher voxel index), shared by the cubes around the edge, or
+/// the centre of one cube's polygon (by its index in the slab).
+#[derive(Clone, Copy)]
+enum Vertex {
+    Edge(u32, u32),
+    Centre(u32),
+}
+
+/// One z slab of cubes: triangles, and the polygon centres they use.
+#[derive(Default)]
+struct Slab {
+    triangles: Vec<[Vertex; 3]>,
+    centres: Vec<([f32; 3], [u8; 3])>,
+}
 
 pub fn extract(grid: &TsdfGrid) -> TriMesh {
     let [nx, ny, nz] = grid.dims;
     if nx < 2 || ny < 2 || nz < 2 {
         return TriMesh::default();
     }
-    let slabs: Vec<Vec<EdgeTri>> = (0..nz - 1)
+    let slabs: Vec<Slab> = (0..nz - 1)
         .into_par_iter()
         .map(|k| {
-            let mut tris = Vec::new();
+            let mut slab = Slab::default();
             for j in 0..ny - 1 {
                 for i in 0..nx - 1 {
-                    cube(grid, i, j, k, &mut tris);
+                    cube(grid, i, j, k, &mut slab);
                 }
             }
-            tris
+            slab
         })
         .collect();
     let mut mesh = TriMesh::default();
     let mut vertex_of: HashMap<(u32, u32), u32> = HashMap::new();
-    for tri in slabs.into_iter().flatten() {
-        let mut t = [0u32; 3];
-        for (slot, &(a, b)) in t.iter_mut().zip(&tri) {
-            *slot = *vertex_of.entry((a, b)).or_insert_with(|| {
-                let (pos, colour) = crossing(grid, a, b);
-                mesh.positions.push(pos);
-                mesh.colors.push(colour);
-                (mesh.positions.len() - 1) as u32
-            });
+    for slab in slabs {
+        let base = mesh.positions.len() as u32;
+        for (pos, colour) in slab.centres {
+            mesh.positions.push(pos);
+            mesh.colors.push(colour);
         }
-        if t[0] != t[1] && t[1] != t[2] && t[0] != t[2] {
-            mesh.triangles.push(t);
+        for tri in slab.triangles {
+            mesh.triangles.push(tri.map(|v| match v {
+                Vertex::Centre(c) => base + c,
+                Vertex::Edge(a, b) => *vertex_of.entry((a, b)).or_insert_with(|| {
+                    let (pos, colour) = crossing(grid, a, b);
+                    mesh.positions.push(pos);
+                    mesh.colors.push(colour);
+                    (mesh.positions.len() - 1) as u32
+                }),
+            }));
         }
     }
     mesh.compute_normals();
@@ -95,7 +102,14 @@ fn crossing(grid: &TsdfGrid, a: u32, b: u32) -> ([f32; 3], [u8; 3]) {
     )
 }
 
-fn cube(grid: &TsdfGrid, i: u32, j: u32, k: u32, out: &mut Vec<EdgeTri>) {
+/// Index of the cube edge between corners a and b (which differ in one bit):
+/// the lower corner times 3 plus the axis.
+fn edge_slot(a: u8, b: u8) -> usize {
+    let (lo, hi) = (a.min(b), a.max(b));
+    3 * lo as usize + (hi ^ lo).trailing_zeros() as usize
+}
+
+fn cube(grid: &TsdfGrid, i: u32, j: u32, k: u32, out: &mut Slab) {
     let mut idx = [0u32; 8];
     let mut f = [0f32; 8];
     let mut inside = 0;
@@ -111,63 +125,140 @@ fn cube(grid: &TsdfGrid, i: u32, j: u32, k: u32, out: &mut Vec<EdgeTri>) {
     if inside == 0 || inside == 8 {
         return;
     }
-    for tet in TETS {
-        let v = tet.map(|c| idx[c as usize]);
-        let val = tet.map(|c| f[c as usize]);
-        tetrahedron(grid, v, val, out);
-    }
-}
-
-fn edge(a: u32, b: u32) -> (u32, u32) {
-    (a.min(b), a.max(b))
-}
-
-fn tetrahedron(grid: &TsdfGrid, v: [u32; 4], f: [f32; 4], out: &mut Vec<EdgeTri>) {
-    let ins: Vec<usize> = (0..4).filter(|&i| f[i] < 0.0).collect();
-    let outs: Vec<usize> = (0..4).filter(|&i| f[i] >= 0.0).collect();
-    let mut tris: Vec<EdgeTri> = Vec::new();
-    match ins.len() {
-        1 | 3 => {
-            let (apex, others) = if ins.len() == 1 {
-                (ins[0], &outs)
-            } else {
-                (outs[0], &ins)
-            };
-            tris.push([0, 1, 2].map(|e| edge(v[apex], v[others[e]])));
-        }
-        2 => {
-            let (a, b, c, d) = (ins[0], ins[1], outs[0], outs[1]);
-            let q = [
-                edge(v[a], v[c]),
-                edge(v[a], v[d]),
-                edge(v[b], v[d]),
-                edge(v[b], v[c]),
-            ];
-            tris.push([q[0], q[1], q[2]]);
-            tris.push([q[0], q[2], q[3]]);
-        }
-        _ => return,
-    }
-    // Orient every triangle from the inside (negative) towards the outside.
-    let centre = |list: &[usize]| {
-        let mut s = [0.0f32; 3];
-        for &i in list {
-            let (x, y, z) = coords(grid, v[i]);
-            let p = grid.centre(x, y, z);
-            for c in 0..3 {
-                s[c] += p[c] / list.len() as f32;
+    // next[e]: the crossing that follows crossing e on its polygon. Walking
+    // a face counter-clockwise from outside, an edge where the walk enters
+    // the inside starts a segment and the edge where it leaves ends it, so
+    // each crossing starts one segment (on one of its two faces) and ends
+    // one (on the other), and the polygons wind outwards.
+    let mut next = [u8::MAX; 24];
+    let ins = |c: u8| f[c as usize] < 0.0;
+    for face in FACES {
+        let cut = |a: usize| edge_slot(face[a % 4], face[(a + 1) % 4]);
+        let inside: Vec<usize> = (0..4).filter(|&a| ins(face[a])).collect();
+        match inside.len() {
+            0 | 4 => {}
+            2 if inside[1] - inside[0] == 2 => {
+                // Ambiguous: a = face[0] or face[1] and its diagonal are inside.
+                let v = face.map(|c| f[c as usize] as f64);
+                let saddle = (v[0] * v[2] - v[1] * v[3]) / (v[0] + v[2] - v[1] - v[3]);
+                let joined = saddle < 0.0;
+                for a in 0..4 {
+                    // Separate: a segment around each inside corner; joined:
+                    // one around each outside corner.
+                    if ins(face[a]) == joined {
+                        continue;
+                    }
+                    let (from, to) = if joined {
+                        (cut(a), cut(a + 3))
+                    } else {
+                        (cut(a + 3), cut(a))
+                    };
+                    next[from] = to as u8;
+                }
+            }
+            _ => {
+                // One inside arc: enters at the edge before its first
+                // corner, leaves at the edge after its last.
+                let first = (0..4)
+                    .find(|&a| ins(face[a]) && !ins(face[(a + 3) % 4]))
+                    .unwrap();
+                let mut last = first;
+                while ins(face[(last + 1) % 4]) {
+                    last += 1;
+                }
+                next[cut(first + 3)] = cut(last) as u8;
             }
         }
-        s
+    }
+    let grid_edge = |slot: usize| {
+        let (lo, axis) = (slot / 3, slot % 3);
+        let (a, b) = (idx[lo], idx[lo | (1 << axis)]);
+        Vertex::Edge(a.min(b), a.max(b))
     };
-    let (ci, co) = (centre(&ins), centre(&outs));
-    let outward = [co[0] - ci[0], co[1] - ci[1], co[2] - ci[2]];
-    for mut t in tris {
-        let p = t.map(|(a, b)| crossing(grid, a, b).0);
-        let n = super::cross(super::sub(p[1], p[0]), super::sub(p[2], p[0]));
-        if n[0] * outward[0] + n[1] * outward[1] + n[2] * outward[2] < 0.0 {
-            t.swap(1, 2);
+    let mut done = [false; 24];
+    for start in 0..24 {
+        if next[start] == u8::MAX || done[start] {
+            continue;
         }
-        out.push(t);
+        let mut slots = Vec::with_capacity(12);
+        let mut e = start;
+        while !done[e] {
+            done[e] = true;
+            slots.push(e);
+            e = next[e] as usize;
+        }
+        let mut tris = Vec::with_capacity(slots.len() - 2);
+        if triangulate(&slots, &mut tris) {
+            out.triangles
+                .extend(tris.into_iter().map(|t| t.map(grid_edge)));
+            continue;
+        }
+        // No such triangulation (a few polygons that wind around the cube):
+        // a fan from the polygon's centre, which lies on no face.
+        let corners: Vec<Vertex> = slots.iter().map(|&e| grid_edge(e)).collect();
+        let points: Vec<_> = corners
+            .iter()
+            .map(|v| match *v {
+                Vertex::Edge(a, b) => crossing(grid, a, b),
+                Vertex::Centre(_) => unreachable!("polygon corners are edge crossings"),
+            })
+            .collect();
+        let mean = |c: usize| points.iter().map(|p| p.0[c]).sum::<f32>() / points.len() as f32;
+        let tint = |c: usize| {
+            (points.iter().map(|p| p.1[c] as f32).sum::<f32>() / points.len() as f32).round() as u8
+        };
+        let centre = Vertex::Centre(out.centres.len() as u32);
+        out.centres.push(([0, 1, 2].map(mean), [0, 1, 2].map(tint)));
+        for w in 0..corners.len() {
+            out.triangles
+                .push([centre, corners[w], corners[(w + 1) % corners.len()]]);
+        }
     }
 }
+
+/// Triangles of the polygon (cube edge slots in order) whose inner edges
+/// join corners on no common cube face. A polygon that crosses a face twice
+/// could otherwise get an edge, or a whole triangle, lying in that face,
+/// which the neighbouring cube's polygon would use too: four triangles on
+/// one edge. A fan from the first corner where that works; otherwise the
+/// triangle on the first edge is searched for among those that leave
+/// triangulable halves (the polygons have at most 12 corners).
+fn triangulate(polygon: &[usize], out: &mut Vec<[usize; 3]>) -> bool {
+    let n = polygon.len();
+    if n < 3 {
+        return true;
+    }
+    let apart = |x: usize, y: usize| CUBE_EDGE_FACES[x] & CUBE_EDGE_FACES[y] == 0;
+    let (a, b) = (polygon[0], polygon[1]);
+    for k in 2..n {
+        let c = polygon[k];
+        if (k > 2 && !apart(b, c)) || (k < n - 1 && !apart(c, a)) {
+            continue;
+        }
+        let mark = out.len();
+        out.push([a, b, c]);
+        let rest: Vec<usize> = polygon[k..].iter().copied().chain([a]).collect();
+        if triangulate(&polygon[1..=k], out) && triangulate(&rest, out) {
+            return true;
+        }
+        out.truncate(mark);
+    }
+    false
+}
+
+/// The faces (bits in `FACES` order) each cube edge slot lies on.
+const CUBE_EDGE_FACES: [u8; 24] = {
+    let mut out = [0u8; 24];
+    let mut f = 0;
+    while f < 6 {
+        let mut a = 0;
+        while a < 4 {
+            let (c0, c1) = (FACES[f][a], FACES[f][(a + 1) % 4]);
+            let (lo, hi) = if c0 < c1 { (c0, c1) } else { (c1, c0) };
+            out[3 * lo as usize + (hi ^ lo).trailing_zeros() as usize] |= 1 << f;
+            a += 1;
+        }
+        f += 1;
+    }
+    out
+};
