@@ -109,7 +109,8 @@ int st2dgs_model_save(st2dgs_model *model, const char *path);
 int st2dgs_model_load(st2dgs_context *context, const char *path, st2dgs_model **out_model);
 /* rgba: rgba_len = 4 x width x height floats, interleaved RGBA, alpha = coverage. */
 int st2dgs_model_render(st2dgs_model *model, const st2dgs_camera *camera, float time, float *rgba, size_t rgba_len);
-/* TSDF fusion of the dataset's cameras (plus interpolated views) at `time`;
+/* TSDF fusion of the dataset's cameras (plus interpolated views) at `time`,
+ * marching cubes, simplified within a quarter voxel (as `mesh`);
  * resolution: voxels along the longest side of the surfels' box (8..1024). */
 int st2dgs_model_mesh(st2dgs_model *model, st2dgs_dataset *dataset, float time, uint32_t resolution,
                       st2dgs_mesh **out_mesh);

@@ -166,9 +166,10 @@ enum Command {
     },
     /// Per-timestamp meshes of a trained run: depth and colour rendered from
     /// the training cameras (plus two interpolated views between neighbours)
-    /// fused into a TSDF on the GPU, marching tetrahedra, the largest
-    /// connected components kept; one PLY (vertex colours and normals) per
-    /// timestamp in RUN/meshes/ with meshes.json.
+    /// fused into a TSDF on the GPU, marching cubes, the largest connected
+    /// components kept, simplified by quadric edge collapses; one PLY
+    /// (vertex colours and normals) per timestamp in RUN/meshes/ with
+    /// meshes.json.
     Mesh {
         /// A training run folder.
         #[arg(long)]
@@ -191,6 +192,10 @@ enum Command {
         /// Keep the N largest connected components (0: keep all).
         #[arg(long, default_value_t = 50)]
         components: usize,
+        /// Simplify while the surface moves by at most this many voxels
+        /// (root mean square over the area; 0: keep every triangle).
+        #[arg(long, default_value_t = 0.25)]
+        simplify: f32,
         /// Depth fused: median or expected.
         #[arg(long, default_value = "median")]
         depth: String,
@@ -550,6 +555,7 @@ fn run(cli: Cli) -> Result<(), String> {
             ref pseudo_views,
             max_cameras,
             components,
+            simplify,
             ref depth,
             ref out,
         } => {
@@ -575,6 +581,9 @@ fn run(cli: Cli) -> Result<(), String> {
             if trunc.is_nan() || trunc <= 0.0 {
                 return Err(format!("--trunc {trunc}: positive"));
             }
+            if !(0.0..=4.0).contains(&simplify) {
+                return Err(format!("--simplify {simplify}: voxels in [0, 4]"));
+            }
             let ctx = open(&cli)?;
             let job = st2dgs_vk::mesh::job::MeshRun {
                 times,
@@ -583,6 +592,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 pseudo_views: pseudo,
                 max_cameras: max_cameras.max(1),
                 keep_components: components,
+                simplify_voxels: simplify,
                 depth,
                 out: out.clone(),
                 ..st2dgs_vk::mesh::job::MeshRun::new(run)

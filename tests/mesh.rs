@@ -1,4 +1,4 @@
-//! Meshing: TSDF fusion + marching tetrahedra on analytic depth maps of a
+//! Meshing: TSDF fusion + marching cubes (+ simplification) on analytic depth maps of a
 //! sphere and a torus (Chamfer to the true surface under half a voxel,
 //! watertight), connected components, mesh PLY round trip, and the k-d tree
 //! Chamfer against brute force.
@@ -7,6 +7,7 @@ use glam::DVec3;
 use st2dgs_vk::camera::Camera;
 use st2dgs_vk::gpu::{Buffer, Recorder};
 use st2dgs_vk::mesh::chamfer::{chamfer, chamfer_brute_force, KdTree};
+use st2dgs_vk::mesh::decimate::decimate;
 use st2dgs_vk::mesh::extract::extract;
 use st2dgs_vk::mesh::{TriMesh, TsdfGrid, TsdfVolume};
 use st2dgs_vk::render::DepthKind;
@@ -171,6 +172,21 @@ fn sphere_and_torus_from_analytic_depth() {
     let mesh = fuse(&sphere, -0.9, 0.9, voxel);
     check_surface("sphere", &sphere, &truth, voxel, &mesh);
     assert_eq!(mesh.components().len(), 1);
+    // Simplified within a quarter voxel: closed, one component, genus 0,
+    // far fewer triangles, as accurate.
+    let simple = decimate(&mesh, 0.25 * voxel);
+    check_surface("sphere simplified", &sphere, &truth, voxel, &simple);
+    assert_eq!(simple.components().len(), 1);
+    let euler = |m: &TriMesh| {
+        m.positions.len() as i64 - (m.triangles.len() * 3 / 2) as i64 + m.triangles.len() as i64
+    };
+    assert_eq!(euler(&simple), 2);
+    assert!(
+        simple.triangles.len() * 3 < mesh.triangles.len(),
+        "{} of {} triangles left",
+        simple.triangles.len(),
+        mesh.triangles.len()
+    );
 
     let (big, small) = (0.6, 0.22);
     let torus = |p: DVec3| {
@@ -193,6 +209,9 @@ fn sphere_and_torus_from_analytic_depth() {
         .collect();
     let mesh = fuse(&torus, -0.95, 0.95, voxel);
     check_surface("torus", &torus, &truth, voxel, &mesh);
+    let simple = decimate(&mesh, 0.25 * voxel);
+    check_surface("torus simplified", &torus, &truth, voxel, &simple);
+    assert_eq!(euler(&simple), 0, "genus 1 kept");
     // One component, genus 1: V - E + F = 0.
     assert_eq!(mesh.components().len(), 1);
     let edges = mesh.triangles.len() * 3 / 2;

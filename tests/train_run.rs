@@ -23,8 +23,8 @@ fn trains_end_to_end_above_a_psnr_bar() {
         "densify_every=50",
         "opacity_reset_every=0",
         "sh_degree_every=100",
-        "distortion_from=100",
-        "normal_from=100",
+        "distortion_start=0.5",
+        "normal_start=0.5",
         "checkpoint_every=100",
         "eval_every=150",
     ];
@@ -230,6 +230,11 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
         ("max_surfels_per_pixel=-1", "max_surfels_per_pixel"),
         ("colour=red", "unknown key"),
         ("iterations", "key=value"),
+        ("normal_start=1.5", "normal_start"),
+        (
+            "distortion_from=500",
+            "distortion_start, a fraction of each stage",
+        ),
     ] {
         let e = error_of(&ctx, &job(&data, &out.join("run"), &[set]));
         assert!(

@@ -1,5 +1,6 @@
 //! `st2dgs-vk mesh` and `st2dgs-vk eval` on a training run folder.
 use super::chamfer::{chamfer, Chamfer};
+use super::decimate::decimate;
 use super::extract::extract;
 use super::{TriMesh, TsdfVolume};
 use crate::camera::Camera;
@@ -32,6 +33,8 @@ pub struct MeshRun {
     pub max_cameras: usize,
     /// Keep this many largest connected components (0: all).
     pub keep_components: usize,
+    /// Simplification tolerance in voxels (0: none).
+    pub simplify_voxels: f32,
     pub depth: DepthKind,
     /// Output folder (default RUN/meshes).
     pub out: Option<PathBuf>,
@@ -48,6 +51,7 @@ impl MeshRun {
             pseudo_views: true,
             max_cameras: 60,
             keep_components: 50,
+            simplify_voxels: 0.25,
             depth: DepthKind::Median,
             out: None,
             quiet: false,
@@ -205,7 +209,12 @@ pub fn mesh_at(
         on_view();
     }
     let grid = volume.download().map_err(|e| e.to_string())?;
-    Ok(extract(&grid).keep_largest_components(job.keep_components))
+    let mesh = extract(&grid).keep_largest_components(job.keep_components);
+    Ok(if job.simplify_voxels > 0.0 {
+        decimate(&mesh, job.simplify_voxels * voxel)
+    } else {
+        mesh
+    })
 }
 
 pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {

@@ -4,6 +4,7 @@
 //! compared with ground truth by Chamfer distances (`chamfer`). `job` holds
 //! the `mesh` and `eval` commands.
 pub mod chamfer;
+pub mod decimate;
 pub mod extract;
 pub mod job;
 pub mod tsdf;

@@ -33,11 +33,12 @@ pub struct TrainConfig {
     pub lambda_distortion: f64,
     pub lambda_normal: f64,
     pub lambda_mask: f64,
-    pub distortion_from: u64,
-    pub normal_from: u64,
+    pub distortion_start: f64,
+    pub normal_start: f64,
     pub regularisers: bool,
     pub mask_loss: bool,
     pub mask_decay: bool,
+    pub time_curriculum: f64,
     pub depth: String,
     pub opacity_mode: String,
     pub field_channels: u32,
@@ -84,11 +85,12 @@ pub const KEYS: &[(&str, &str)] = &[
     ("lambda_distortion", "depth-distortion weight"),
     ("lambda_normal", "normal-consistency weight"),
     ("lambda_mask", "mask-loss weight (decays linearly to 0 when mask_decay)"),
-    ("distortion_from", "iteration the distortion loss starts (each stage)"),
-    ("normal_from", "iteration the normal-consistency loss starts (each stage)"),
+    ("distortion_start", "fraction of each stage after which the distortion loss is on (2DGS: 3K of 30K iterations)"),
+    ("normal_start", "fraction of each stage after which normal consistency is on (2DGS: 7K of 30K iterations)"),
     ("regularisers", "geometry regularisers (distortion and normal consistency) on or off"),
     ("mask_loss", "mask loss on or off (used only where the data has masks)"),
     ("mask_decay", "decay the mask weight linearly to 0 over each stage"),
+    ("time_curriculum", "multi-view data: fraction of the joint stage over which the timestamps it trains on widen from the warm-up's to all of them (0 = all from the start): motion far from the canonical pose is learnt from the motion next to it"),
     ("depth", "surface depth for normal consistency: median or expected"),
     ("opacity_mode", "opacity deformation: composition, addition, multiplication or none"),
     ("field_channels", "features per plane texel and level (multiple of 4)"),
@@ -142,11 +144,12 @@ impl TrainConfig {
             lambda_distortion: s.weights.distortion as f64,
             lambda_normal: s.weights.normal as f64,
             lambda_mask: s.weights.mask as f64,
-            distortion_from: s.distortion_from,
-            normal_from: s.normal_from,
+            distortion_start: 0.1,
+            normal_start: 7.0 / 30.0,
             regularisers: true,
             mask_loss: true,
             mask_decay: true,
+            time_curriculum: 0.4,
             depth: "median".into(),
             opacity_mode: "composition".into(),
             field_channels: if dnerf { 32 } else { 16 },
@@ -189,8 +192,6 @@ impl TrainConfig {
             densify_every: 100,
             opacity_reset_every: 1_000,
             sh_degree_every: 500,
-            distortion_from: 500,
-            normal_from: 1_000,
             field_channels: 16,
             field_width: if format == Format::DNerf { 64 } else { 24 },
             field_resolution: 32,
@@ -305,10 +306,17 @@ impl TrainConfig {
             "lambda_distortion" => self.lambda_distortion = num(v)?,
             "lambda_normal" => self.lambda_normal = num(v)?,
             "lambda_mask" => self.lambda_mask = num(v)?,
-            "distortion_from" => self.distortion_from = uint(v)?,
-            "normal_from" => self.normal_from = uint(v)?,
+            "distortion_start" => self.distortion_start = num(v)?,
+            "normal_start" => self.normal_start = num(v)?,
+            "distortion_from" | "normal_from" => {
+                return Err(format!(
+                    "{key} is now {}_start, a fraction of each stage",
+                    key.trim_end_matches("_from")
+                ))
+            }
             "regularisers" => self.regularisers = boolean(v)?,
             "mask_loss" => self.mask_loss = boolean(v)?,
+            "time_curriculum" => self.time_curriculum = num(v)?,
             "mask_decay" => self.mask_decay = boolean(v)?,
             "depth" => self.depth = string(v)?,
             "opacity_mode" => self.opacity_mode = string(v)?,
@@ -384,6 +392,13 @@ impl TrainConfig {
             "0 (none) or positive minutes",
         )?;
         check((1..=64).contains(&self.batch), "batch", "between 1 and 64")?;
+        for (value, key) in [
+            (self.distortion_start, "distortion_start"),
+            (self.normal_start, "normal_start"),
+            (self.time_curriculum, "time_curriculum"),
+        ] {
+            check((0.0..=1.0).contains(&value), key, "a fraction in [0, 1]")?;
+        }
         check(self.densify_every > 0, "densify_every", "at least 1")?;
         check(self.sh_degree_every > 0, "sh_degree_every", "at least 1")?;
         check(
@@ -464,8 +479,8 @@ impl TrainConfig {
                 },
                 distortion: (self.lambda_distortion * geometry) as f32,
             },
-            distortion_from: self.distortion_from,
-            normal_from: self.normal_from,
+            distortion_start: self.distortion_start as f32,
+            normal_start: self.normal_start as f32,
             mask_decay: self.mask_decay,
             depth: if self.depth == "expected" {
                 DepthSource::Expected
@@ -564,11 +579,12 @@ impl TrainConfig {
         put("lambda_distortion", self.lambda_distortion.into());
         put("lambda_normal", self.lambda_normal.into());
         put("lambda_mask", self.lambda_mask.into());
-        put("distortion_from", self.distortion_from.into());
-        put("normal_from", self.normal_from.into());
+        put("distortion_start", self.distortion_start.into());
+        put("normal_start", self.normal_start.into());
         put("regularisers", self.regularisers.into());
         put("mask_loss", self.mask_loss.into());
         put("mask_decay", self.mask_decay.into());
+        put("time_curriculum", self.time_curriculum.into());
         put("depth", self.depth.clone().into());
         put("opacity_mode", self.opacity_mode.clone().into());
         put("field_channels", self.field_channels.into());

@@ -92,8 +92,8 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
         }
     };
     // Late-schedule losses (distortion, normals) on, as in most of a run.
-    trainer.config.distortion_from = 0;
-    trainer.config.normal_from = 0;
+    trainer.config.distortion_start = 0.0;
+    trainer.config.normal_start = 0.0;
     let mut rng = Pcg32::new(1);
     let mut profile = Profile::default();
     let mut frames = Vec::new();

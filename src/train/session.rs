@@ -14,6 +14,9 @@ struct Stage {
     name: &'static str,
     iterations: u64,
     views: Vec<usize>,
+    /// The joint stage on multi-view data: the warm-up's time, from which
+    /// the trained times widen (`time_curriculum`).
+    grows_from: Option<f64>,
 }
 
 pub struct Session {
@@ -54,30 +57,52 @@ fn stages(
     times: &[f64],
     monocular: bool,
 ) -> Result<[Stage; 2], String> {
-    let warmup: Vec<usize> = if monocular {
-        (0..views.len()).collect()
+    let warmup_time = if monocular {
+        None
     } else {
-        let t = *times.get(config.warmup_frame).ok_or_else(|| {
+        Some(*times.get(config.warmup_frame).ok_or_else(|| {
             format!(
                 "warmup_frame {}: the dataset has {} timestamps",
                 config.warmup_frame,
                 times.len()
             )
-        })?;
-        (0..views.len()).filter(|&i| views[i].time == t).collect()
+        })?)
+    };
+    let warmup: Vec<usize> = match warmup_time {
+        None => (0..views.len()).collect(),
+        Some(t) => (0..views.len()).filter(|&i| views[i].time == t).collect(),
     };
     Ok([
         Stage {
             name: "warmup",
             iterations: config.warmup_iterations,
             views: warmup,
+            grows_from: None,
         },
         Stage {
             name: "joint",
             iterations: config.iterations,
             views: (0..views.len()).collect(),
+            grows_from: warmup_time.filter(|_| config.time_curriculum > 0.0),
         },
     ])
+}
+
+/// How far from the warm-up's time `t0` a step trains at `progress` (0..1)
+/// through the curriculum: at least to the nearest other timestamp, growing
+/// linearly to the farthest; None once it is over.
+fn curriculum_reach(times: &[f64], t0: f64, progress: f64) -> Option<f64> {
+    if progress >= 1.0 {
+        return None;
+    }
+    let distance = |t: &f64| (t - t0).abs();
+    let farthest = times.iter().map(distance).fold(0.0, f64::max);
+    let nearest = times
+        .iter()
+        .map(distance)
+        .filter(|&d| d > 0.0)
+        .fold(f64::MAX, f64::min);
+    Some((progress * farthest).max(nearest) + 1e-9)
 }
 
 impl Session {
@@ -240,6 +265,16 @@ impl Session {
         Some(planned)
     }
 
+    /// The times the current step may train on, as (centre, reach); None
+    /// when every time is open.
+    fn time_window(&self) -> Option<(f64, f64)> {
+        let stage = &self.stages[self.stage];
+        let t0 = stage.grows_from?;
+        let span = self.config.time_curriculum * stage.iterations as f64;
+        let progress = (self.trainer.iteration + 1) as f64 / span.max(1.0);
+        curriculum_reach(&self.times, t0, progress).map(|reach| (t0, reach))
+    }
+
     pub fn finished(&self) -> bool {
         self.iteration() >= self.total()
     }
@@ -295,8 +330,18 @@ impl Session {
             }
         }
         let stage = &self.stages[self.stage];
+        let window = self.time_window();
+        let views: Vec<usize> = match window {
+            Some((t0, reach)) => stage
+                .views
+                .iter()
+                .copied()
+                .filter(|&i| (self.views[i].time - t0).abs() <= reach)
+                .collect(),
+            None => stage.views.clone(),
+        };
         let batch: Vec<usize> = (0..self.config.batch)
-            .map(|_| stage.views[self.rng.below(stage.views.len() as u32) as usize])
+            .map(|_| views[self.rng.below(views.len() as u32) as usize])
             .collect();
         let step_views: Vec<StepView> = batch
             .iter()
@@ -316,5 +361,34 @@ impl Session {
         }
         self.recent_ms.push_back(entry.step_ms);
         Ok((self.iteration(), name, entry))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::curriculum_reach;
+
+    #[test]
+    fn the_curriculum_widens_from_the_warmup_time_to_all_times() {
+        let times: Vec<f64> = (0..11).map(|i| i as f64 / 10.0).collect();
+        let open = |t0: f64, progress: f64| -> Vec<f64> {
+            let reach = curriculum_reach(&times, t0, progress);
+            times
+                .iter()
+                .copied()
+                .filter(|t| reach.is_none_or(|r| (t - t0).abs() <= r))
+                .collect()
+        };
+        // First the warm-up time and its neighbours, never fewer.
+        assert_eq!(open(0.0, 0.0), vec![0.0, 0.1]);
+        assert_eq!(open(0.5, 0.01), vec![0.4, 0.5, 0.6]);
+        // Halfway: half the distance to the farthest time.
+        assert_eq!(open(0.0, 0.5).len(), 6);
+        assert_eq!(open(0.5, 0.5), vec![0.3, 0.4, 0.5, 0.6, 0.7]);
+        // Done: everything.
+        assert_eq!(open(0.0, 1.0).len(), 11);
+        assert_eq!(curriculum_reach(&times, 0.0, 1.0), None);
+        // One timestamp: nothing to widen to.
+        assert!(curriculum_reach(&[0.0], 0.0, 0.0).unwrap() > 1.0);
     }
 }

@@ -19,9 +19,10 @@ pub struct StaticConfig {
     pub iterations: u64,
     pub background: [f32; 3],
     pub weights: LossWeights,
-    /// Distortion and normal consistency switch on at these iterations.
-    pub distortion_from: u64,
-    pub normal_from: u64,
+    /// Distortion and normal consistency switch on after these fractions
+    /// of the stage's iterations.
+    pub distortion_start: f32,
+    pub normal_start: f32,
     /// The mask weight decays linearly to 0 by the end.
     pub mask_decay: bool,
     pub depth: DepthSource,
@@ -50,8 +51,8 @@ impl Default for StaticConfig {
             iterations: 30_000,
             background: [0.0; 3],
             weights: LossWeights::default(),
-            distortion_from: 3_000,
-            normal_from: 7_000,
+            distortion_start: 0.1,
+            normal_start: 7.0 / 30.0,
             mask_decay: true,
             depth: DepthSource::Median,
             densify_from: 500,
@@ -269,10 +270,11 @@ impl Trainer {
         let it = self.iteration;
         let c = self.config.clone();
         let mut weights = c.weights;
-        if it < c.distortion_from {
+        let started = |fraction: f32| it as f64 >= fraction as f64 * c.iterations as f64;
+        if !started(c.distortion_start) {
             weights.distortion = 0.0;
         }
-        if it < c.normal_from {
+        if !started(c.normal_start) {
             weights.normal = 0.0;
         }
         if c.mask_decay {

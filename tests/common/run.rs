@@ -45,7 +45,7 @@ pub const SHORT: &[&str] = &[
     "densify_every=20",
     "densify_until=50",
     "opacity_reset_every=0",
-    "distortion_from=30",
-    "normal_from=30",
+    "distortion_start=0.5",
+    "normal_start=0.5",
     "checkpoint_every=0",
 ];
