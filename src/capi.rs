@@ -676,7 +676,7 @@ pub unsafe extern "C" fn st2dgs_model_mesh(
             ..MeshRun::new(std::path::Path::new(""))
         };
         let cameras = crate::mesh::job::fusion_cameras(&cams, job.max_cameras, job.pseudo_views);
-        let mesh: TriMesh =
+        let (mesh, _): (TriMesh, _) =
             mesh_at(&m.ctx, &mut m.model, &cameras, time, &job, || {}).map_err(device)?;
         out(
             out_mesh,

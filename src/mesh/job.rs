@@ -184,6 +184,17 @@ fn fusion_box(s: &Surfels, resolution: u32) -> Option<([f32; 3], [f32; 3], f32)>
     ))
 }
 
+/// Seconds of each part of meshing one timestamp.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MeshSeconds {
+    /// Rendering the views and fusing them into the TSDF (GPU), downloading it.
+    pub fuse: f64,
+    /// Marching cubes and the connected components (CPU).
+    pub extract: f64,
+    /// Quadric simplification (CPU).
+    pub simplify: f64,
+}
+
 /// Fuses `cameras` rendered by `model` at `time` and extracts the surface.
 pub fn mesh_at(
     ctx: &Context,
@@ -192,10 +203,11 @@ pub fn mesh_at(
     time: f32,
     job: &MeshRun,
     mut on_view: impl FnMut(),
-) -> Result<TriMesh, String> {
+) -> Result<(TriMesh, MeshSeconds), String> {
+    let start = std::time::Instant::now();
     let surfels = model.surfels_at(time).map_err(|e| e.to_string())?;
     let Some((lo, hi, voxel)) = fusion_box(&surfels, job.resolution) else {
-        return Ok(TriMesh::default());
+        return Ok((TriMesh::default(), MeshSeconds::default()));
     };
     let volume =
         TsdfVolume::new(ctx, lo, hi, voxel, job.trunc_voxels * voxel).map_err(|e| e.to_string())?;
@@ -209,12 +221,20 @@ pub fn mesh_at(
         on_view();
     }
     let grid = volume.download().map_err(|e| e.to_string())?;
+    let fused = std::time::Instant::now();
     let mesh = extract(&grid).keep_largest_components(job.keep_components);
-    Ok(if job.simplify_voxels > 0.0 {
+    let extracted = std::time::Instant::now();
+    let mesh = if job.simplify_voxels > 0.0 {
         decimate(&mesh, job.simplify_voxels * voxel)
     } else {
         mesh
-    })
+    };
+    let seconds = MeshSeconds {
+        fuse: (fused - start).as_secs_f64(),
+        extract: (extracted - fused).as_secs_f64(),
+        simplify: extracted.elapsed().as_secs_f64(),
+    };
+    Ok((mesh, seconds))
 }
 
 pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
@@ -249,7 +269,7 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
     let mut written = Vec::new();
     for (k, &t) in times.iter().enumerate() {
         let start = std::time::Instant::now();
-        let mesh = mesh_at(ctx, &mut info.model, &cameras, t as f32, job, || {
+        let (mesh, parts) = mesh_at(ctx, &mut info.model, &cameras, t as f32, job, || {
             done += 1;
             if !job.quiet {
                 progress.update(done, &format!("frame {}/{}", k + 1, times.len()));
@@ -260,6 +280,8 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
         list.push(json!({
             "file": name, "time": t, "vertices": mesh.positions.len(),
             "triangles": mesh.triangles.len(), "seconds": start.elapsed().as_secs_f64(),
+            "fuse_seconds": parts.fuse, "extract_seconds": parts.extract,
+            "simplify_seconds": parts.simplify,
         }));
         written.push(out.join(&name));
     }
