@@ -537,8 +537,8 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         let elapsed = elapsed_before + session_start.elapsed().as_secs_f64() - eval_seconds;
         writeln!(
             log,
-            "{{\"iteration\": {iteration}, \"stage\": \"{stage}\", \"loss\": {:.6}, \"photometric\": {:.6}, \"psnr\": {:.3}, \"surfels\": {}, \"step_ms\": {:.2}, \"elapsed_s\": {elapsed:.2}}}",
-            entry.loss, entry.photometric, entry.psnr, entry.surfels, entry.step_ms
+            "{{\"iteration\": {iteration}, \"stage\": \"{stage}\", \"time\": {:.4}, \"loss\": {:.6}, \"photometric\": {:.6}, \"psnr\": {:.3}, \"surfels\": {}, \"step_ms\": {:.2}, \"elapsed_s\": {elapsed:.2}}}",
+            entry.time, entry.loss, entry.photometric, entry.psnr, entry.surfels, entry.step_ms
         )
         .map_err(|e| format!("{}: {e}", log_path.display()))?;
         if !run.quiet {

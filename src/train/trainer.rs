@@ -83,6 +83,8 @@ pub struct StepLog {
     pub psnr: f64,
     pub surfels: usize,
     pub step_ms: f64,
+    /// Mean time of the step's views.
+    pub time: f64,
 }
 
 /// 2DGS's scene extent: 1.1 x the largest camera distance from their mean.
@@ -357,6 +359,7 @@ impl Trainer {
             psnr: psnr(mse),
             surfels: self.state.count(),
             step_ms: start.elapsed().as_secs_f64() * 1e3,
+            time: views.iter().map(|v| v.time as f64).sum::<f64>() / views.len().max(1) as f64,
         })
     }
 
