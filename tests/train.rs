@@ -146,6 +146,9 @@ fn dynamic_fit_beats_a_static_fit_of_equal_length() {
         densify_every: 50,
         lr_planes: (1e-2, 1e-3),
         lr_mlp: (1e-3, 1e-4),
+        // Photometric only, as this compares the fits' motion, not geometry.
+        distortion_start: 1.0,
+        normal_start: 1.0,
         ..StaticConfig::default()
     };
     let field = FieldConfig {

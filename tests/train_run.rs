@@ -233,7 +233,7 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
         ("normal_start=1.5", "normal_start"),
         (
             "distortion_from=500",
-            "distortion_start, a fraction of each stage",
+            "distortion_start, a fraction of the joint stage",
         ),
     ] {
         let e = error_of(&ctx, &job(&data, &out.join("run"), &[set]));

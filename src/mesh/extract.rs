@@ -138,14 +138,15 @@ fn cube(grid: &TsdfGrid, i: u32, j: u32, k: u32, out: &mut Slab) {
         match inside.len() {
             0 | 4 => {}
             2 if inside[1] - inside[0] == 2 => {
-                // Ambiguous: a = face[0] or face[1] and its diagonal are inside.
+                // Ambiguous: two diagonal corners inside. The bilinear
+                // interpolant's saddle decides whether they are joined.
                 let v = face.map(|c| f[c as usize] as f64);
                 let saddle = (v[0] * v[2] - v[1] * v[3]) / (v[0] + v[2] - v[1] - v[3]);
                 let joined = saddle < 0.0;
-                for a in 0..4 {
+                for (a, &corner) in face.iter().enumerate() {
                     // Separate: a segment around each inside corner; joined:
                     // one around each outside corner.
-                    if ins(face[a]) == joined {
+                    if ins(corner) == joined {
                         continue;
                     }
                     let (from, to) = if joined {

@@ -85,12 +85,12 @@ pub const KEYS: &[(&str, &str)] = &[
     ("lambda_distortion", "depth-distortion weight"),
     ("lambda_normal", "normal-consistency weight"),
     ("lambda_mask", "mask-loss weight (decays linearly to 0 when mask_decay)"),
-    ("distortion_start", "fraction of each stage after which the distortion loss is on (2DGS: 3K of 30K iterations)"),
-    ("normal_start", "fraction of each stage after which normal consistency is on (2DGS: 7K of 30K iterations)"),
+    ("distortion_start", "fraction of the joint stage after which the distortion loss is on (2DGS: 3K of 30K iterations); the warm-up has none"),
+    ("normal_start", "fraction of the joint stage after which normal consistency is on (2DGS: 7K of 30K iterations); the warm-up has none"),
     ("regularisers", "geometry regularisers (distortion and normal consistency) on or off"),
     ("mask_loss", "mask loss on or off (used only where the data has masks)"),
     ("mask_decay", "decay the mask weight linearly to 0 over each stage"),
-    ("time_curriculum", "multi-view data: fraction of the joint stage over which the timestamps it trains on widen from the warm-up's to all of them (0 = all from the start): motion far from the canonical pose is learnt from the motion next to it"),
+    ("time_curriculum", "multi-view data: fraction of the joint stage over which the timestamps it trains on widen from the warm-up's to all of them (0 = all from the start)"),
     ("depth", "surface depth for normal consistency: median or expected"),
     ("opacity_mode", "opacity deformation: composition, addition, multiplication or none"),
     ("field_channels", "features per plane texel and level (multiple of 4)"),
@@ -149,7 +149,7 @@ impl TrainConfig {
             regularisers: true,
             mask_loss: true,
             mask_decay: true,
-            time_curriculum: 0.4,
+            time_curriculum: 0.0,
             depth: "median".into(),
             opacity_mode: "composition".into(),
             field_channels: if dnerf { 32 } else { 16 },
@@ -192,6 +192,8 @@ impl TrainConfig {
             densify_every: 100,
             opacity_reset_every: 1_000,
             sh_degree_every: 500,
+            distortion_start: 0.25,
+            normal_start: 0.5,
             field_channels: 16,
             field_width: if format == Format::DNerf { 64 } else { 24 },
             field_resolution: 32,
@@ -310,7 +312,7 @@ impl TrainConfig {
             "normal_start" => self.normal_start = num(v)?,
             "distortion_from" | "normal_from" => {
                 return Err(format!(
-                    "{key} is now {}_start, a fraction of each stage",
+                    "{key} is now {}_start, a fraction of the joint stage",
                     key.trim_end_matches("_from")
                 ))
             }
@@ -462,8 +464,11 @@ impl TrainConfig {
             .map_err(|e| format!("field: {e}"))
     }
 
-    /// The training step's schedule for a stage of `iterations`.
-    pub fn stage(&self, iterations: u64, background: [f32; 3]) -> StaticConfig {
+    /// The training step's schedule for a stage of `iterations`: the
+    /// canonical warm-up (`joint` false) or the joint stage. Distortion and
+    /// normal consistency act in the joint stage only (as 2DGS's 3K / 7K
+    /// starts did in the paper's 3K-iteration warm-up).
+    pub fn stage(&self, iterations: u64, background: [f32; 3], joint: bool) -> StaticConfig {
         let defaults = StaticConfig::default();
         let geometry = if self.regularisers { 1.0 } else { 0.0 };
         StaticConfig {
@@ -479,8 +484,12 @@ impl TrainConfig {
                 },
                 distortion: (self.lambda_distortion * geometry) as f32,
             },
-            distortion_start: self.distortion_start as f32,
-            normal_start: self.normal_start as f32,
+            distortion_start: if joint {
+                self.distortion_start as f32
+            } else {
+                1.0
+            },
+            normal_start: if joint { self.normal_start as f32 } else { 1.0 },
             mask_decay: self.mask_decay,
             depth: if self.depth == "expected" {
                 DepthSource::Expected

@@ -59,7 +59,7 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
     let cameras: Vec<_> = views.train.iter().map(|v| v.camera.clone()).collect();
     let times = distinct_times(&views.train);
     // One densification, at the last measured step, so its passes show.
-    let mut stage = config.stage(p.warmup + p.steps, background);
+    let mut stage = config.stage(p.warmup + p.steps, background, p.joint);
     stage.densify_from = p.warmup + p.steps;
     stage.densify_every = p.warmup + p.steps;
     stage.densify_until = u64::MAX;

@@ -142,7 +142,7 @@ impl Session {
             ctx,
             &cameras,
             &initial,
-            &config.stage(config.warmup_iterations, background),
+            &config.stage(config.warmup_iterations, background, false),
         )
         .map_err(|e| e.to_string())?;
         let count = initial.len();
@@ -187,7 +187,7 @@ impl Session {
         let trainer = Trainer::restore(
             ctx,
             &cameras,
-            &config.stage(iterations, background),
+            &config.stage(iterations, background, stage >= 1),
             snapshot,
         )
         .map_err(|e| e.to_string())?;
@@ -318,9 +318,9 @@ impl Session {
                     let field =
                         self.config
                             .field(field_box(&surfels), self.times.len(), self.monocular);
-                    self.trainer.config = self
-                        .config
-                        .stage(self.stages[1].iterations, self.background);
+                    self.trainer.config =
+                        self.config
+                            .stage(self.stages[1].iterations, self.background, true);
                     self.trainer
                         .enable_field(&field, self.config.seed)
                         .map_err(|e| e.to_string())?;
