@@ -229,11 +229,27 @@ impl TrainConfig {
             None => default_preset,
         };
         let mut config = Self::preset(preset, format).map_err(|e| format!("{origin}: {e}"))?;
+        const LEGACY_STARTS: [&str; 2] = ["distortion_from", "normal_from"];
         for (key, v) in obj {
-            if key != "preset" {
+            if key != "preset" && !LEGACY_STARTS.contains(&key.as_str()) {
                 config
                     .set(key, v)
                     .map_err(|e| format!("{origin}: key {key:?}: {e}"))?;
+            }
+        }
+        // Runs and files from before the starts were fractions: the joint
+        // stage's start iteration becomes its fraction of the stage.
+        for key in LEGACY_STARTS {
+            if let Some(v) = obj.get(key) {
+                let from = v
+                    .as_u64()
+                    .ok_or_else(|| format!("{origin}: key {key:?}: expected an iteration"))?;
+                let fraction = (from as f64 / config.iterations.max(1) as f64).min(1.0);
+                if key == "distortion_from" {
+                    config.distortion_start = fraction;
+                } else {
+                    config.normal_start = fraction;
+                }
             }
         }
         config.validate().map_err(|e| format!("{origin}: {e}"))?;
@@ -650,5 +666,24 @@ mod tests {
         let mut explicit = quick;
         explicit.field_time_resolution = 40;
         assert_eq!(time_resolution(&explicit, 200, true), 40);
+    }
+
+    #[test]
+    fn configs_from_before_fractional_starts_still_load() {
+        let old = serde_json::json!({
+            "preset": "paper", "iterations": 30000, "distortion_from": 3000, "normal_from": 7000
+        });
+        let c = TrainConfig::from_json(&old, "quick", Format::DNerf, "old.json").unwrap();
+        assert!((c.distortion_start - 0.1).abs() < 1e-12);
+        assert!((c.normal_start - 7.0 / 30.0).abs() < 1e-12);
+        let bad = serde_json::json!({"distortion_from": "soon"});
+        let e = TrainConfig::from_json(&bad, "quick", Format::DNerf, "old.json").unwrap_err();
+        assert!(
+            e.contains("old.json") && e.contains("distortion_from"),
+            "{e}"
+        );
+        let mut quick = TrainConfig::quick(Format::DNerf);
+        let e = quick.apply_override("normal_from=10").unwrap_err();
+        assert!(e.contains("normal_start"), "{e}");
     }
 }
