@@ -6,6 +6,7 @@
 //! topology (the link condition), flip or squash a face, or move an open
 //! boundary, so a closed mesh stays closed with the same genus.
 use super::TriMesh;
+use glam::DVec3;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
@@ -14,8 +15,8 @@ use std::collections::BinaryHeap;
 struct Quadric([f64; 10]);
 
 impl Quadric {
-    fn plane(n: [f64; 3], d: f64) -> Self {
-        let [a, b, c] = n;
+    fn plane(n: DVec3, d: f64) -> Self {
+        let [a, b, c] = n.to_array();
         Quadric([
             a * a,
             a * b,
@@ -38,9 +39,9 @@ impl Quadric {
         Quadric(q)
     }
 
-    fn error(&self, p: [f64; 3]) -> f64 {
+    fn error(&self, p: DVec3) -> f64 {
         let q = &self.0;
-        let [x, y, z] = p;
+        let [x, y, z] = p.to_array();
         q[0] * x * x
             + 2.0 * q[1] * x * y
             + 2.0 * q[2] * x * z
@@ -54,7 +55,7 @@ impl Quadric {
     }
 
     /// The point of least error, when the quadric pins one down.
-    fn minimiser(&self) -> Option<[f64; 3]> {
+    fn minimiser(&self) -> Option<DVec3> {
         let q = &self.0;
         let m =
             glam::DMat3::from_cols_array(&[q[0], q[1], q[2], q[1], q[4], q[5], q[2], q[5], q[7]]);
@@ -63,8 +64,7 @@ impl Quadric {
         if det.abs() <= 1e-9 * scale * scale * scale {
             return None;
         }
-        let p = m.inverse() * glam::DVec3::new(-q[3], -q[6], -q[8]);
-        Some(p.to_array())
+        Some(m.inverse() * DVec3::new(-q[3], -q[6], -q[8]))
     }
 }
 
@@ -95,24 +95,8 @@ impl PartialOrd for Candidate {
     }
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
 struct Simplifier {
-    positions: Vec<[f64; 3]>,
+    positions: Vec<DVec3>,
     colours: Vec<[f64; 3]>,
     quadrics: Vec<Quadric>,
     faces: Vec<[u32; 3]>,
@@ -127,7 +111,11 @@ struct Simplifier {
 impl Simplifier {
     fn new(mesh: &TriMesh) -> Self {
         let n = mesh.positions.len();
-        let positions: Vec<[f64; 3]> = mesh.positions.iter().map(|p| p.map(f64::from)).collect();
+        let positions: Vec<DVec3> = mesh
+            .positions
+            .iter()
+            .map(|p| DVec3::from_array(p.map(f64::from)))
+            .collect();
         let colours = (0..n)
             .map(|i| mesh.colors.get(i).map_or([200.0; 3], |c| c.map(f64::from)))
             .collect();
@@ -136,12 +124,12 @@ impl Simplifier {
         let mut edges = std::collections::HashMap::new();
         for (f, t) in mesh.triangles.iter().enumerate() {
             let p = t.map(|v| positions[v as usize]);
-            let normal = cross(sub(p[1], p[0]), sub(p[2], p[0]));
-            let twice_area = dot(normal, normal).sqrt();
+            let normal = (p[1] - p[0]).cross(p[2] - p[0]);
+            let twice_area = normal.length();
             if twice_area > 0.0 {
-                let n = normal.map(|c| c / twice_area);
+                let n = normal / twice_area;
                 // Area-weighted, so that many small faces do not outvote a big one.
-                let q = Quadric::plane(n, -dot(n, p[0]));
+                let q = Quadric::plane(n, -n.dot(p[0]));
                 let weighted = Quadric(q.0.map(|x| x * 0.5 * twice_area));
                 for &v in t {
                     quadrics[v as usize] = quadrics[v as usize].add(weighted);
@@ -185,10 +173,10 @@ impl Simplifier {
     }
 
     /// Where the edge (a, b) would collapse to, and at what cost.
-    fn plan(&self, a: u32, b: u32) -> (f64, [f64; 3]) {
+    fn plan(&self, a: u32, b: u32) -> (f64, DVec3) {
         let q = self.quadrics[a as usize].add(self.quadrics[b as usize]);
         let (pa, pb) = (self.positions[a as usize], self.positions[b as usize]);
-        let mid = [0, 1, 2].map(|c| 0.5 * (pa[c] + pb[c]));
+        let mid = 0.5 * (pa + pb);
         let mut best = (q.error(mid), mid);
         for p in [Some(pa), Some(pb), q.minimiser()].into_iter().flatten() {
             let e = q.error(p);
@@ -214,7 +202,7 @@ impl Simplifier {
     }
 
     /// Collapses b into a at p if that keeps the mesh valid.
-    fn collapse(&mut self, a: u32, b: u32, p: [f64; 3]) -> bool {
+    fn collapse(&mut self, a: u32, b: u32, p: DVec3) -> bool {
         let (na, nb) = (self.neighbours(a), self.neighbours(b));
         let shared = na.iter().filter(|v| nb.binary_search(v).is_ok()).count();
         let faces_on_edge: Vec<u32> = self.around[a as usize]
@@ -245,18 +233,18 @@ impl Simplifier {
                         self.positions[w as usize]
                     }
                 });
-                let n_old = cross(sub(old[1], old[0]), sub(old[2], old[0]));
-                let n_new = cross(sub(new[1], new[0]), sub(new[2], new[0]));
-                let (l_old, l_new) = (dot(n_old, n_old).sqrt(), dot(n_new, n_new).sqrt());
-                if l_new <= 1e-12 * l_old.max(1e-30) || dot(n_old, n_new) < 0.3 * l_old * l_new {
+                let n_old = (old[1] - old[0]).cross(old[2] - old[0]);
+                let n_new = (new[1] - new[0]).cross(new[2] - new[0]);
+                let (l_old, l_new) = (n_old.length(), n_new.length());
+                if l_new <= 1e-12 * l_old.max(1e-30) || n_old.dot(n_new) < 0.3 * l_old * l_new {
                     return false;
                 }
             }
         }
         let t = {
             let (pa, pb) = (self.positions[a as usize], self.positions[b as usize]);
-            let ab = sub(pb, pa);
-            (dot(sub(p, pa), ab) / dot(ab, ab).max(1e-30)).clamp(0.0, 1.0)
+            let ab = pb - pa;
+            ((p - pa).dot(ab) / ab.length_squared().max(1e-30)).clamp(0.0, 1.0)
         };
         for c in 0..3 {
             let (ca, cb) = (self.colours[a as usize][c], self.colours[b as usize][c]);
@@ -305,8 +293,7 @@ pub fn decimate(mesh: &TriMesh, tolerance: f32) -> TriMesh {
             .iter()
             .map(|&f| {
                 let p = s.faces[f as usize].map(|w| s.positions[w as usize]);
-                let n = cross(sub(p[1], p[0]), sub(p[2], p[0]));
-                0.5 * dot(n, n).sqrt()
+                0.5 * (p[1] - p[0]).cross(p[2] - p[0]).length()
             })
             .sum()
     };
@@ -346,7 +333,7 @@ pub fn decimate(mesh: &TriMesh, tolerance: f32) -> TriMesh {
             if remap[v as usize] == u32::MAX {
                 remap[v as usize] = out.positions.len() as u32;
                 out.positions
-                    .push(s.positions[v as usize].map(|x| x as f32));
+                    .push(s.positions[v as usize].as_vec3().to_array());
                 out.colors
                     .push(s.colours[v as usize].map(|x| x.round().clamp(0.0, 255.0) as u8));
             }
