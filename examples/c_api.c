@@ -51,6 +51,8 @@ int main(int argc, char **argv) {
     EXPECT(strstr(st2dgs_last_error(), "context") != NULL);
     EXPECT(st2dgs_dataset_open(ctx, missing, 0, &bad) == ST2DGS_IO && bad == NULL);
     EXPECT(strstr(st2dgs_last_error(), "no-such-dataset") != NULL);
+    EXPECT(st2dgs_dataset_open(ctx, missing, 1, &bad) == ST2DGS_INVALID_ARGUMENT && bad == NULL);
+    EXPECT(strstr(st2dgs_last_error(), "max_side 1") != NULL);
     EXPECT(st2dgs_trainer_step(NULL, 1, NULL, NULL) == ST2DGS_INVALID_ARGUMENT);
 
     st2dgs_dataset *data = NULL;

@@ -212,6 +212,11 @@ fn load_training_views(
     dir: &std::path::Path,
     max_side: u32,
 ) -> Result<(Vec<View>, Vec<TargetImage>, Format), Failure> {
+    if max_side != 0 && max_side < 16 {
+        return Err(invalid(format!(
+            "max_side {max_side}: 0 (native resolution) or at least 16 pixels"
+        )));
+    }
     let format = data::detect_format(dir).map_err(|e| io(e.to_string()))?;
     let mut views = data::load_views(dir, Split::Train).map_err(|e| io(e.to_string()))?;
     data::limit_side(&mut views, max_side);
@@ -334,12 +339,14 @@ pub unsafe extern "C" fn st2dgs_dataset_add_view(
             rgba: pixels,
             has_mask: has_mask != 0,
         });
+        let file_size = (cam.width, cam.height);
         d.views.push(View {
             camera: cam,
             time: time as f64,
             image: PathBuf::from(format!("<memory view {}>", d.views.len())),
             mask: None,
             camera_id: d.views.len(),
+            file_size,
         });
         Ok(())
     })

@@ -23,3 +23,32 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     }
     result
 }
+
+/// FNV-1a, 64 bits, continuing from `hash` (start from `FNV_START`): the
+/// checkpoint's checksum and a dataset's fingerprint. Detects corruption,
+/// not tampering.
+pub fn fnv1a64(hash: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(hash, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// FNV-1a's offset basis.
+pub const FNV_START: u64 = 0xcbf2_9ce4_8422_2325;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fnv1a64_matches_its_published_values() {
+        assert_eq!(fnv1a64(FNV_START, b""), 0xcbf2_9ce4_8422_2325);
+        assert_eq!(fnv1a64(FNV_START, b"a"), 0xaf63_dc4c_8601_ec8c);
+        assert_eq!(fnv1a64(FNV_START, b"foobar"), 0x8594_4171_f739_67e8);
+        // Continuing equals hashing the concatenation.
+        assert_eq!(
+            fnv1a64(fnv1a64(FNV_START, b"foo"), b"bar"),
+            0x8594_4171_f739_67e8
+        );
+    }
+}

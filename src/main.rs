@@ -69,9 +69,10 @@ enum Command {
         /// Output folder (created).
         #[arg(long)]
         out: PathBuf,
-        /// Time in [0, 1] at which a run's surfels are deformed.
-        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
-        time: f64,
+        /// Time in [0, 1] at which a run's surfels are deformed (default: a
+        /// dataset view's own time; 0 for --camera).
+        #[arg(long, allow_negative_numbers = true)]
+        time: Option<f64>,
         /// Frames of a sequence per camera (numbered <view>_<frame>_rgb.png ...).
         #[arg(long, default_value_t = 1)]
         frames: u32,
@@ -174,6 +175,10 @@ enum Command {
         /// A training run folder.
         #[arg(long)]
         run: PathBuf,
+        /// The run's dataset, where it moved to (default: the folder it
+        /// trained on, as its checkpoint records it).
+        #[arg(long)]
+        data: Option<PathBuf>,
         /// Comma-separated times in [0, 1] (default: every training timestamp).
         #[arg(long)]
         times: Option<String>,
@@ -211,6 +216,10 @@ enum Command {
         /// A training run folder.
         #[arg(long)]
         run: PathBuf,
+        /// The run's dataset, where it moved to (default: the folder it
+        /// trained on, as its checkpoint records it).
+        #[arg(long)]
+        data: Option<PathBuf>,
         /// Meshes folder with meshes.json (default RUN/meshes).
         #[arg(long)]
         meshes: Option<PathBuf>,
@@ -394,7 +403,7 @@ fn run(cli: Cli) -> Result<(), String> {
             if !(scale > 0.0 && scale <= 16.0) {
                 return Err(format!("--scale {scale}: in (0, 16]"));
             }
-            if !(0.0..=1.0).contains(&time) {
+            if let Some(time) = time.filter(|t| !(0.0..=1.0).contains(t)) {
                 return Err(format!("--time {time}: in [0, 1]"));
             }
             if frames == 0 {
@@ -418,22 +427,40 @@ fn run(cli: Cli) -> Result<(), String> {
                 model.settings.background = st2dgs_vk::cli::parse_color(bg)?;
             }
             model.settings.sh_degree = sh_degree;
-            let run_data = meta["data"].as_str().map(PathBuf::from);
-            let targets: Vec<(String, Camera)> =
+            // A run's own dataset gives the cameras when none are named.
+            let run_data = match (run, camera, dataset) {
+                (Some(dir), None, None) => Some(st2dgs_vk::train::run::run_dataset(
+                    &meta,
+                    &dir.join(st2dgs_vk::train::run::CHECKPOINT),
+                    None,
+                    "--dataset",
+                )?),
+                _ => None,
+            };
+            // Each camera with the time it renders at when neither --time
+            // nor --sweep gives one: a dataset view's own.
+            let targets: Vec<(String, Camera, f64)> =
                 match (camera, dataset.as_ref().or(run_data.as_ref())) {
                     (Some(path), _) => {
                         vec![(
                             String::new(),
                             data::read_camera(path).map_err(|e| e.to_string())?,
+                            0.0,
                         )]
                     }
                     (None, Some(dir)) => {
                         let split = Split::parse(split)
                             .ok_or_else(|| format!("--split {split:?}: train, test or val"))?;
                         let all = data::load_views(dir, split).map_err(|e| e.to_string())?;
+                        if let (Some(t), false) = (time, sweep) {
+                            println!("every view renders at --time {t}, not at its own time");
+                        }
                         pick_views(views, all.len())?
                             .into_iter()
-                            .map(|i| (format!("{}_{i:04}_", split.name()), all[i].camera.clone()))
+                            .map(|i| {
+                                let name = format!("{}_{i:04}_", split.name());
+                                (name, all[i].camera.clone(), all[i].time)
+                            })
                             .collect()
                     }
                     (None, None) => return Err("give --camera or --dataset".into()),
@@ -448,13 +475,13 @@ fn run(cli: Cli) -> Result<(), String> {
             };
             let centre = glam::DVec3::from_array(vec3("orbit_centre", [0.0; 3]));
             let up = glam::DVec3::from_array(vec3("orbit_up", [0.0, 0.0, 1.0]));
-            for (prefix, cam) in targets {
+            for (prefix, cam, own_time) in targets {
                 let cam = cam.scaled(scale);
                 for k in 0..frames {
                     let t = if sweep && frames > 1 {
                         k as f64 / (frames - 1) as f64
                     } else {
-                        time
+                        time.unwrap_or(own_time)
                     };
                     let view = if orbit {
                         cam.orbited(centre, up, std::f64::consts::TAU * k as f64 / frames as f64)
@@ -549,6 +576,7 @@ fn run(cli: Cli) -> Result<(), String> {
         }
         Command::Mesh {
             ref run,
+            ref data,
             ref times,
             resolution,
             trunc,
@@ -595,12 +623,14 @@ fn run(cli: Cli) -> Result<(), String> {
                 simplify_voxels: simplify,
                 depth,
                 out: out.clone(),
+                data: data.clone(),
                 ..st2dgs_vk::mesh::job::MeshRun::new(run)
             };
             st2dgs_vk::mesh::job::mesh(&ctx, &job).map(|_| ())
         }
         Command::Eval {
             ref run,
+            ref data,
             ref meshes,
             ref gt,
             points,
@@ -612,6 +642,7 @@ fn run(cli: Cli) -> Result<(), String> {
             let ctx = open(&cli)?;
             let job = st2dgs_vk::mesh::job::EvalRun {
                 run: run.clone(),
+                data: data.clone(),
                 meshes: meshes.clone(),
                 gt: gt.clone(),
                 points,

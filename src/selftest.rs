@@ -22,6 +22,15 @@ fn gpu_ms(times: &[crate::gpu::ScopeTime], name: &str) -> f64 {
 }
 
 pub fn run(ctx: &Context, n: usize) -> Result<Vec<CheckResult>> {
+    // The sort's key-value pairs (8 bytes an element) are the largest buffer.
+    let range = ctx.info().max_storage_buffer_range;
+    if n == 0 || n as u64 * 8 > range {
+        return Err(crate::gpu::GpuError::DeviceLimit(format!(
+            "--elements {n}: 1 to {} on {} (maxStorageBufferRange {range} bytes, 8 per element)",
+            range / 8,
+            ctx.info().name
+        )));
+    }
     let mut rng = Pcg32::new(7);
     let mut results = Vec::new();
     let mut rec = Recorder::new(ctx)?;

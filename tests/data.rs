@@ -168,6 +168,10 @@ fn bad_datasets_fail_naming_file_and_field() {
     std::fs::write(&cam, r#"{"width": 10, "height": 10, "fx": -5, "fy": 5, "cx": 5, "cy": 5, "world_to_camera": [[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}"#).unwrap();
     let e = data::read_camera(&cam).unwrap_err().to_string();
     assert!(e.contains("cam.json") && e.contains("intrinsics"), "{e}");
+    // Finite but absurd: a focal length of 1e300 pixels.
+    std::fs::write(&cam, r#"{"width": 10, "height": 10, "fx": 1e300, "fy": 5, "cx": 5, "cy": 5, "world_to_camera": [[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]}"#).unwrap();
+    let e = data::read_camera(&cam).unwrap_err().to_string();
+    assert!(e.contains("cam.json") && e.contains("implausible"), "{e}");
 }
 
 use st2dgs_vk::data::{load_images, point_cloud, scale_views};
@@ -211,7 +215,72 @@ fn images_decode_with_masks_and_scale_with_their_cameras() {
     std::fs::write(dir.join("init_pt_cld.npz"), b"PK\x03\x04short").unwrap();
     let e = point_cloud(&dir).unwrap_err().to_string();
     assert!(
-        e.contains("init_pt_cld.npz") && e.contains("truncated"),
+        e.contains("init_pt_cld.npz") && e.contains("not a readable .npz"),
         "{e}"
     );
+}
+
+/// A 24x20 grey PNG (half the synthetic views' size) at `path`.
+fn write_small_png(path: &Path) {
+    image::RgbaImage::from_pixel(24, 20, image::Rgba([128, 128, 128, 255]))
+        .save(path)
+        .unwrap();
+}
+
+#[test]
+fn images_of_another_size_than_the_dataset_gives_are_refused() {
+    // D-NeRF: a frame other than the first (whose size the split takes).
+    let dir = synth("size-dnerf", Format::DNerf);
+    let views = load_views(&dir, Split::Train).unwrap();
+    write_small_png(&views[1].image);
+    let e = load_images(&views).unwrap_err().to_string();
+    assert!(
+        e.contains(views[1].image.to_str().unwrap()) && e.contains("24x20") && e.contains("48x40"),
+        "{e}"
+    );
+    // Panoptic: a mask of another size, then meta w/h disagreeing with every image.
+    let dir = synth("size-panoptic", Format::Panoptic);
+    let views = load_views(&dir, Split::Train).unwrap();
+    let mask = views[2]
+        .mask
+        .clone()
+        .expect("synthetic Panoptic views have masks");
+    write_small_png(&mask);
+    let e = load_images(&views).unwrap_err().to_string();
+    assert!(
+        e.contains(mask.to_str().unwrap()) && e.contains("24x20"),
+        "{e}"
+    );
+    let file = dir.join("train_meta.json");
+    let mut meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&file).unwrap()).unwrap();
+    meta["w"] = serde_json::json!(96);
+    meta["h"] = serde_json::json!(80);
+    std::fs::write(&file, meta.to_string()).unwrap();
+    let views = load_views(&dir, Split::Train).unwrap();
+    let e = load_images(&views).unwrap_err().to_string();
+    assert!(e.contains("48x40") && e.contains("96x80"), "{e}");
+}
+
+/// .npz files numpy itself wrote (tests/fixtures/npz/README.md): savez's
+/// zip64 local headers and savez_compressed's deflated entries both read
+/// (neither did with the hand-written reader before).
+#[test]
+fn point_clouds_numpy_writes_read_back() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/npz");
+    for file in ["savez_f32.npz", "savez_compressed_f64.npz"] {
+        let dir = temp(&format!("npz-{file}"));
+        std::fs::copy(fixtures.join(file), dir.join("init_pt_cld.npz")).unwrap();
+        let cloud = point_cloud(&dir).unwrap().expect("the cloud is there");
+        assert_eq!(cloud.len(), 5, "{file}");
+        for (r, point) in cloud.iter().enumerate() {
+            for (c, &v) in point.iter().enumerate() {
+                let want = r as f32 + c as f32 / 10.0;
+                assert!(
+                    (v - want).abs() < 1e-6,
+                    "{file}: [{r}][{c}] = {v}, not {want}"
+                );
+            }
+        }
+    }
 }

@@ -370,8 +370,64 @@ fn train_builtin_scene_then_render_and_profile_the_run() {
         "1.5",
     ]);
     assert!(!ok && text.contains("--time"), "{text}");
+    // The dataset's views render at their own times unless --time is given.
+    let views = root.join("views");
+    let times = |text: &str| -> Vec<String> {
+        let mut t: Vec<String> = text
+            .lines()
+            .filter_map(|l| Some(l.split("at t = ").nth(1)?.split(',').next()?.to_string()))
+            .collect();
+        t.dedup();
+        t
+    };
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--run",
+        s(&run),
+        "--out",
+        s(&views),
+        "--views",
+        "all",
+    ]);
+    assert!(ok && times(&text).len() > 1, "{text}");
+    let (ok, text) = st2dgs(&[
+        "render",
+        "--run",
+        s(&run),
+        "--out",
+        s(&views),
+        "--views",
+        "all",
+        "--time",
+        "0.5",
+    ]);
+    assert!(ok && text.contains("not at its own time"), "{text}");
+    assert_eq!(times(&text), ["0.500"], "{text}");
     let (ok, text) = st2dgs(&["profile", "--run", s(&run), "--steps", "1", "--warmup", "0"]);
     assert!(ok && text.contains("field backward"), "{text}");
     let (ok, text) = st2dgs(&["render", "--run", s(&root), "--out", s(&seq)]);
     assert!(!ok && text.contains("checkpoint.bin"), "{text}");
+}
+
+/// Sizes nothing could hold are refused at once, naming the limit (the
+/// first wrote no answer for minutes, the second grew to ~17 GB).
+#[test]
+fn sizes_past_the_limits_are_refused_at_once() {
+    let root = temp("limits");
+    let (ok, text) = st2dgs(&[
+        "synth",
+        "--out",
+        s(&root.join("huge")),
+        "--width",
+        "100000",
+        "--height",
+        "100000",
+    ]);
+    assert!(
+        !ok && text.contains("100000x100000") && text.contains("8192"),
+        "{text}"
+    );
+    assert!(!root.join("huge").exists());
+    let (ok, text) = st2dgs(&["selftest", "--elements", "4294967295"]);
+    assert!(!ok && text.contains("maxStorageBufferRange"), "{text}");
 }

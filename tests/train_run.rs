@@ -121,6 +121,7 @@ fn trains_end_to_end_above_a_psnr_bar() {
         &ctx,
         &st2dgs_vk::mesh::job::EvalRun {
             run: out.clone(),
+            data: None,
             meshes: None,
             gt: None,
             points: 5000,
@@ -148,6 +149,7 @@ fn trains_end_to_end_above_a_psnr_bar() {
     };
     let job = || st2dgs_vk::mesh::job::EvalRun {
         run: out.clone(),
+        data: None,
         meshes: None,
         gt: None,
         points: 100,
@@ -235,12 +237,18 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
             "distortion_from=500",
             "distortion_start, a fraction of the joint stage",
         ),
+        // Sizes the device cannot hold: refused before anything is
+        // allocated (the first grew memory without bound, the second failed
+        // after the warm-up and left a checkpoint behind).
+        ("random_points=1000000000", "maxStorageBufferRange"),
+        ("field_resolution=100000", "maxStorageBufferRange"),
     ] {
         let e = error_of(&ctx, &job(&data, &out.join("run"), &[set]));
         assert!(
             e.contains(needle),
             "--set {set}: error {e:?} lacks {needle:?}"
         );
+        assert!(!out.join("run/checkpoint.bin").exists(), "--set {set}");
     }
     // Missing data, resume without a checkpoint, a folder that holds a run.
     let e = error_of(&ctx, &job(&out.join("nowhere"), &out.join("run"), &[]));
@@ -256,6 +264,12 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
     let done = out.join("done");
     let mut short = job(&data, &done, &["warmup_iterations=5", "iterations=0"]);
     train(&ctx, &short).unwrap();
+    // A static fit of one timestamp is scored at that timestamp only (it
+    // averaged its test cameras over all four).
+    let metrics: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(done.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["timestamps"], serde_json::json!([0.0]), "{metrics}");
+    assert_eq!(metrics["views"], 2, "{metrics}");
     let e = error_of(&ctx, &short);
     assert!(e.contains("--resume"), "{e}");
     // A pause the run would never reach (it was silently ignored).
@@ -299,9 +313,44 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
     short.preset = None;
     let e = error_of(&ctx, &short);
     assert!(
-        e.contains("checkpoint.bin") && e.contains("truncated"),
+        e.contains("checkpoint.bin") && e.contains("checksum"),
         "{e}"
     );
+    // One finite value changed: the checksum finds it.
+    let mut changed = bytes.clone();
+    let at = changed.len() - 100;
+    changed[at] ^= 0x01;
+    std::fs::write(&path, &changed).unwrap();
+    let e = error_of(&ctx, &short);
+    assert!(e.contains("checksum does not match"), "{e}");
+    // Header fields out of range, in a file with a valid checksum.
+    std::fs::write(&path, &bytes).unwrap();
+    let good = checkpoint::read(&path).unwrap();
+    for (field, value, needle) in [
+        ("stage", serde_json::json!(7), "meta.stage"),
+        ("stage", serde_json::json!(1), "meta.stage"),
+        ("rng", serde_json::json!(["12", "x"]), "meta.rng"),
+        ("rng", serde_json::json!([1, 2]), "meta.rng"),
+        ("iteration", serde_json::json!(1_000_000), "meta.iteration"),
+    ] {
+        let mut meta = good.meta.clone();
+        meta[field] = value;
+        let edited = checkpoint::Checkpoint {
+            meta,
+            trainer: checkpoint::read(&path).unwrap().trainer,
+        };
+        let broken = out.join("broken");
+        std::fs::create_dir_all(&broken).unwrap();
+        checkpoint::write(&broken.join("checkpoint.bin"), &edited).unwrap();
+        let e = error_of(
+            &ctx,
+            &TrainRun {
+                out: broken.clone(),
+                ..short.clone()
+            },
+        );
+        assert!(e.contains(needle), "{field} = {}: {e}", edited.meta[field]);
+    }
     std::fs::write(&path, b"not a checkpoint").unwrap();
     let e = error_of(&ctx, &short);
     assert!(e.contains("magic"), "{e}");
@@ -440,5 +489,67 @@ fn sigint_saves_a_checkpoint_and_exits_130() {
     assert!(
         !run.join("metrics.json").exists(),
         "no results from an unfinished run"
+    );
+}
+
+/// A run records its dataset's absolute path and fingerprint: another
+/// dataset is refused on resume (the checkpoint untouched), a moved one is
+/// named by its old place and accepted at its new one.
+#[test]
+fn a_run_keeps_to_its_dataset_wherever_it_moves() {
+    let ctx = common::context();
+    let data = dataset("keeps");
+    let out = temp("keeps");
+    let roundabout = data.join("..").join(data.file_name().unwrap());
+    let mut first = job(&roundabout, &out, &["warmup_iterations=6", "iterations=0"]);
+    first.pause_at = Some(3);
+    assert!(train(&ctx, &first).unwrap().interrupted);
+    let ckpt = out.join("checkpoint.bin");
+    let recorded = |ckpt: &std::path::Path| -> String {
+        let meta = checkpoint::read(ckpt).unwrap().meta;
+        meta["data"].as_str().unwrap().to_string()
+    };
+    let canonical = std::fs::canonicalize(&data).unwrap();
+    assert_eq!(recorded(&ckpt), canonical.to_str().unwrap());
+    let before = std::fs::read(&ckpt).unwrap();
+    let resume = |data: Option<&std::path::Path>| TrainRun {
+        data: data.map(|d| d.to_path_buf()),
+        out: out.clone(),
+        resume: true,
+        quiet: true,
+        ..TrainRun::default()
+    };
+    // Another dataset (its camera file differs by one byte): refused.
+    let other = dataset("keeps-other");
+    let meta_file = other.join("train_meta.json");
+    let mut text = std::fs::read(&meta_file).unwrap();
+    text.push(b'\n');
+    std::fs::write(&meta_file, text).unwrap();
+    let e = error_of(&ctx, &resume(Some(&other)));
+    assert!(
+        e.contains(other.to_str().unwrap()) && e.contains(canonical.to_str().unwrap()),
+        "{e}"
+    );
+    assert_eq!(
+        std::fs::read(&ckpt).unwrap(),
+        before,
+        "the checkpoint changed"
+    );
+    // Moved: named at its old place, accepted at its new one.
+    let moved = data.with_file_name(format!(
+        "{}-moved",
+        data.file_name().unwrap().to_str().unwrap()
+    ));
+    let _ = std::fs::remove_dir_all(&moved);
+    std::fs::rename(&data, &moved).unwrap();
+    let e = error_of(&ctx, &resume(None));
+    assert!(
+        e.contains(canonical.to_str().unwrap()) && e.contains("--data"),
+        "{e}"
+    );
+    assert!(!train(&ctx, &resume(Some(&moved))).unwrap().interrupted);
+    assert_eq!(
+        recorded(&ckpt),
+        std::fs::canonicalize(&moved).unwrap().to_str().unwrap()
     );
 }

@@ -57,6 +57,7 @@ pub fn load_dnerf(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
             image,
             mask: None,
             camera_id: i,
+            file_size: (width, height),
         });
     }
     Ok(views)

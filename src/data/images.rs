@@ -32,6 +32,44 @@ impl TargetImage {
         }
         out
     }
+
+    /// The image resampled to `width` x `height` (a coarse-to-fine level).
+    /// Colours are averaged weighted by the mask, so that the background
+    /// does not bleed into the foreground's edge.
+    pub fn resized(&self, width: u32, height: u32) -> TargetImage {
+        let premultiplied: Vec<f32> = self
+            .rgba
+            .chunks_exact(4)
+            .flat_map(|p| {
+                // In [0, 1]: resizing clamps float pixels to it.
+                let a = p[3] as f32 / 255.0;
+                let c = |v: u8| v as f32 / 255.0 * a;
+                [c(p[0]), c(p[1]), c(p[2]), a]
+            })
+            .collect();
+        let source = image::Rgba32FImage::from_raw(self.width, self.height, premultiplied)
+            .expect("a TargetImage holds width x height RGBA pixels");
+        let small = image::imageops::resize(&source, width, height, FilterType::Triangle);
+        let rgba = small
+            .pixels()
+            .flat_map(|p| {
+                let [r, g, b, a] = p.0;
+                let unmultiply = |v: f32| (255.0 * v / a.max(1e-6)).round().clamp(0.0, 255.0) as u8;
+                [
+                    unmultiply(r),
+                    unmultiply(g),
+                    unmultiply(b),
+                    (a * 255.0).round() as u8,
+                ]
+            })
+            .collect();
+        TargetImage {
+            width,
+            height,
+            rgba,
+            has_mask: self.has_mask,
+        }
+    }
 }
 
 fn decode(path: &Path) -> Result<image::DynamicImage, DataError> {
@@ -45,20 +83,35 @@ fn decode(path: &Path) -> Result<image::DynamicImage, DataError> {
     })
 }
 
-/// Decodes one view at the size of its camera (resampling when the file's
-/// size differs by a scale factor).
+/// Decodes one view at the size of its camera. The image (and its mask)
+/// must have the size the dataset gives them (`View::file_size`); only the
+/// downscaling to `max_side` resamples.
 pub fn load_image(view: &View) -> Result<TargetImage, DataError> {
     let (w, h) = (view.camera.width, view.camera.height);
+    let check_size = |path: &Path, size: (u32, u32)| {
+        if size == view.file_size {
+            return Ok(());
+        }
+        Err(DataError::Invalid {
+            path: path.into(),
+            problem: format!(
+                "the image is {}x{} pixels, but the dataset gives its views {}x{}",
+                size.0, size.1, view.file_size.0, view.file_size.1
+            ),
+        })
+    };
     let img = decode(&view.image)?;
     let has_alpha = img.color().has_alpha();
     let mut rgba = img.to_rgba8();
-    if (rgba.width(), rgba.height()) != (w, h) {
+    check_size(&view.image, rgba.dimensions())?;
+    if rgba.dimensions() != (w, h) {
         rgba = image::imageops::resize(&rgba, w, h, FilterType::Triangle);
     }
     let mut has_mask = has_alpha;
     if let Some(mask_path) = &view.mask {
         let mut mask = decode(mask_path)?.to_luma8();
-        if (mask.width(), mask.height()) != (w, h) {
+        check_size(mask_path, mask.dimensions())?;
+        if mask.dimensions() != (w, h) {
             mask = image::imageops::resize(&mask, w, h, FilterType::Triangle);
         }
         for (px, m) in rgba.pixels_mut().zip(mask.pixels()) {
@@ -77,4 +130,38 @@ pub fn load_image(view: &View) -> Result<TargetImage, DataError> {
 /// Decodes every view in parallel; the first failure names its file.
 pub fn load_images(views: &[View]) -> Result<Vec<TargetImage>, DataError> {
     views.par_iter().map(load_image).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::TargetImage;
+
+    #[test]
+    fn resizing_averages_colours_by_the_mask() {
+        // 4x2: red foreground in the left three columns, black background
+        // (alpha 0) in the last.
+        let mut rgba = Vec::new();
+        for _ in 0..2 {
+            for x in 0..4 {
+                rgba.extend_from_slice(if x < 3 {
+                    &[255, 0, 0, 255]
+                } else {
+                    &[0, 0, 0, 0]
+                });
+            }
+        }
+        let image = TargetImage {
+            width: 4,
+            height: 2,
+            rgba,
+            has_mask: true,
+        };
+        let small = image.resized(2, 1);
+        assert_eq!((small.width, small.height, small.rgba.len()), (2, 1, 8));
+        assert_eq!(&small.rgba[..4], &[255, 0, 0, 255]);
+        // The edge pixel keeps the foreground's colour; only its mask halves.
+        assert_eq!(&small.rgba[4..7], &[255, 0, 0]);
+        assert!((100..200).contains(&small.rgba[7]), "{}", small.rgba[7]);
+        assert!(small.has_mask);
+    }
 }

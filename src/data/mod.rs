@@ -69,6 +69,10 @@ pub struct View {
     pub mask: Option<PathBuf>,
     /// Camera id within the rig (Panoptic) or the frame index (D-NeRF).
     pub camera_id: usize,
+    /// The size (width, height) the dataset gives its image and mask files
+    /// (Panoptic's `w`/`h`, D-NeRF's first frame); `camera` may be smaller
+    /// (`limit_side`).
+    pub file_size: (u32, u32),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -90,6 +94,34 @@ pub fn detect_format(dir: &Path) -> Result<Format, DataError> {
     } else {
         Err(DataError::UnknownFormat { path: dir.into() })
     }
+}
+
+/// The files that define a dataset's views (cameras, times, image names).
+const CAMERA_FILES: [&str; 5] = [
+    "transforms_train.json",
+    "transforms_test.json",
+    "transforms_val.json",
+    "train_meta.json",
+    "test_meta.json",
+];
+
+/// A dataset's fingerprint: a hash (hex) of its camera files, which a run
+/// records so that a resume, render or mesh on another dataset is refused
+/// while a moved copy is accepted.
+pub fn fingerprint(dir: &Path) -> Result<String, DataError> {
+    detect_format(dir)?;
+    let mut hash = crate::fsutil::FNV_START;
+    for name in CAMERA_FILES {
+        let path = dir.join(name);
+        if !path.is_file() {
+            continue;
+        }
+        let bytes = std::fs::read(&path).map_err(|source| DataError::Io { path, source })?;
+        hash = crate::fsutil::fnv1a64(hash, name.as_bytes());
+        hash = crate::fsutil::fnv1a64(hash, &(bytes.len() as u64).to_le_bytes());
+        hash = crate::fsutil::fnv1a64(hash, &bytes);
+    }
+    Ok(format!("{hash:016x}"))
 }
 
 /// The views of one split at `scale` times their resolution.
@@ -205,6 +237,17 @@ pub fn check_camera(c: &Camera, path: &Path, what: &str) -> Result<(), DataError
         return Err(bad(format!(
             "intrinsics fx {} fy {} cx {} cy {}",
             c.fx, c.fy, c.cx, c.cy
+        )));
+    }
+    // Focal lengths from a hundredth to ten thousand times the image size
+    // (fields of view from ~180 degrees to ~0.006); the principal point
+    // within ten image sizes of the image.
+    let (w, h) = (c.width as f64, c.height as f64);
+    let focal_ok = |f: f64, size: f64| (1e-2 * size..=1e4 * size).contains(&f);
+    if !focal_ok(c.fx, w) || !focal_ok(c.fy, h) || c.cx.abs() > 10.0 * w || c.cy.abs() > 10.0 * h {
+        return Err(bad(format!(
+            "intrinsics fx {} fy {} cx {} cy {} are implausible for a {}x{} image",
+            c.fx, c.fy, c.cx, c.cy, c.width, c.height
         )));
     }
     let m = c.world_to_camera;

@@ -1,6 +1,8 @@
-//! A small reader for .npz files of float arrays (numpy.savez: a zip of
-//! stored .npy entries), enough for init_pt_cld.npz.
+//! .npz files of float arrays (numpy.savez and numpy.savez_compressed: a
+//! zip, zip64 headers included, of .npy entries), enough for
+//! init_pt_cld.npz. The zip layer is the `zip` crate's.
 use super::DataError;
+use std::io::Read;
 use std::path::Path;
 
 pub struct NpzArray {
@@ -17,9 +19,13 @@ fn u32_at(b: &[u8], at: usize) -> Option<usize> {
     Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?) as usize)
 }
 
+/// The most an entry may inflate to, relative to the file's size (numpy's
+/// float arrays compress by a few times at most; a zip bomb by millions).
+const MAX_INFLATION: u64 = 1000;
+
 /// Every float32/float64 array in the file (float64 converted to f32).
 pub fn read_npz_f32(path: &Path) -> Result<Vec<NpzArray>, DataError> {
-    let bytes = std::fs::read(path).map_err(|source| DataError::Io {
+    let file = std::fs::File::open(path).map_err(|source| DataError::Io {
         path: path.into(),
         source,
     })?;
@@ -27,32 +33,35 @@ pub fn read_npz_f32(path: &Path) -> Result<Vec<NpzArray>, DataError> {
         path: path.into(),
         problem,
     };
+    let file_size = file.metadata().map(|m| m.len()).unwrap_or(0);
+    let mut zip = zip::ZipArchive::new(std::io::BufReader::new(file))
+        .map_err(|e| bad(format!("not a readable .npz (zip) file: {e}")))?;
     let mut arrays = Vec::new();
-    let mut at = 0;
-    while u32_at(&bytes, at) == Some(0x0403_4b50) {
-        let truncated = || bad("truncated zip entry".into());
-        let method = u16_at(&bytes, at + 8).ok_or_else(truncated)?;
-        let size = u32_at(&bytes, at + 18).ok_or_else(truncated)?;
-        let name_len = u16_at(&bytes, at + 26).ok_or_else(truncated)?;
-        let extra = u16_at(&bytes, at + 28).ok_or_else(truncated)?;
-        let name_bytes = bytes
-            .get(at + 30..at + 30 + name_len)
-            .ok_or_else(truncated)?;
-        let name = String::from_utf8_lossy(name_bytes)
+    for i in 0..zip.len() {
+        let mut entry = zip
+            .by_index(i)
+            .map_err(|e| bad(format!("zip entry {i}: {e}")))?;
+        let name = entry
+            .name()
+            .map_err(|e| bad(format!("zip entry {i}: {e}")))?
             .trim_end_matches(".npy")
             .to_string();
-        let start = at + 30 + name_len + extra;
-        if method != 0 {
+        let limit = file_size.saturating_mul(MAX_INFLATION);
+        if entry.size() > limit {
             return Err(bad(format!(
-                "entry {name} is compressed (numpy.savez_compressed); re-save it with numpy.savez"
+                "entry {name} declares {} bytes, more than {MAX_INFLATION}x the file",
+                entry.size()
             )));
         }
-        let npy = bytes.get(start..start + size).ok_or_else(truncated)?;
-        arrays.push(read_npy(npy, &name).map_err(|p| bad(format!("entry {name}: {p}")))?);
-        at = start + size;
+        let mut npy = Vec::new();
+        (&mut entry)
+            .take(limit)
+            .read_to_end(&mut npy)
+            .map_err(|e| bad(format!("entry {name}: {e}")))?;
+        arrays.push(read_npy(&npy, &name).map_err(|p| bad(format!("entry {name}: {p}")))?);
     }
     if arrays.is_empty() {
-        return Err(bad("not a .npz file (no zip entries)".into()));
+        return Err(bad("an .npz file without arrays".into()));
     }
     Ok(arrays)
 }
@@ -98,10 +107,14 @@ fn read_npy(b: &[u8], name: &str) -> Result<NpzArray, String> {
         .filter(|s| !s.is_empty())
         .map(|s| s.parse().map_err(|_| format!("bad shape ({inner})")))
         .collect::<Result<_, _>>()?;
-    let count: usize = shape.iter().product();
+    let count = shape
+        .iter()
+        .try_fold(1usize, |n, &d| n.checked_mul(d))
+        .ok_or_else(|| format!("shape ({inner}) overflows"))?;
     let data_at = header_at + header_len;
-    let raw = b
-        .get(data_at..data_at + count * width)
+    let raw = count
+        .checked_mul(width)
+        .and_then(|bytes| b.get(data_at..data_at.checked_add(bytes)?))
         .ok_or_else(|| format!("{count} values declared, the data is shorter"))?;
     let data = if width == 4 {
         raw.chunks(4)

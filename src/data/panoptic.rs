@@ -84,6 +84,7 @@ pub fn load_panoptic(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
                 image: dir.join("ims").join(name),
                 mask: mask.is_file().then_some(mask),
                 camera_id: id,
+                file_size: (width, height),
             });
         }
     }

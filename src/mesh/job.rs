@@ -21,6 +21,8 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug)]
 pub struct MeshRun {
     pub run: PathBuf,
+    /// The run's dataset at a new place (default: where it trained).
+    pub data: Option<PathBuf>,
     /// Times in [0, 1]; `None`: every training timestamp.
     pub times: Option<Vec<f64>>,
     /// Voxels along the longest side of the surfels' box.
@@ -45,6 +47,7 @@ impl MeshRun {
     pub fn new(run: &Path) -> Self {
         Self {
             run: run.to_path_buf(),
+            data: None,
             times: None,
             resolution: 256,
             trunc_voxels: 5.0,
@@ -67,13 +70,11 @@ struct RunInfo {
     format: Format,
 }
 
-fn open_run(ctx: &Context, dir: &Path) -> Result<RunInfo, String> {
+/// `data`: the run's dataset at a new place (default: where it trained).
+fn open_run(ctx: &Context, dir: &Path, data: Option<&Path>) -> Result<RunInfo, String> {
     let (model, meta) = Model::load_run(ctx, dir)?;
-    let data = PathBuf::from(
-        meta["data"]
-            .as_str()
-            .ok_or_else(|| format!("{}: the checkpoint names no dataset", dir.display()))?,
-    );
+    let checkpoint = dir.join(crate::train::run::CHECKPOINT);
+    let data = crate::train::run::run_dataset(&meta, &checkpoint, data, "--data")?;
     let format = data::detect_format(&data).map_err(|e| e.to_string())?;
     let config = TrainConfig::from_json(&meta["config"], "quick", format, "checkpoint")?;
     Ok(RunInfo {
@@ -241,7 +242,7 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
     if job.resolution < 8 || job.resolution > 1024 {
         return Err(format!("--resolution {}: 8..=1024", job.resolution));
     }
-    let mut info = open_run(ctx, &job.run)?;
+    let mut info = open_run(ctx, &job.run, job.data.as_deref())?;
     let (cams, views) = training_cameras(&info)?;
     let times = match &job.times {
         Some(t) => t.clone(),
@@ -304,6 +305,8 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
 #[derive(Clone, Debug)]
 pub struct EvalRun {
     pub run: PathBuf,
+    /// The run's dataset at a new place (default: where it trained).
+    pub data: Option<PathBuf>,
     /// Per-frame meshes (meshes.json); default RUN/meshes.
     pub meshes: Option<PathBuf>,
     /// Ground truth: gt/frames.json with point clouds; default the dataset's gt/.
@@ -358,7 +361,7 @@ pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, String> {
             dir.display()
         ));
     }
-    let mut info = open_run(ctx, &job.run)?;
+    let mut info = open_run(ctx, &job.run, job.data.as_deref())?;
     // Image metrics on the run's evaluation views.
     let views = load_views(&info.data, info.format, &info.config)?;
     let background = crate::cli::parse_background(&info.config.background, info.format)?;

@@ -137,6 +137,13 @@ fn json_matrix(m: &glam::DMat4) -> String {
     format!("[{}]", rows.join(", "))
 }
 
+/// The largest image side `synth` writes (a training image's four f32
+/// planes at 8192² are 1 GiB).
+pub const MAX_SIDE: u32 = 8192;
+/// The most views (frames x cameras) and ground-truth points per frame.
+pub const MAX_VIEWS: usize = 100_000;
+pub const MAX_GT_POINTS: usize = 10_000_000;
+
 /// Writes the dataset and the ground truth under `out`; returns the files written.
 pub fn write_dataset(
     out: &Path,
@@ -149,6 +156,19 @@ pub fn write_dataset(
         return Err(SynthError::BadOption(
             "width, height and frames must be at least 1".into(),
         ));
+    }
+    if opts.width.max(opts.height) > MAX_SIDE {
+        return Err(SynthError::BadOption(format!(
+            "{}x{}: images are at most {MAX_SIDE} pixels a side",
+            opts.width, opts.height
+        )));
+    }
+    let views = opts.frames as u64 * opts.cameras.max(1) as u64;
+    if views > MAX_VIEWS as u64 || opts.gt_points > MAX_GT_POINTS {
+        return Err(SynthError::BadOption(format!(
+            "{} frames x {} cameras, {} ground-truth points: at most {MAX_VIEWS} views and {MAX_GT_POINTS} points",
+            opts.frames, opts.cameras, opts.gt_points
+        )));
     }
     if opts.format == Format::Panoptic && opts.cameras == 0 {
         return Err(SynthError::BadOption(

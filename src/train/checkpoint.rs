@@ -4,17 +4,21 @@
 //! that is wrong.
 //!
 //! Layout: `ST2DGS-CHECKPOINT\n`, u32 version, u64 header length, header
-//! JSON, then the arrays in header order.
+//! JSON, the arrays in header order, then (version 3) the FNV-1a 64 of all
+//! the bytes before it, so that a changed value is found, not trained on.
 use super::{AdamSnapshot, FieldSnapshot, TrainerSnapshot};
 use crate::deform::{FieldConfig, OpacityMode};
-use crate::fsutil::write_atomic;
+use crate::fsutil::{fnv1a64, write_atomic, FNV_START};
 use crate::splat::{ColorModel, Surfels};
 use serde_json::{json, Value};
 use std::path::Path;
 
 const MAGIC: &[u8] = b"ST2DGS-CHECKPOINT\n";
-/// 2: the MLP layout pads each head's output bias to 4 floats.
-const VERSION: u32 = 2;
+/// 2: the MLP layout pads each head's output bias to 4 floats; 3: a
+/// checksum ends the file (version 2 files still load, unchecked).
+const VERSION: u32 = 3;
+const UNCHECKED_VERSION: u32 = 2;
+const CHECKSUM_BYTES: usize = 8;
 
 /// A trainer snapshot plus whatever the run keeps beside it (`meta`: stage,
 /// sampler state, config ...).
@@ -150,17 +154,56 @@ pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<(), String> {
             bytes.extend_from_slice(&v.to_le_bytes());
         }
     }
-    write_atomic(path, &bytes)
-        .map_err(|e| format!("{}: cannot write the checkpoint: {e}", path.display()))
+    let checksum = fnv1a64(FNV_START, &bytes);
+    bytes.extend_from_slice(&checksum.to_le_bytes());
+    write_atomic(path, &bytes).map_err(|e| {
+        let before = if path.is_file() {
+            "the previous checkpoint there is intact"
+        } else {
+            "there was no checkpoint before"
+        };
+        format!(
+            "{}: cannot write the checkpoint ({e}); {before}",
+            path.display()
+        )
+    })
 }
 
 /// Reads a checkpoint written by `write`.
 pub fn read(path: &Path) -> Result<Checkpoint, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let file = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let bad = |problem: String| format!("{}: not a usable checkpoint: {problem}", path.display());
-    if !bytes.starts_with(MAGIC) {
+    if !file.starts_with(MAGIC) {
         return Err(bad("wrong magic bytes".into()));
     }
+    let version_at = MAGIC.len()..MAGIC.len() + 4;
+    let version = file
+        .get(version_at)
+        .map(|b| u32::from_le_bytes(b.try_into().unwrap()))
+        .ok_or_else(|| bad(format!("truncated at byte {}", MAGIC.len())))?;
+    let bytes = match version {
+        VERSION => {
+            let body = file
+                .len()
+                .checked_sub(CHECKSUM_BYTES)
+                .filter(|&n| n >= MAGIC.len() + 4);
+            let body = body.ok_or_else(|| bad("truncated before its checksum".into()))?;
+            let stored = u64::from_le_bytes(file[body..].try_into().unwrap());
+            if fnv1a64(FNV_START, &file[..body]) != stored {
+                return Err(bad(
+                    "the checksum does not match: the file was changed or damaged after it was written"
+                        .into(),
+                ));
+            }
+            &file[..body]
+        }
+        UNCHECKED_VERSION => &file[..],
+        _ => {
+            return Err(bad(format!(
+                "version {version}, this build reads {UNCHECKED_VERSION} and {VERSION}"
+            )))
+        }
+    };
     let mut at = MAGIC.len();
     let take = |at: &mut usize, n: usize| -> Result<&[u8], String> {
         let end = at.checked_add(n).filter(|&e| e <= bytes.len());
@@ -169,12 +212,7 @@ pub fn read(path: &Path) -> Result<Checkpoint, String> {
         *at = end;
         Ok(s)
     };
-    let version = u32::from_le_bytes(take(&mut at, 4)?.try_into().unwrap());
-    if version != VERSION {
-        return Err(bad(format!(
-            "version {version}, this build reads {VERSION}"
-        )));
-    }
+    take(&mut at, 4)?;
     let header_len = u64::from_le_bytes(take(&mut at, 8)?.try_into().unwrap()) as usize;
     let header: Value = serde_json::from_slice(take(&mut at, header_len)?)
         .map_err(|e| bad(format!("header: {e}")))?;

@@ -39,6 +39,7 @@ pub struct TrainConfig {
     pub mask_loss: bool,
     pub mask_decay: bool,
     pub time_curriculum: f64,
+    pub coarse_to_fine: f64,
     pub depth: String,
     pub opacity_mode: String,
     pub field_channels: u32,
@@ -91,6 +92,7 @@ pub const KEYS: &[(&str, &str)] = &[
     ("mask_loss", "mask loss on or off (used only where the data has masks)"),
     ("mask_decay", "decay the mask weight linearly to 0 over each stage"),
     ("time_curriculum", "multi-view data: fraction of the joint stage over which the timestamps it trains on widen from the warm-up's to all of them (0 = all from the start)"),
+    ("coarse_to_fine", "fraction of the joint stage trained on downscaled images: its first half at 1/4 of the resolution, its second at 1/2, then full resolution (0 = full resolution throughout)"),
     ("depth", "surface depth for normal consistency: median or expected"),
     ("opacity_mode", "opacity deformation: composition, addition, multiplication or none"),
     ("field_channels", "features per plane texel and level (multiple of 4)"),
@@ -150,6 +152,7 @@ impl TrainConfig {
             mask_loss: true,
             mask_decay: true,
             time_curriculum: 0.0,
+            coarse_to_fine: 0.0,
             depth: "median".into(),
             opacity_mode: "composition".into(),
             field_channels: if dnerf { 32 } else { 16 },
@@ -335,6 +338,7 @@ impl TrainConfig {
             "regularisers" => self.regularisers = boolean(v)?,
             "mask_loss" => self.mask_loss = boolean(v)?,
             "time_curriculum" => self.time_curriculum = num(v)?,
+            "coarse_to_fine" => self.coarse_to_fine = num(v)?,
             "mask_decay" => self.mask_decay = boolean(v)?,
             "depth" => self.depth = string(v)?,
             "opacity_mode" => self.opacity_mode = string(v)?,
@@ -414,6 +418,7 @@ impl TrainConfig {
             (self.distortion_start, "distortion_start"),
             (self.normal_start, "normal_start"),
             (self.time_curriculum, "time_curriculum"),
+            (self.coarse_to_fine, "coarse_to_fine"),
         ] {
             check((0.0..=1.0).contains(&value), key, "a fraction in [0, 1]")?;
         }
@@ -610,6 +615,7 @@ impl TrainConfig {
         put("mask_loss", self.mask_loss.into());
         put("mask_decay", self.mask_decay.into());
         put("time_curriculum", self.time_curriculum.into());
+        put("coarse_to_fine", self.coarse_to_fine.into());
         put("depth", self.depth.clone().into());
         put("opacity_mode", self.opacity_mode.clone().into());
         put("field_channels", self.field_channels.into());

@@ -33,14 +33,15 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
         Some(dir) => Some(checkpoint::read(&dir.join(super::run::CHECKPOINT))?),
         None => None,
     };
-    let data_dir = match (&p.data, &resumed) {
-        (Some(d), _) => d.clone(),
-        (None, Some(c)) => PathBuf::from(
-            c.meta["data"]
-                .as_str()
-                .ok_or("checkpoint meta lacks data")?,
-        ),
-        (None, None) => return Err("give --run or --data".into()),
+    let data_dir = match (&p.data, &resumed, &p.run) {
+        (given, Some(c), Some(dir)) => super::run::run_dataset(
+            &c.meta,
+            &dir.join(super::run::CHECKPOINT),
+            given.as_deref(),
+            "--data",
+        )?,
+        (Some(d), _, _) => d.clone(),
+        _ => return Err("give --run or --data".into()),
     };
     let format = data::detect_format(&data_dir).map_err(|e| e.to_string())?;
     let config: TrainConfig = match &resumed {

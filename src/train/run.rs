@@ -129,6 +129,57 @@ pub(crate) fn distinct_times(views: &[View]) -> Vec<f64> {
     t
 }
 
+/// A dataset folder as an absolute path, as a run records it.
+pub fn absolute_dataset(dir: &Path) -> Result<PathBuf, String> {
+    data::detect_format(dir).map_err(|e| e.to_string())?;
+    std::fs::canonicalize(dir).map_err(|e| format!("{}: {e}", dir.display()))
+}
+
+/// The dataset of the run whose checkpoint (at `checkpoint`) holds `meta`:
+/// `given` when the user names one (a moved copy: its fingerprint must be
+/// the recorded one), else the recorded absolute path, which must still hold
+/// the same dataset. `flag` is the option that names a new place.
+pub fn run_dataset(
+    meta: &Value,
+    checkpoint: &Path,
+    given: Option<&Path>,
+    flag: &str,
+) -> Result<PathBuf, String> {
+    let recorded = meta["data"]
+        .as_str()
+        .map(PathBuf::from)
+        .ok_or_else(|| format!("{}: the checkpoint names no dataset", checkpoint.display()))?;
+    let dir = match given {
+        Some(d) => absolute_dataset(d)?,
+        None if recorded.is_dir() => recorded.clone(),
+        None => {
+            return Err(format!(
+                "{}: the run's dataset {} is not there any more; if it moved, give its new place with {flag}",
+                checkpoint.display(),
+                recorded.display()
+            ))
+        }
+    };
+    // Runs from before fingerprints were recorded are taken on trust.
+    if let Some(expected) = meta["data_fingerprint"].as_str() {
+        if data::fingerprint(&dir).map_err(|e| e.to_string())? != expected {
+            return Err(match given {
+                Some(d) => format!(
+                    "{}: not the dataset the run in {} trained on ({}): their camera files differ",
+                    d.display(),
+                    checkpoint.parent().unwrap_or(checkpoint).display(),
+                    recorded.display()
+                ),
+                None => format!(
+                    "{}: the run's dataset changed since training (its camera files differ); give the original with {flag}",
+                    recorded.display()
+                ),
+            });
+        }
+    }
+    Ok(dir)
+}
+
 /// The point nearest to every camera's optical axis (least squares) and the
 /// mean image-up direction: what orbits turn around.
 pub(crate) fn rig_centre_and_up(cameras: &[Camera]) -> ([f64; 3], [f64; 3]) {
@@ -279,6 +330,18 @@ pub(crate) fn load_views(
     if train.is_empty() {
         return Err(format!("{}: no training views", dir.display()));
     }
+    if format != Format::DNerf && config.iterations == 0 {
+        // A static fit of one timestamp (the warm-up alone) is scored there.
+        if let Some(&t) = distinct_times(&train).get(config.warmup_frame) {
+            test.retain(|v| (v.time - t).abs() < 1e-9);
+            if test.is_empty() {
+                return Err(format!(
+                    "{}: no evaluation views at t = {t}, the timestamp a static fit (iterations 0) fits",
+                    dir.display()
+                ));
+            }
+        }
+    }
     data::limit_side(&mut train, config.max_side);
     data::limit_side(&mut test, config.max_side);
     let train_images = load_images(&train).map_err(|e| e.to_string())?;
@@ -379,15 +442,16 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     };
     let meta = resumed.as_ref().map(|c| c.meta.clone());
     let data_dir = match (&run.data, &meta) {
-        (Some(d), _) => d.clone(),
-        (None, Some(m)) => PathBuf::from(m["data"].as_str().ok_or("checkpoint meta lacks data")?),
+        (given, Some(m)) => run_dataset(m, &ckpt_path, given.as_deref(), "--data")?,
+        (Some(d), None) => absolute_dataset(d)?,
         (None, None) => {
             if !run.quiet {
                 eprintln!("no --data: training on the built-in synthetic scene");
             }
-            builtin_scene(&run.out)?
+            absolute_dataset(&builtin_scene(&run.out)?)?
         }
     };
+    let data_fingerprint = data::fingerprint(&data_dir).map_err(|e| e.to_string())?;
     let format = data::detect_format(&data_dir).map_err(|e| e.to_string())?;
     let config = match &meta {
         Some(m) => TrainConfig::from_json(
@@ -410,12 +474,27 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
     let (mut session, elapsed_before) = match &resumed {
         Some(c) => {
             let m = &c.meta;
+            let field_error =
+                |field: &str, what: &str| format!("{}: meta.{field} {what}", ckpt_path.display());
             let rng = match m["rng"].as_array().map(|a| a.as_slice()) {
-                Some([a, b]) => [
-                    a.as_str().and_then(|s| s.parse().ok()).unwrap_or(0),
-                    b.as_str().and_then(|s| s.parse().ok()).unwrap_or(1),
-                ],
-                _ => return Err(format!("{}: meta.rng is missing", ckpt_path.display())),
+                Some([a, b]) => match (a.as_str(), b.as_str()) {
+                    (Some(a), Some(b)) => match (a.parse::<u64>(), b.parse::<u64>()) {
+                        (Ok(a), Ok(b)) if b % 2 == 1 => [a, b],
+                        _ => {
+                            return Err(field_error(
+                                "rng",
+                                "must be two decimal u64 strings, the second odd",
+                            ))
+                        }
+                    },
+                    _ => {
+                        return Err(field_error(
+                            "rng",
+                            "must be two decimal u64 strings, the second odd",
+                        ))
+                    }
+                },
+                _ => return Err(field_error("rng", "is missing")),
             };
             let stage_iterations = match m["stage_iterations"].as_array().map(|a| a.as_slice()) {
                 None => [config.warmup_iterations, config.iterations],
@@ -423,14 +502,40 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                     [w.as_u64().unwrap(), j.as_u64().unwrap()]
                 }
                 Some(_) => {
-                    return Err(format!(
-                        "{}: meta.stage_iterations must be two iteration counts",
-                        ckpt_path.display()
+                    return Err(field_error(
+                        "stage_iterations",
+                        "must be two iteration counts",
                     ))
                 }
             };
+            let stage = match m["stage"].as_u64() {
+                Some(s @ 0..=2) => s as usize,
+                _ => {
+                    return Err(field_error(
+                        "stage",
+                        "must be 0 (warm-up), 1 (joint) or 2 (finished)",
+                    ))
+                }
+            };
+            let done = m["iteration"]
+                .as_u64()
+                .filter(|&i| i <= stage_iterations[0] + stage_iterations[1])
+                .ok_or_else(|| {
+                    field_error("iteration", "is missing or past the stages' iterations")
+                })?;
+            let has_field = match stage {
+                0 => false,
+                1 => true,
+                _ => stage_iterations[1] > 0,
+            };
+            if has_field != c.trainer.field.is_some() {
+                return Err(field_error(
+                    "stage",
+                    "disagrees with the checkpoint: the field exists in the joint stage only",
+                ));
+            }
             let state = SessionState {
-                stage: m["stage"].as_u64().unwrap_or(0) as usize,
+                stage,
                 rng,
                 stage_iterations,
             };
@@ -444,7 +549,6 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                 &c.trainer,
                 &state,
             )?;
-            let done = m["iteration"].as_u64().unwrap_or(0);
             truncate_log(&log_path, done)?;
             truncate_log(&eval_path, done)?;
             (session, m["elapsed_s"].as_f64().unwrap_or(0.0))
@@ -502,6 +606,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         let [a, b] = state.rng;
         let meta = json!({
             "data": data_dir.display().to_string(),
+            "data_fingerprint": data_fingerprint,
             "format": format!("{format:?}"),
             "config": config.to_json(),
             "stage": state.stage,
@@ -719,6 +824,7 @@ fn finish_run(
         "test_ssim": test_ssim,
         "evaluated_on": views.evaluated_on,
         "views": views.test.len(),
+        "timestamps": distinct_times(&views.test),
         "per_view": per_view,
         "iterations": iterations,
         "configured_iterations": config.warmup_iterations + config.iterations,

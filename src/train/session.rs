@@ -27,6 +27,11 @@ pub struct Session {
     views: Vec<View>,
     images: Vec<TargetImage>,
     times: Vec<f64>,
+    /// The views downscaled for `coarse_to_fine`: level k (1, 2) at 1/2^k,
+    /// empty when the schedule is off.
+    coarse: Vec<Vec<(Camera, TargetImage)>>,
+    /// The resolution level of the last step.
+    level: usize,
     stages: [Stage; 2],
     /// 0 warm-up, 1 joint, 2 finished.
     stage: usize,
@@ -88,6 +93,45 @@ fn stages(
     ])
 }
 
+/// The coarsest level of the coarse-to-fine schedule (images at 1/2^k).
+const COARSEST_LEVEL: usize = 2;
+
+/// The resolution level (0 full, k at 1/2^k) of a joint step at `progress`
+/// (0..1) through the stage: the first `coarse_to_fine` of it splits evenly
+/// between the levels, coarsest first.
+fn resolution_level(coarse_to_fine: f64, progress: f64) -> usize {
+    if progress >= coarse_to_fine {
+        return 0;
+    }
+    let part = (progress / coarse_to_fine * COARSEST_LEVEL as f64) as usize;
+    COARSEST_LEVEL - part.min(COARSEST_LEVEL - 1)
+}
+
+/// Each view at every coarse level, when the schedule is on.
+fn coarse_levels(
+    config: &TrainConfig,
+    cameras: &[Camera],
+    images: &[TargetImage],
+) -> Vec<Vec<(Camera, TargetImage)>> {
+    if config.coarse_to_fine <= 0.0 {
+        return Vec::new();
+    }
+    (1..=COARSEST_LEVEL)
+        .map(|level| {
+            let factor = 0.5f64.powi(level as i32);
+            cameras
+                .iter()
+                .zip(images)
+                .map(|(camera, image)| {
+                    let small = camera.scaled(factor);
+                    let image = image.resized(small.width, small.height);
+                    (small, image)
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// How far from the warm-up's time `t0` a step trains at `progress` (0..1)
 /// through the curriculum: at least to the nearest other timestamp, growing
 /// linearly to the farthest; None once it is over.
@@ -103,6 +147,44 @@ fn curriculum_reach(times: &[f64], t0: f64, progress: f64) -> Option<f64> {
         .filter(|&d| d > 0.0)
         .fold(f64::MAX, f64::min);
     Some((progress * farthest).max(nearest) + 1e-9)
+}
+
+/// Refuses, before anything is allocated, a config whose buffers the
+/// device cannot hold: the random initialisation's surfels (their SH
+/// colours, the largest per-surfel buffer) and the field's feature planes.
+fn check_fits_device(
+    ctx: &Context,
+    config: &TrainConfig,
+    timestamps: usize,
+    monocular: bool,
+) -> Result<(), String> {
+    let range = ctx.info().max_storage_buffer_range;
+    let too_big = |what: &str, bytes: u64| {
+        format!(
+            "{what} need {bytes} bytes in one buffer; the device's largest ({}, maxStorageBufferRange) holds {range}",
+            ctx.info().name
+        )
+    };
+    let colours = config.random_points as u64 * 4 * crate::splat::SH_FLOATS as u64;
+    if colours > range {
+        return Err(too_big(
+            &format!("random_points {}: their colours", config.random_points),
+            colours,
+        ));
+    }
+    let field = config.field(([0.0; 3], [1.0; 3]), timestamps, monocular);
+    field.validate()?;
+    let planes = field.plane_floats() as u64 * 4;
+    if planes > range {
+        return Err(too_big(
+            &format!(
+                "field_resolution {}, field_channels {}, field_multires {:?}: the feature planes",
+                config.field_resolution, config.field_channels, config.field_multires
+            ),
+            planes,
+        ));
+    }
+    Ok(())
 }
 
 impl Session {
@@ -123,6 +205,7 @@ impl Session {
         }
         let monocular = format == Format::DNerf;
         let times = distinct_times(&views);
+        check_fits_device(ctx, config, times.len(), monocular)?;
         let stages = stages(config, &views, &times, monocular)?;
         let cameras: Vec<Camera> = views.iter().map(|v| v.camera.clone()).collect();
         let mut rng = Pcg32::new(config.seed);
@@ -146,6 +229,7 @@ impl Session {
         )
         .map_err(|e| e.to_string())?;
         let count = initial.len();
+        let coarse = coarse_levels(config, &cameras, &images);
         let session = Self {
             trainer,
             config: config.clone(),
@@ -154,6 +238,8 @@ impl Session {
             views,
             images,
             times,
+            coarse,
+            level: 0,
             stages,
             stage: 0,
             rng,
@@ -191,6 +277,7 @@ impl Session {
             snapshot,
         )
         .map_err(|e| e.to_string())?;
+        let coarse = coarse_levels(config, &cameras, &images);
         Ok(Self {
             trainer,
             config: config.clone(),
@@ -199,6 +286,8 @@ impl Session {
             views,
             images,
             times,
+            coarse,
+            level: 0,
             stages,
             stage,
             rng: Pcg32::from_parts(state.rng),
@@ -343,13 +432,35 @@ impl Session {
         let batch: Vec<usize> = (0..self.config.batch)
             .map(|_| views[self.rng.below(views.len() as u32) as usize])
             .collect();
+        let level = match self.stage {
+            1 if !self.coarse.is_empty() => {
+                let progress = (self.trainer.iteration + 1) as f64 / stage.iterations.max(1) as f64;
+                resolution_level(self.config.coarse_to_fine, progress)
+            }
+            _ => 0,
+        };
+        if level != self.level {
+            // Steps at another resolution take another time: the budget
+            // measures them afresh.
+            self.recent_ms.clear();
+            self.level = level;
+        }
         let step_views: Vec<StepView> = batch
             .iter()
-            .map(|&i| StepView {
-                camera: &self.cameras[i],
-                image: &self.images[i],
-                time: self.views[i].time as f32,
-                cache_key: i,
+            .map(|&i| {
+                let (camera, image) = match level {
+                    0 => (&self.cameras[i], &self.images[i]),
+                    _ => {
+                        let (camera, image) = &self.coarse[level - 1][i];
+                        (camera, image)
+                    }
+                };
+                StepView {
+                    camera,
+                    image,
+                    time: self.views[i].time as f32,
+                    cache_key: i + level * self.views.len(),
+                }
             })
             .collect();
         let name = stage.name;
@@ -366,7 +477,17 @@ impl Session {
 
 #[cfg(test)]
 mod tests {
-    use super::curriculum_reach;
+    use super::{curriculum_reach, resolution_level};
+
+    #[test]
+    fn coarse_to_fine_runs_coarsest_first_then_full_resolution() {
+        let levels: Vec<usize> = (0..10)
+            .map(|i| resolution_level(0.4, i as f64 / 10.0))
+            .collect();
+        assert_eq!(levels, [2, 2, 1, 1, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(resolution_level(0.0, 0.0), 0);
+        assert_eq!(resolution_level(1.0, 0.999), 1);
+    }
 
     #[test]
     fn the_curriculum_widens_from_the_warmup_time_to_all_times() {
