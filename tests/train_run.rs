@@ -264,11 +264,16 @@ fn bad_configs_and_checkpoints_are_clear_errors() {
     let done = out.join("done");
     let mut short = job(&data, &done, &["warmup_iterations=5", "iterations=0"]);
     train(&ctx, &short).unwrap();
-    // A static fit of one timestamp is scored at that timestamp only (it
-    // averaged its test cameras over all four).
+    // A static fit of one timestamp (the quick preset's middle one of four,
+    // 2/3) is scored at that timestamp only (it averaged all four).
     let metrics: serde_json::Value =
         serde_json::from_slice(&std::fs::read(done.join("metrics.json")).unwrap()).unwrap();
-    assert_eq!(metrics["timestamps"], serde_json::json!([0.0]), "{metrics}");
+    let fitted = metrics["timestamps"].as_array().unwrap();
+    assert_eq!(fitted.len(), 1, "{metrics}");
+    assert!(
+        (fitted[0].as_f64().unwrap() - 2.0 / 3.0).abs() < 1e-9,
+        "{metrics}"
+    );
     assert_eq!(metrics["views"], 2, "{metrics}");
     let e = error_of(&ctx, &short);
     assert!(e.contains("--resume"), "{e}");

@@ -18,7 +18,8 @@ pub struct TrainConfig {
     pub init: String,
     pub random_points: usize,
     pub holdout: usize,
-    pub warmup_frame: usize,
+    /// None: the middle timestamp.
+    pub warmup_frame: Option<usize>,
     pub warmup_iterations: u64,
     pub iterations: u64,
     pub batch: u32,
@@ -68,10 +69,10 @@ pub const KEYS: &[(&str, &str)] = &[
     ("preset", "quick (lavapipe-sized) or paper (the paper's settings); the base the other keys change"),
     ("max_side", "longest image side in pixels after downscaling (0 = native resolution)"),
     ("background", "auto (white for D-NeRF, black otherwise), black, white or \"r,g,b\""),
-    ("init", "auto (dataset point cloud, else the visual hull for multi-view data with masks, else random), points, hull (for monocular data it keeps what at least half the views call foreground) or random"),
+    ("init", "auto (dataset point cloud when the warm-up fits the first timestamp or the data is monocular, else the visual hull for multi-view data with masks, else random), points, hull (for monocular data it keeps what at least half the views call foreground) or random"),
     ("random_points", "surfels of a random initialisation"),
     ("holdout", "evaluate on this many held-out training cameras instead of the test split (0 = test split)"),
-    ("warmup_frame", "multi-view data: the timestamp index the canonical warm-up fits"),
+    ("warmup_frame", "multi-view data: the timestamp index the canonical warm-up fits, or \"middle\" (the middle timestamp: no frame is more than half the sequence away from the canonical)"),
     ("warmup_iterations", "canonical warm-up iterations (no deformation)"),
     ("iterations", "joint iterations of surfels and deformation field (0: a static 2DGS fit of the warm-up views)"),
     ("batch", "images per optimiser step"),
@@ -131,7 +132,7 @@ impl TrainConfig {
             init: "auto".into(),
             random_points: 100_000,
             holdout: 0,
-            warmup_frame: 0,
+            warmup_frame: Some(0),
             warmup_iterations: 3_000,
             iterations: 30_000,
             batch: 1,
@@ -197,6 +198,14 @@ impl TrainConfig {
             sh_degree_every: 500,
             distortion_start: 0.25,
             normal_start: 0.5,
+            // Multi-view motion within the budget (issue 24, walkers preset):
+            // the canonical at the middle timestamp, the trained times
+            // widening from it, the first half of the joint stage at lower
+            // resolution. Monocular data keeps the plain schedule (the
+            // curriculum does not apply to it; coarse-to-fine is unmeasured there).
+            warmup_frame: None,
+            time_curriculum: 0.4,
+            coarse_to_fine: if format == Format::DNerf { 0.0 } else { 0.5 },
             field_channels: 16,
             field_width: if format == Format::DNerf { 64 } else { 24 },
             field_resolution: 32,
@@ -312,7 +321,15 @@ impl TrainConfig {
             "init" => self.init = string(v)?,
             "random_points" => self.random_points = uint(v)? as usize,
             "holdout" => self.holdout = uint(v)? as usize,
-            "warmup_frame" => self.warmup_frame = uint(v)? as usize,
+            "warmup_frame" => {
+                self.warmup_frame =
+                    match v.as_str() {
+                        Some("middle") => None,
+                        _ => Some(uint(v).map_err(|_| {
+                            format!("expected a timestamp index or \"middle\", got {v}")
+                        })? as usize),
+                    }
+            }
             "warmup_iterations" => self.warmup_iterations = uint(v)?,
             "iterations" => self.iterations = uint(v)?,
             "batch" => self.batch = u32_of(v)?,
@@ -544,6 +561,11 @@ impl TrainConfig {
     }
 
     /// The field for a scene box and `timestamps` distinct training times.
+    /// The timestamp index the warm-up fits among `timestamps`.
+    pub fn warmup_index(&self, timestamps: usize) -> usize {
+        self.warmup_frame.unwrap_or(timestamps / 2)
+    }
+
     pub fn field(
         &self,
         aabb: ([f32; 3], [f32; 3]),
@@ -594,7 +616,10 @@ impl TrainConfig {
         put("init", self.init.clone().into());
         put("random_points", self.random_points.into());
         put("holdout", self.holdout.into());
-        put("warmup_frame", self.warmup_frame.into());
+        put(
+            "warmup_frame",
+            self.warmup_frame.map_or("middle".into(), Value::from),
+        );
         put("warmup_iterations", self.warmup_iterations.into());
         put("iterations", self.iterations.into());
         put("batch", self.batch.into());

@@ -332,7 +332,8 @@ pub(crate) fn load_views(
     }
     if format != Format::DNerf && config.iterations == 0 {
         // A static fit of one timestamp (the warm-up alone) is scored there.
-        if let Some(&t) = distinct_times(&train).get(config.warmup_frame) {
+        let times = distinct_times(&train);
+        if let Some(&t) = times.get(config.warmup_index(times.len())) {
             test.retain(|v| (v.time - t).abs() < 1e-9);
             if test.is_empty() {
                 return Err(format!(

@@ -65,10 +65,10 @@ fn stages(
     let warmup_time = if monocular {
         None
     } else {
-        Some(*times.get(config.warmup_frame).ok_or_else(|| {
+        let index = config.warmup_index(times.len());
+        Some(*times.get(index).ok_or_else(|| {
             format!(
-                "warmup_frame {}: the dataset has {} timestamps",
-                config.warmup_frame,
+                "warmup_frame {index}: the dataset has {} timestamps",
                 times.len()
             )
         })?)
@@ -212,11 +212,15 @@ impl Session {
         let warm = &stages[0].views;
         let warm_cams: Vec<Camera> = warm.iter().map(|&i| cameras[i].clone()).collect();
         let warm_imgs: Vec<TargetImage> = warm.iter().map(|&i| images[i].clone()).collect();
+        // A multi-view point cloud is of the first timestamp (Dynamic 3D
+        // Gaussians' layout): `auto` takes it only when the warm-up fits that.
+        let first_frame = config.warmup_index(times.len()) == 0;
+        let cloud_dir = dir.filter(|_| monocular || first_frame || config.init != "auto");
         let (initial, method) = initial_surfels(
             &config.init,
             config.random_points,
             format,
-            dir,
+            cloud_dir,
             &warm_cams,
             &warm_imgs,
             &mut rng,
