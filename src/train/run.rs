@@ -477,17 +477,16 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
             let m = &c.meta;
             let field_error =
                 |field: &str, what: &str| format!("{}: meta.{field} {what}", ckpt_path.display());
-            let rng = match m["rng"].as_array().map(|a| a.as_slice()) {
-                Some([a, b]) => match (a.as_str(), b.as_str()) {
-                    (Some(a), Some(b)) => match (a.parse::<u64>(), b.parse::<u64>()) {
-                        (Ok(a), Ok(b)) if b % 2 == 1 => [a, b],
-                        _ => {
-                            return Err(field_error(
-                                "rng",
-                                "must be two decimal u64 strings, the second odd",
-                            ))
-                        }
-                    },
+            let decimal = |v: &Value| v.as_str().and_then(|s| s.parse::<u64>().ok());
+            let rng = match m["rng"].as_array() {
+                None => return Err(field_error("rng", "is missing")),
+                Some(parts) => match parts
+                    .iter()
+                    .map(decimal)
+                    .collect::<Option<Vec<_>>>()
+                    .as_deref()
+                {
+                    Some(&[state, inc]) if inc % 2 == 1 => [state, inc],
                     _ => {
                         return Err(field_error(
                             "rng",
@@ -495,7 +494,6 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                         ))
                     }
                 },
-                _ => return Err(field_error("rng", "is missing")),
             };
             let stage_iterations = match m["stage_iterations"].as_array().map(|a| a.as_slice()) {
                 None => [config.warmup_iterations, config.iterations],
