@@ -96,8 +96,15 @@ fn main() -> Result<()> {
                 rec.fill(&stats, 0);
                 rec.barrier();
                 rec.begin_scope("frame");
-                raster.record_forward(&mut rec, &surfels.set(), &camera, &settings)?;
-                raster.record_backward(&mut rec, &surfels.set(), &v_maps, &grads.set(), &stats)?;
+                let record = raster.record_forward(&mut rec, &surfels.set(), &camera, &settings)?;
+                raster.record_backward(
+                    &mut rec,
+                    &record,
+                    &surfels.set(),
+                    &v_maps,
+                    &grads.set(),
+                    &stats,
+                )?;
                 rec.end_scope();
                 let t = rec.submit()?;
                 raster.finish_frame()?;

@@ -120,3 +120,26 @@ impl Camera {
         self.camera_to_world() * DMat4::from_diagonal(DVec4::new(1.0, -1.0, -1.0, 1.0))
     }
 }
+
+/// The point nearest to every camera's optical axis (least squares) and the
+/// mean image-up direction: what orbits turn around.
+pub fn rig_centre_and_up(cameras: &[Camera]) -> ([f64; 3], [f64; 3]) {
+    let mut a = DMat3::ZERO;
+    let mut b = DVec3::ZERO;
+    let mut up = DVec3::ZERO;
+    for c in cameras {
+        let c2w = c.camera_to_world();
+        let d = c2w.z_axis.truncate().normalize();
+        let m = DMat3::IDENTITY - DMat3::from_cols(d * d.x, d * d.y, d * d.z);
+        a += m;
+        b += m * c.centre();
+        up -= c2w.y_axis.truncate();
+    }
+    let centre = if a.determinant().abs() > 1e-9 {
+        a.inverse() * b
+    } else {
+        DVec3::ZERO
+    };
+    let up = up.try_normalize().unwrap_or(DVec3::Z);
+    (centre.to_array(), up.to_array())
+}

@@ -6,11 +6,12 @@
 use crate::camera::Camera;
 use crate::data::{self, Format, Split, TargetImage, View};
 use crate::gpu::{Context, ContextOptions};
-use crate::mesh::job::{mesh_at, MeshRun};
 use crate::mesh::TriMesh;
+use crate::mesh::{mesh_at, FusionSettings};
 use crate::model::Model;
+use crate::run::checkpoint;
 use crate::train::session::Session;
-use crate::train::{checkpoint, TrainConfig, TrainerSnapshot};
+use crate::train::{TrainConfig, TrainerSnapshot};
 use std::cell::RefCell;
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -433,8 +434,7 @@ pub unsafe extern "C" fn st2dgs_trainer_create(
             TrainConfig::from_json(&value, default_preset, format, "config_json")
                 .map_err(invalid)?
         };
-        let background =
-            crate::cli::parse_background(&config.background, format).map_err(invalid)?;
+        let background = config.background_colour(format).map_err(invalid)?;
         let (session, _, _) = Session::new(
             &d.ctx,
             &config,
@@ -533,13 +533,9 @@ pub unsafe extern "C" fn st2dgs_trainer_model(
             .snapshot()
             .map_err(|e| device(e.to_string()))?;
         let background = t.session.background;
-        let model = Model::new(
-            &t.ctx,
-            &snapshot.surfels,
-            snapshot.field.as_ref(),
-            background,
-        )
-        .map_err(|e| device(e.to_string()))?;
+        let model = snapshot
+            .model(&t.ctx, background)
+            .map_err(|e| device(e.to_string()))?;
         out(
             out_model,
             St2dgsModel {
@@ -588,14 +584,11 @@ pub unsafe extern "C" fn st2dgs_model_load(
         let c = handle(context, "context")?;
         let path = PathBuf::from(text(path, "path")?);
         let ck = checkpoint::read(&path).map_err(io)?;
-        let background = crate::model::background_of(&ck.meta);
-        let model = Model::new(
-            &c.ctx,
-            &ck.trainer.surfels,
-            ck.trainer.field.as_ref(),
-            background,
-        )
-        .map_err(|e| device(e.to_string()))?;
+        let background = ck.background();
+        let model = ck
+            .trainer
+            .model(&c.ctx, background)
+            .map_err(|e| device(e.to_string()))?;
         out(
             out_model,
             St2dgsModel {
@@ -677,14 +670,13 @@ pub unsafe extern "C" fn st2dgs_model_mesh(
         if cams.is_empty() {
             return Err(invalid("the dataset has no cameras"));
         }
-        let job = MeshRun {
+        let settings = FusionSettings {
             resolution,
-            quiet: true,
-            ..MeshRun::new(std::path::Path::new(""))
+            ..FusionSettings::default()
         };
-        let cameras = crate::mesh::job::fusion_cameras(&cams, job.max_cameras, job.pseudo_views);
+        let cameras = settings.cameras(&cams);
         let (mesh, _): (TriMesh, _) =
-            mesh_at(&m.ctx, &mut m.model, &cameras, time, &job, || {}).map_err(device)?;
+            mesh_at(&m.ctx, &mut m.model, &cameras, time, &settings, || {}).map_err(device)?;
         out(
             out_mesh,
             St2dgsMesh {

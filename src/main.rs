@@ -1,11 +1,10 @@
 //! The `st2dgs-vk` command line.
 use clap::{Parser, Subcommand};
-use st2dgs_vk::camera::Camera;
-use st2dgs_vk::data::{self, Split};
+use st2dgs_vk::data::Split;
 use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo};
-use st2dgs_vk::model::Model;
-use st2dgs_vk::render::{write_images, DepthKind, RenderedImage};
-use st2dgs_vk::splat::ply;
+use st2dgs_vk::jobs;
+use st2dgs_vk::mesh::FusionSettings;
+use st2dgs_vk::render::{parse_colour, DepthKind};
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -395,129 +394,31 @@ fn run(cli: Cli) -> Result<(), String> {
             ref depth,
             scale,
         } => {
+            let split = Split::parse(split)
+                .ok_or_else(|| format!("--split {split:?}: train, test or val"))?;
             let depth = DepthKind::parse(depth)
                 .ok_or_else(|| format!("--depth {depth:?}: median or expected"))?;
-            if sh_degree > 3 {
-                return Err(format!("--sh-degree {sh_degree}: 0..=3"));
-            }
-            if !(scale > 0.0 && scale <= 16.0) {
-                return Err(format!("--scale {scale}: in (0, 16]"));
-            }
-            if let Some(time) = time.filter(|t| !(0.0..=1.0).contains(t)) {
-                return Err(format!("--time {time}: in [0, 1]"));
-            }
-            if frames == 0 {
-                return Err("--frames 0: a sequence has at least 1 frame".into());
-            }
-            if frames > 1 && !sweep && !orbit {
-                return Err(format!("--frames {frames} needs --sweep and/or --orbit"));
-            }
+            let background = background.as_deref().map(parse_colour).transpose()?;
+            let job = jobs::render::RenderJob {
+                run: run.clone(),
+                splats: splats.clone(),
+                camera: camera.clone(),
+                dataset: dataset.clone(),
+                split,
+                views: views.clone(),
+                out: out.clone(),
+                time,
+                frames,
+                sweep,
+                orbit,
+                background,
+                sh_degree,
+                depth,
+                scale,
+            };
+            job.check()?;
             let ctx = open(&cli)?;
-            let (mut model, meta) = match (run, splats) {
-                (Some(dir), _) => Model::load_run(&ctx, dir)?,
-                (None, Some(path)) => {
-                    let surfels = ply::read(path).map_err(|e| e.to_string())?;
-                    let model =
-                        Model::new(&ctx, &surfels, None, [0.0; 3]).map_err(|e| e.to_string())?;
-                    (model, serde_json::Value::Null)
-                }
-                (None, None) => return Err("give --run or --splats".into()),
-            };
-            if let Some(bg) = background {
-                model.settings.background = st2dgs_vk::cli::parse_color(bg)?;
-            }
-            model.settings.sh_degree = sh_degree;
-            // A run's own dataset gives the cameras when none are named.
-            let run_data = match (run, camera, dataset) {
-                (Some(dir), None, None) => Some(st2dgs_vk::train::run::run_dataset(
-                    &meta,
-                    &dir.join(st2dgs_vk::train::run::CHECKPOINT),
-                    None,
-                    "--dataset",
-                )?),
-                _ => None,
-            };
-            // Each camera with the time it renders at when neither --time
-            // nor --sweep gives one: a dataset view's own.
-            let targets: Vec<(String, Camera, f64)> =
-                match (camera, dataset.as_ref().or(run_data.as_ref())) {
-                    (Some(path), _) => {
-                        vec![(
-                            String::new(),
-                            data::read_camera(path).map_err(|e| e.to_string())?,
-                            0.0,
-                        )]
-                    }
-                    (None, Some(dir)) => {
-                        let split = Split::parse(split)
-                            .ok_or_else(|| format!("--split {split:?}: train, test or val"))?;
-                        let all = data::load_views(dir, split).map_err(|e| e.to_string())?;
-                        if let (Some(t), false) = (time, sweep) {
-                            println!("every view renders at --time {t}, not at its own time");
-                        }
-                        pick_views(views, all.len())?
-                            .into_iter()
-                            .map(|i| {
-                                let name = format!("{}_{i:04}_", split.name());
-                                (name, all[i].camera.clone(), all[i].time)
-                            })
-                            .collect()
-                    }
-                    (None, None) => return Err("give --camera or --dataset".into()),
-                };
-            let vec3 = |key: &str, default: [f64; 3]| -> [f64; 3] {
-                meta[key]
-                    .as_array()
-                    .and_then(|a| a.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
-                    .filter(|v| v.len() == 3)
-                    .map(|v| [v[0], v[1], v[2]])
-                    .unwrap_or(default)
-            };
-            let centre = glam::DVec3::from_array(vec3("orbit_centre", [0.0; 3]));
-            let up = glam::DVec3::from_array(vec3("orbit_up", [0.0, 0.0, 1.0]));
-            for (prefix, cam, own_time) in targets {
-                let cam = cam.scaled(scale);
-                for k in 0..frames {
-                    let t = if sweep && frames > 1 {
-                        k as f64 / (frames - 1) as f64
-                    } else {
-                        time.unwrap_or(own_time)
-                    };
-                    let view = if orbit {
-                        cam.orbited(centre, up, std::f64::consts::TAU * k as f64 / frames as f64)
-                    } else {
-                        cam.clone()
-                    };
-                    let start = std::time::Instant::now();
-                    let maps = model.render(&view, t as f32).map_err(|e| e.to_string())?;
-                    let ms = start.elapsed().as_secs_f64() * 1e3;
-                    let image = RenderedImage {
-                        width: view.width,
-                        height: view.height,
-                        maps: &maps,
-                    };
-                    let name = if frames > 1 {
-                        format!("{prefix}{k:04}_")
-                    } else {
-                        prefix.clone()
-                    };
-                    let files = write_images(out, &name, &image, depth)?;
-                    println!(
-                        "{}{}x{} at t = {t:.3}, {} surfels: {ms:.1} ms -> {} files in {}",
-                        if name.is_empty() {
-                            String::new()
-                        } else {
-                            format!("{}: ", name.trim_end_matches('_'))
-                        },
-                        view.width,
-                        view.height,
-                        model.surfel_count(),
-                        files.len(),
-                        out.display()
-                    );
-                }
-            }
-            Ok(())
+            jobs::render::render(&ctx, &job)
         }
         Command::Train {
             ref data,
@@ -534,7 +435,7 @@ fn run(cli: Cli) -> Result<(), String> {
             if let Some(minutes) = time_budget {
                 overrides.push(format!("time_budget={minutes}"));
             }
-            let run = st2dgs_vk::train::run::TrainRun {
+            let run = jobs::train::TrainRun {
                 data: data.clone(),
                 out: out.clone(),
                 preset: preset.clone(),
@@ -546,7 +447,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 quiet: false,
             };
             let ctx = open(&cli)?;
-            st2dgs_vk::train::run::train(&ctx, &run).map(|_| ())
+            jobs::train::train(&ctx, &run).map(|_| ())
         }
         Command::Profile {
             ref run,
@@ -562,7 +463,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err("--steps must be at least 1".into());
             }
             let ctx = open(&cli)?;
-            let job = st2dgs_vk::train::profile::ProfileRun {
+            let job = jobs::profile::ProfileRun {
                 run: run.clone(),
                 data: data.clone(),
                 preset: preset.clone(),
@@ -572,7 +473,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 steps,
                 warmup,
             };
-            st2dgs_vk::train::profile::profile(&ctx, &job)
+            jobs::profile::profile(&ctx, &job)
         }
         Command::Mesh {
             ref run,
@@ -613,20 +514,22 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err(format!("--simplify {simplify}: voxels in [0, 4]"));
             }
             let ctx = open(&cli)?;
-            let job = st2dgs_vk::mesh::job::MeshRun {
+            let job = jobs::mesh::MeshRun {
                 times,
-                resolution,
-                trunc_voxels: trunc,
-                pseudo_views: pseudo,
-                max_cameras: max_cameras.max(1),
-                keep_components: components,
-                simplify_voxels: simplify,
-                depth,
+                fusion: FusionSettings {
+                    resolution,
+                    trunc_voxels: trunc,
+                    keep_components: components,
+                    simplify_voxels: simplify,
+                    depth,
+                    max_cameras: max_cameras.max(1),
+                    pseudo_views: pseudo,
+                },
                 out: out.clone(),
                 data: data.clone(),
-                ..st2dgs_vk::mesh::job::MeshRun::new(run)
+                ..jobs::mesh::MeshRun::new(run)
             };
-            st2dgs_vk::mesh::job::mesh(&ctx, &job).map(|_| ())
+            jobs::mesh::mesh(&ctx, &job).map(|_| ())
         }
         Command::Eval {
             ref run,
@@ -640,7 +543,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 return Err("--points must be at least 1".into());
             }
             let ctx = open(&cli)?;
-            let job = st2dgs_vk::mesh::job::EvalRun {
+            let job = jobs::eval::EvalRun {
                 run: run.clone(),
                 data: data.clone(),
                 meshes: meshes.clone(),
@@ -649,7 +552,7 @@ fn run(cli: Cli) -> Result<(), String> {
                 mm_per_unit,
                 quiet: false,
             };
-            st2dgs_vk::mesh::job::eval(&ctx, &job).map(|_| ())
+            jobs::eval::eval(&ctx, &job).map(|_| ())
         }
         Command::Selftest { elements } => {
             let ctx = open(&cli)?;
@@ -688,27 +591,6 @@ fn config_keys_help() -> String {
         s += &format!("  {key:<26} {what}\n");
     }
     s
-}
-
-/// "all" or comma-separated indices below `count`.
-fn pick_views(spec: &str, count: usize) -> Result<Vec<usize>, String> {
-    if spec == "all" {
-        return Ok((0..count).collect());
-    }
-    spec.split(',')
-        .map(|x| {
-            let i: usize = x
-                .trim()
-                .parse()
-                .map_err(|_| format!("--views {spec:?}: indices or \"all\""))?;
-            if i >= count {
-                return Err(format!(
-                    "--views: view {i} does not exist (the split has {count})"
-                ));
-            }
-            Ok(i)
-        })
-        .collect()
 }
 
 fn main() -> ExitCode {

@@ -1,14 +1,32 @@
 //! Image metrics for evaluation: PSNR and SSIM (11x11 Gaussian window,
-//! sigma 1.5, zero padding, as 3DGS and the losses), on RGB planes.
+//! sigma 1.5, zero padding, as 3DGS and the losses), on RGB planes, and a
+//! model scored on a set of views.
+use crate::data::{TargetImage, View};
+use crate::model::Model;
 use crate::reference::loss::blur;
+use crate::render::{write_images, DepthKind, RenderedImage};
+use serde_json::{json, Value};
+use std::path::Path;
 
-/// Mean squared error over the RGB planes (3 x pixels, planar).
+/// Mean squared error over the RGB planes (3 x pixels, planar) of `a`
+/// against `b`; further planes are ignored.
 pub fn mse(a: &[f32], b: &[f32], pixels: usize) -> f64 {
-    crate::train::rgb_mse(a, b, pixels)
+    let sum: f64 = a[..3 * pixels]
+        .iter()
+        .zip(&b[..3 * pixels])
+        .map(|(x, y)| ((x - y) as f64).powi(2))
+        .sum();
+    sum / (3 * pixels) as f64
 }
 
+/// PSNR in dB of a mean squared error on [0, 1] values.
+pub fn psnr_of_mse(mse: f64) -> f64 {
+    -10.0 * mse.max(1e-20).log10()
+}
+
+/// PSNR in dB of the RGB planes of `a` against `b`.
 pub fn psnr(a: &[f32], b: &[f32], pixels: usize) -> f64 {
-    crate::train::psnr(mse(a, b, pixels))
+    psnr_of_mse(mse(a, b, pixels))
 }
 
 /// Mean SSIM over the three planes of two planar RGB images.
@@ -38,6 +56,46 @@ pub fn ssim(a: &[f32], b: &[f32], width: usize, height: usize) -> f64 {
         }
     }
     total / (3 * n) as f64
+}
+
+/// PSNR and SSIM of `model` on `views` (each at its time) against their
+/// images on `background`: means and one JSON object per view; renders go to
+/// `renders` when given.
+pub fn evaluate_views(
+    model: &mut Model,
+    views: &[View],
+    images: &[TargetImage],
+    background: [f32; 3],
+    renders: Option<&Path>,
+) -> Result<(f64, f64, Vec<Value>), String> {
+    let mut per_view = Vec::new();
+    let (mut psnr_sum, mut ssim_sum) = (0.0, 0.0);
+    for (i, (view, image)) in views.iter().zip(images).enumerate() {
+        let maps = model
+            .render(&view.camera, view.time as f32)
+            .map_err(|e| e.to_string())?;
+        let (w, h) = (view.camera.width as usize, view.camera.height as usize);
+        let target = image.planes(background);
+        let p = psnr(&maps, &target, w * h);
+        let s = ssim(&maps, &target, w, h);
+        psnr_sum += p;
+        ssim_sum += s;
+        per_view.push(json!({
+            "view": i, "camera": view.camera_id, "time": view.time,
+            "psnr": (p * 1e4).round() / 1e4, "ssim": (s * 1e5).round() / 1e5,
+            "masked": image.has_mask,
+        }));
+        if let Some(dir) = renders {
+            let rendered = RenderedImage {
+                width: view.camera.width,
+                height: view.camera.height,
+                maps: &maps,
+            };
+            write_images(dir, &format!("{i:03}_"), &rendered, DepthKind::Median)?;
+        }
+    }
+    let n = views.len().max(1) as f64;
+    Ok((psnr_sum / n, ssim_sum / n, per_view))
 }
 
 #[cfg(test)]

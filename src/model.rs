@@ -2,10 +2,9 @@
 //! run got past its warm-up) the deformation field. Renders any camera at
 //! any time and gives the deformed surfels of a timestamp.
 use crate::camera::Camera;
-use crate::deform::{Field, FieldBuffers};
+use crate::deform::{Field, FieldBuffers, FieldParams};
 use crate::gpu::{self, Context, Recorder};
 use crate::splat::{Rasterizer, RenderSettings, SurfelBuffers, SurfelSet, Surfels};
-use crate::train::FieldSnapshot;
 
 pub struct Model {
     canonical: SurfelBuffers,
@@ -23,16 +22,16 @@ impl Model {
     pub fn new(
         ctx: &Context,
         s: &Surfels,
-        field: Option<&FieldSnapshot>,
+        field: Option<FieldParams>,
         background: [f32; 3],
     ) -> gpu::Result<Self> {
         let canonical = SurfelBuffers::from_surfels(ctx, "model canonical", s)?;
         let field = match field {
             Some(f) => {
-                let field = Field::new(ctx, &f.config)?;
-                let params = FieldBuffers::new(ctx, "model field", &f.config)?;
-                params.planes.upload(&f.planes)?;
-                params.mlp.upload(&f.mlp)?;
+                let field = Field::new(ctx, f.config)?;
+                let params = FieldBuffers::new(ctx, "model field", f.config)?;
+                params.planes.upload(f.planes)?;
+                params.mlp.upload(f.mlp)?;
                 Some((field, params))
             }
             None => None,
@@ -49,20 +48,6 @@ impl Model {
                 sh_degree: 3,
             },
         })
-    }
-
-    /// The model a training run folder's checkpoint holds, and the run's
-    /// metadata (background, data, orbit centre ...).
-    pub fn load_run(
-        ctx: &Context,
-        dir: &std::path::Path,
-    ) -> Result<(Self, serde_json::Value), String> {
-        let path = dir.join(crate::train::run::CHECKPOINT);
-        let c = crate::train::checkpoint::read(&path)?;
-        let bg = background_of(&c.meta);
-        let model = Self::new(ctx, &c.trainer.surfels, c.trainer.field.as_ref(), bg)
-            .map_err(|e| e.to_string())?;
-        Ok((model, c.meta))
     }
 
     pub fn surfel_count(&self) -> usize {
@@ -89,7 +74,8 @@ impl Model {
                 time,
                 self.deformed_time == Some(time),
             )?;
-            self.raster
+            let _ = self
+                .raster
                 .record_forward(&mut self.rec, &set, camera, &self.settings)?;
             self.rec.submit()?;
             self.deformed_time = Some(time);
@@ -118,20 +104,6 @@ impl Model {
         s.colors = self.canonical.colors.download()?;
         Ok(s)
     }
-}
-
-/// The background a checkpoint's metadata records (black when absent).
-pub fn background_of(meta: &serde_json::Value) -> [f32; 3] {
-    meta["background"]
-        .as_array()
-        .and_then(|a| {
-            a.iter()
-                .map(|v| v.as_f64().map(|x| x as f32))
-                .collect::<Option<Vec<_>>>()
-        })
-        .filter(|v| v.len() == 3)
-        .map(|v| [v[0], v[1], v[2]])
-        .unwrap_or([0.0; 3])
 }
 
 /// Records the field at `time` into `deformed` (unless `current`: it holds

@@ -12,10 +12,10 @@ use st2dgs_vk::data::{self, camera_json, load_images, load_views, point_cloud, S
 use st2dgs_vk::deform::{init_params, FieldConfig, OpacityMode};
 use st2dgs_vk::mesh::TriMesh;
 use st2dgs_vk::rng::Pcg32;
+use st2dgs_vk::run::checkpoint::{self, Checkpoint};
+use st2dgs_vk::run::resolve_config;
 use st2dgs_vk::splat::{ply, RandomSurfels, Surfels, STATS_FLOATS};
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
-use st2dgs_vk::train::checkpoint::{self, Checkpoint};
-use st2dgs_vk::train::run::{resolve_config, TrainRun};
 use st2dgs_vk::train::{AdamSnapshot, FieldSnapshot, TrainerSnapshot};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
@@ -427,13 +427,7 @@ fn malformed_inputs_are_refused_by_name_without_panics() {
         true,
         Refuse::Truncations,
         &mut rng,
-        &|| {
-            let run = TrainRun {
-                config_file: Some(config.clone()),
-                ..TrainRun::default()
-            };
-            resolve_config(&run, data::Format::Panoptic, false).map(|_| ())
-        },
+        &|| resolve_config(None, Some(&config), &[], data::Format::Panoptic, false).map(|_| ()),
     );
 
     eprintln!(

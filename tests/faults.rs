@@ -4,7 +4,7 @@
 //! so.
 mod common;
 use common::run::{dataset, temp};
-use st2dgs_vk::train::checkpoint;
+use st2dgs_vk::run::checkpoint;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

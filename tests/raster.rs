@@ -3,7 +3,7 @@
 mod common;
 use glam::DVec3;
 use st2dgs_vk::camera::Camera;
-use st2dgs_vk::gpu::{Buffer, Context, Recorder};
+use st2dgs_vk::gpu::{Buffer, Context, GpuError, Recorder};
 use st2dgs_vk::reference::raster::{self as cpu, Cutoff, Params};
 use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::{
@@ -146,11 +146,18 @@ fn gpu_run(
             .unwrap();
         rec.fill(raster.maps().unwrap(), POISON); // overwritten only by the forward below
         rec.barrier();
-        raster
+        let forward = raster
             .record_forward(&mut rec, &params.set(), cam, settings)
             .unwrap();
         raster
-            .record_backward(&mut rec, &params.set(), &v_maps, &grads.set(), &stats)
+            .record_backward(
+                &mut rec,
+                &forward,
+                &params.set(),
+                &v_maps,
+                &grads.set(),
+                &stats,
+            )
             .unwrap();
         rec.submit().unwrap();
         if !raster.finish_frame().unwrap().overflowed {
@@ -547,6 +554,48 @@ fn empty_scene_is_background_and_runs_are_deterministic() {
     let b = run_plain(&ctx, &mut raster, &scene, &cam, &cot);
     assert_eq!(a.maps, b.maps, "same inputs, different maps");
     assert_eq!(a.contributors, b.contributors);
+}
+
+#[test]
+fn a_backward_takes_the_latest_forward_only() {
+    let ctx = common::context();
+    let mut raster = Rasterizer::new(&ctx).unwrap();
+    let cam = camera([0.0, -2.5, 0.0], 32, 32);
+    let scene = random_scene(5, 20);
+    let surfels = SurfelBuffers::from_surfels(&ctx, "surfels", &scene).unwrap();
+    let grads = SurfelBuffers::from_surfels(&ctx, "grads", &zeros_like(&scene)).unwrap();
+    let v_maps = Buffer::<f32>::new(&ctx, "v_maps", channel::OUTPUTS * 32 * 32).unwrap();
+    let stats = Buffer::<f32>::new(&ctx, "stats", STATS_FLOATS * scene.len()).unwrap();
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let first = raster
+        .record_forward(&mut rec, &surfels.set(), &cam, &settings())
+        .unwrap();
+    let second = raster
+        .record_forward(&mut rec, &surfels.set(), &cam, &settings())
+        .unwrap();
+    let stale = raster.record_backward(
+        &mut rec,
+        &first,
+        &surfels.set(),
+        &v_maps,
+        &grads.set(),
+        &stats,
+    );
+    assert!(
+        matches!(stale, Err(GpuError::StaleRecord { .. })),
+        "a replaced forward's backward was recorded"
+    );
+    raster
+        .record_backward(
+            &mut rec,
+            &second,
+            &surfels.set(),
+            &v_maps,
+            &grads.set(),
+            &stats,
+        )
+        .unwrap();
+    rec.submit().unwrap();
 }
 
 #[test]

@@ -4,8 +4,8 @@
 //! in one order), so this binary holds only this test.
 mod common;
 use common::run::{dataset, job, temp, SHORT};
-use st2dgs_vk::train::checkpoint;
-use st2dgs_vk::train::run::{train, TrainRun};
+use st2dgs_vk::jobs::train::{train, TrainRun};
+use st2dgs_vk::run::checkpoint;
 use std::path::Path;
 
 #[test]

@@ -1,50 +1,84 @@
-//! The static fit end to end on a tiny synthetic multi-view scene.
+//! Training sessions end to end on tiny synthetic multi-view scenes: a
+//! static fit raises test PSNR, and a space-time fit beats a static one.
 mod common;
-use st2dgs_vk::data::{load_images, load_views, point_cloud, Split};
-use st2dgs_vk::gpu::Recorder;
-use st2dgs_vk::rng::Pcg32;
-use st2dgs_vk::splat::{Rasterizer, RenderSettings};
+use st2dgs_vk::data::{self, Format as DataFormat, Views};
+use st2dgs_vk::gpu::Context;
+use st2dgs_vk::metrics::evaluate_views;
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
-use st2dgs_vk::train::{fit_static, init_from_points, psnr, rgb_mse, StaticConfig};
+use st2dgs_vk::train::session::Session;
+use st2dgs_vk::train::TrainConfig;
+use std::path::{Path, PathBuf};
 
-/// A synthetic multi-view scene: its views, decoded images and the surfels
-/// initialised from its point cloud.
-struct Scene {
-    train: Vec<st2dgs_vk::data::View>,
-    test: Vec<st2dgs_vk::data::View>,
-    train_images: Vec<st2dgs_vk::data::TargetImage>,
-    test_images: Vec<st2dgs_vk::data::TargetImage>,
-    initial: st2dgs_vk::splat::Surfels,
-}
-
-fn scene(name: &str, opts: SynthOptions) -> Scene {
+fn scene(name: &str, opts: SynthOptions) -> (PathBuf, Views) {
     let dir = std::env::temp_dir().join(format!("st2dgs-train-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     write_dataset(&dir, &opts, &mut |_| {}).unwrap();
-    let train = load_views(&dir, Split::Train).unwrap();
-    let test = load_views(&dir, Split::Test).unwrap();
-    let (train_images, test_images) = (load_images(&train).unwrap(), load_images(&test).unwrap());
-    let initial =
-        init_from_points(&point_cloud(&dir).unwrap().unwrap(), &mut Pcg32::new(1)).unwrap();
-    Scene {
-        train,
-        test,
-        train_images,
-        test_images,
-        initial,
+    let views = data::split_views(&dir, DataFormat::Panoptic, 0)
+        .unwrap()
+        .load(1024)
+        .unwrap();
+    (dir, views)
+}
+
+/// The quick preset with `overrides`.
+fn config(overrides: &[&str]) -> TrainConfig {
+    let mut config = TrainConfig::preset("quick", DataFormat::Panoptic).unwrap();
+    for o in overrides {
+        config.apply_override(o).unwrap();
+    }
+    config.validate().unwrap();
+    config
+}
+
+/// What a finished session gives: test PSNR, surfels, and its log's losses.
+struct Fitted {
+    psnr: f64,
+    surfels: usize,
+    losses: Vec<f64>,
+}
+
+/// Runs a session to its end and scores it on the test views at their times.
+fn fit(ctx: &Context, dir: &Path, views: &Views, config: &TrainConfig) -> Fitted {
+    let background = [0.0; 3];
+    let (mut session, method, _) = Session::new(
+        ctx,
+        config,
+        background,
+        DataFormat::Panoptic,
+        Some(dir),
+        views.train.clone(),
+        views.train_images.clone(),
+    )
+    .unwrap();
+    assert_eq!(
+        method, "points",
+        "the synthetic scene's point cloud initialises"
+    );
+    let mut losses = Vec::new();
+    while !session.finished() {
+        losses.push(session.step().unwrap().2.loss);
+    }
+    let snapshot = session.trainer.snapshot().unwrap();
+    let mut model = snapshot.model(ctx, background).unwrap();
+    let (psnr, _, _) = evaluate_views(
+        &mut model,
+        &views.test,
+        &views.test_images,
+        background,
+        None,
+    )
+    .unwrap();
+    Fitted {
+        psnr,
+        surfels: snapshot.surfels.len(),
+        losses,
     }
 }
 
 #[test]
 fn static_fit_raises_test_psnr() {
     let ctx = common::context();
-    let Scene {
-        train,
-        test,
-        train_images,
-        test_images,
-        initial,
-    } = scene(
+    let (dir, views) = scene(
         "static",
         SynthOptions {
             format: Format::Panoptic,
@@ -57,75 +91,48 @@ fn static_fit_raises_test_psnr() {
             ..SynthOptions::default()
         },
     );
-    let cameras: Vec<_> = train.iter().map(|v| v.camera.clone()).collect();
-    let config = StaticConfig {
-        iterations: 400,
-        densify_from: 100,
-        densify_every: 50,
-        ..StaticConfig::default()
-    };
-    let mut raster = Rasterizer::new(&ctx).unwrap();
-    let mut rec = Recorder::new(&ctx).unwrap();
-    let settings = RenderSettings {
-        background: [0.0; 3],
-        sh_degree: 3,
-    };
-    let test_psnr =
-        |raster: &mut Rasterizer, rec: &mut Recorder, s: &st2dgs_vk::splat::SurfelBuffers| {
-            let mut sum = 0.0;
-            for (v, img) in test.iter().zip(&test_images) {
-                let maps = raster.render(rec, &s.set(), &v.camera, &settings).unwrap();
-                sum += psnr(rgb_mse(
-                    &maps,
-                    &img.planes([0.0; 3]),
-                    (v.camera.width * v.camera.height) as usize,
-                ));
-            }
-            sum / test.len() as f64
-        };
-    let start = st2dgs_vk::splat::SurfelBuffers::from_surfels(&ctx, "initial", &initial).unwrap();
-    let before = test_psnr(&mut raster, &mut rec, &start);
-    let fit = fit_static(
+    let schedule = [
+        "densify_from=100",
+        "densify_every=50",
+        "init=points",
+        "coarse_to_fine=0",
+    ];
+    let untrained = fit(
         &ctx,
-        &cameras,
-        &train_images,
-        &initial,
-        &config,
-        &mut |_| {},
-    )
-    .unwrap();
-    let after = test_psnr(&mut raster, &mut rec, &fit.trainer.state.params);
+        &dir,
+        &views,
+        &config(&[&schedule[..], &["warmup_iterations=0", "iterations=0"]].concat()),
+    );
+    let fitted = fit(
+        &ctx,
+        &dir,
+        &views,
+        &config(&[&schedule[..], &["warmup_iterations=400", "iterations=0"]].concat()),
+    );
+    let (before, after) = (untrained.psnr, fitted.psnr);
     eprintln!(
         "static fit: test PSNR {before:.2} -> {after:.2} dB, {} -> {} surfels",
-        initial.len(),
-        fit.trainer.state.count()
+        untrained.surfels, fitted.surfels
     );
     assert!(
         after > before + 3.0 && after > 25.0,
         "test PSNR {before:.2} -> {after:.2}"
     );
     assert!(
-        fit.trainer.state.count() != initial.len(),
+        fitted.surfels != untrained.surfels,
         "densification never changed the surfels"
     );
-    assert!(fit.log.iter().all(|l| l.loss.is_finite()));
+    assert_eq!(fitted.losses.len(), 400);
+    assert!(fitted.losses.iter().all(|l| l.is_finite()));
 }
 
-use st2dgs_vk::deform::{FieldConfig, OpacityMode};
-use st2dgs_vk::train::fit_dynamic;
-
-/// On a moving synthetic scene the space-time fit (field on) renders the
-/// test views at their times better than a static fit of as many iterations.
+/// On a moving synthetic scene the space-time fit (warm-up, then the field
+/// on) renders the test views at their times better than a static fit of
+/// the warm-up's timestamp for as many iterations.
 #[test]
 fn dynamic_fit_beats_a_static_fit_of_equal_length() {
     let ctx = common::context();
-    let Scene {
-        train,
-        test,
-        train_images,
-        test_images,
-        initial,
-    } = scene(
+    let (dir, views) = scene(
         "dynamic",
         SynthOptions {
             format: Format::Panoptic,
@@ -138,117 +145,43 @@ fn dynamic_fit_beats_a_static_fit_of_equal_length() {
             ..SynthOptions::default()
         },
     );
-    let cameras: Vec<_> = train.iter().map(|v| v.camera.clone()).collect();
-    let times: Vec<f32> = train.iter().map(|v| v.time as f32).collect();
-    let config = StaticConfig {
-        iterations: 250,
-        densify_from: 50,
-        densify_every: 50,
-        lr_planes: (1e-2, 1e-3),
-        lr_mlp: (1e-3, 1e-4),
+    let common = [
+        "densify_from=50",
+        "densify_every=50",
+        "init=points",
+        "warmup_frame=0",
+        "lr_planes=[0.01, 0.001]",
+        "lr_mlp=[0.001, 0.0001]",
         // Photometric only, as this compares the fits' motion, not geometry.
-        distortion_start: 1.0,
-        normal_start: 1.0,
-        ..StaticConfig::default()
-    };
-    let field = FieldConfig {
-        channels: 8,
-        spatial_resolution: 16,
-        multires: vec![1, 2],
-        time_resolution: 3,
-        width: 16,
-        opacity_mode: OpacityMode::Composition,
-        aabb: ([-1.3; 3], [1.3; 3]),
-    };
-    let settings = RenderSettings {
-        background: [0.0; 3],
-        sh_degree: 3,
-    };
-    let mut raster = Rasterizer::new(&ctx).unwrap();
-    let mut rec = Recorder::new(&ctx).unwrap();
-    let mut warm = fit_dynamic(
+        "regularisers=false",
+        "field_channels=8",
+        "field_resolution=16",
+        "field_multires=[1, 2]",
+        "field_time_resolution=3",
+        "field_width=16",
+        "time_curriculum=0",
+        "coarse_to_fine=0",
+    ];
+    let still = fit(
         &ctx,
-        &cameras,
-        &times,
-        &train_images,
-        &initial,
-        &StaticConfig {
-            iterations: 0,
-            ..config.clone()
-        },
-        400,
-        &field,
-        &mut |_| {},
-    )
-    .unwrap();
-    warm.trainer.field = None; // static surfels only, 400 iterations
-    let fit = fit_dynamic(
+        &dir,
+        &views,
+        &config(&[&common[..], &["warmup_iterations=400", "iterations=0"]].concat()),
+    );
+    let moving = fit(
         &ctx,
-        &cameras,
-        &times,
-        &train_images,
-        &initial,
-        &config,
-        150,
-        &field,
-        &mut |_| {},
-    )
-    .unwrap();
-    // Test PSNR with each model at the test views' times.
-    let mut score = |trainer: &st2dgs_vk::train::Trainer| {
-        let mut sum = 0.0;
-        let (deformed, f) = match &trainer.field {
-            Some(f) => (
-                Some(
-                    st2dgs_vk::splat::SurfelBuffers::new(
-                        &ctx,
-                        "d",
-                        trainer.state.count(),
-                        trainer.state.params.color_model,
-                    )
-                    .unwrap(),
-                ),
-                Some(f),
-            ),
-            None => (None, None),
-        };
-        for (v, img) in test.iter().zip(&test_images) {
-            let canonical = trainer.state.params.set();
-            let set = match (&deformed, f) {
-                (Some(d), Some(f)) => {
-                    f.field
-                        .record_forward(
-                            &mut rec,
-                            &f.params,
-                            &canonical,
-                            &d.set(),
-                            v.time as f32,
-                            None,
-                        )
-                        .unwrap();
-                    st2dgs_vk::splat::SurfelSet {
-                        colors: canonical.colors,
-                        ..d.set()
-                    }
-                }
-                _ => canonical,
-            };
-            let maps = raster.render(&mut rec, &set, &v.camera, &settings).unwrap();
-            sum += psnr(rgb_mse(
-                &maps,
-                &img.planes([0.0; 3]),
-                (v.camera.width * v.camera.height) as usize,
-            ));
-        }
-        sum / test.len() as f64
-    };
-    let (before, after) = (score(&warm.trainer), score(&fit.trainer));
+        &dir,
+        &views,
+        &config(&[&common[..], &["warmup_iterations=150", "iterations=250"]].concat()),
+    );
+    let (before, after) = (still.psnr, moving.psnr);
     eprintln!(
         "space-time fit: test PSNR static {before:.2} dB, warm-up 150 + joint 250 {after:.2} dB"
     );
+    // Measured: 23.31 dB static, 26.25 dB space-time.
     assert!(
-        after > before + 1.0,
+        after > before + 2.0,
         "space-time {after:.2} dB vs static {before:.2} dB"
     );
-    assert!(fit.log.iter().all(|l| l.loss.is_finite()));
+    assert!(moving.losses.iter().all(|l| l.is_finite()));
 }

@@ -4,8 +4,8 @@
 //! (Resume: tests/resume.rs.)
 mod common;
 use common::run::{dataset, job, temp};
-use st2dgs_vk::train::checkpoint;
-use st2dgs_vk::train::run::{train, TrainRun};
+use st2dgs_vk::jobs::train::{train, TrainRun};
+use st2dgs_vk::run::checkpoint;
 use st2dgs_vk::train::TrainConfig;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -102,24 +102,30 @@ fn trains_end_to_end_above_a_psnr_bar() {
     }
     assert_eq!(back, expected);
     // The deformed model renders differently at different times.
-    let (mut model, _) = st2dgs_vk::model::Model::load_run(&ctx, &out).unwrap();
+    let mut model = st2dgs_vk::run::SavedRun::read(&out)
+        .unwrap()
+        .model(&ctx)
+        .unwrap();
     assert!(model.is_dynamic());
     let views = st2dgs_vk::data::load_views(&data, st2dgs_vk::data::Split::Test).unwrap();
     let a = model.render(&views[0].camera, 0.0).unwrap();
     let b = model.render(&views[0].camera, 1.0).unwrap();
     assert_ne!(a, b);
     // Meshes per timestamp and their geometry against the synthetic ground truth.
-    let job = st2dgs_vk::mesh::job::MeshRun {
-        resolution: 64,
-        max_cameras: 8,
+    let job = st2dgs_vk::jobs::mesh::MeshRun {
+        fusion: st2dgs_vk::mesh::FusionSettings {
+            resolution: 64,
+            max_cameras: 8,
+            ..Default::default()
+        },
         quiet: true,
-        ..st2dgs_vk::mesh::job::MeshRun::new(&out)
+        ..st2dgs_vk::jobs::mesh::MeshRun::new(&out)
     };
-    let meshes = st2dgs_vk::mesh::job::mesh(&ctx, &job).unwrap();
+    let meshes = st2dgs_vk::jobs::mesh::mesh(&ctx, &job).unwrap();
     assert_eq!(meshes.len(), 4);
-    let report = st2dgs_vk::mesh::job::eval(
+    let report = st2dgs_vk::jobs::eval::eval(
         &ctx,
-        &st2dgs_vk::mesh::job::EvalRun {
+        &st2dgs_vk::jobs::eval::EvalRun {
             run: out.clone(),
             data: None,
             meshes: None,
@@ -140,14 +146,14 @@ fn trains_end_to_end_above_a_psnr_bar() {
         serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap();
     assert!(eval["geometry"]["mean"]["overall_mm"].as_f64().unwrap() > 0.0);
     // Arguments that would give negative or NaN tables, or skip the geometry silently.
-    let bad = |job: st2dgs_vk::mesh::job::EvalRun| match st2dgs_vk::mesh::job::eval(&ctx, &job) {
+    let bad = |job: st2dgs_vk::jobs::eval::EvalRun| match st2dgs_vk::jobs::eval::eval(&ctx, &job) {
         Ok(_) => panic!(
             "accepted {:?} / {:?} / {:?}",
             job.mm_per_unit, job.meshes, job.gt
         ),
         Err(e) => e,
     };
-    let job = || st2dgs_vk::mesh::job::EvalRun {
+    let job = || st2dgs_vk::jobs::eval::EvalRun {
         run: out.clone(),
         data: None,
         meshes: None,
@@ -157,14 +163,14 @@ fn trains_end_to_end_above_a_psnr_bar() {
         quiet: true,
     };
     for mm in [-1.0, 0.0, f64::NAN, f64::INFINITY] {
-        let e = bad(st2dgs_vk::mesh::job::EvalRun {
+        let e = bad(st2dgs_vk::jobs::eval::EvalRun {
             mm_per_unit: Some(mm),
             ..job()
         });
         assert!(e.contains("--mm-per-unit must be a positive number"), "{e}");
     }
     let missing = out.join("no-such-meshes");
-    let e = bad(st2dgs_vk::mesh::job::EvalRun {
+    let e = bad(st2dgs_vk::jobs::eval::EvalRun {
         meshes: Some(missing.clone()),
         ..job()
     });
@@ -172,7 +178,7 @@ fn trains_end_to_end_above_a_psnr_bar() {
         e.contains(&missing.display().to_string()) && e.contains("no meshes.json"),
         "{e}"
     );
-    let e = bad(st2dgs_vk::mesh::job::EvalRun {
+    let e = bad(st2dgs_vk::jobs::eval::EvalRun {
         gt: Some(out.clone()),
         ..job()
     });

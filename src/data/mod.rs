@@ -7,11 +7,13 @@ mod images;
 pub mod json;
 mod npz;
 mod panoptic;
+mod split;
 
 pub use dnerf::load_dnerf;
 pub use images::{load_image, load_images, TargetImage};
 pub use npz::{read_npz_f32, NpzArray};
 pub use panoptic::load_panoptic;
+pub use split::{distinct_times, split_views, ViewSplit, Views};
 
 use crate::camera::Camera;
 use std::path::{Path, PathBuf};

@@ -73,6 +73,14 @@ pub const MLP_CHUNK_FLOATS: usize = crate::gpu::UNIFORM_BLOCK_BYTES as usize / 4
 /// Largest feature width (channels x levels) and MLP width the kernels hold.
 pub const MAX_WIDTH: u32 = 128;
 
+/// A trained field's parameters on the host: what deforming needs.
+#[derive(Clone, Copy, Debug)]
+pub struct FieldParams<'a> {
+    pub config: &'a FieldConfig,
+    pub planes: &'a [f32],
+    pub mlp: &'a [f32],
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct FieldConfig {
     /// Features per plane texel and level (C).

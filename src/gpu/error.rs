@@ -55,6 +55,8 @@ pub enum GpuError {
     Timeout(std::time::Duration),
     #[error("{0}")]
     DeviceLimit(String),
+    #[error("{what}: its forward's buffers were overwritten by a later forward")]
+    StaleRecord { what: &'static str },
 }
 
 pub type Result<T, E = GpuError> = std::result::Result<T, E>;

@@ -1,14 +1,15 @@
 //! Per-frame surfaces (NOTES §4): rendered depth fused into a truncated
 //! signed distance volume on the GPU (`tsdf`), a triangle mesh extracted
 //! from it (`extract`), cleaned by connected components, written as PLY, and
-//! compared with ground truth by Chamfer distances (`chamfer`). `job` holds
-//! the `mesh` and `eval` commands.
+//! compared with ground truth by Chamfer distances (`chamfer`); `fuse`
+//! puts them together for one timestamp of a model.
 pub mod chamfer;
 pub mod decimate;
 pub mod extract;
-pub mod job;
+pub mod fuse;
 pub mod tsdf;
 
+pub use fuse::{fusion_cameras, mesh_at, FusionSettings, MeshSeconds};
 pub use tsdf::{TsdfGrid, TsdfPush, TsdfVolume};
 
 use crate::rng::Pcg32;

@@ -17,8 +17,8 @@ mod raster;
 mod surfels;
 
 pub use raster::{
-    EmitPush, FrameSize, GatherPush, PreprocessPush, RasterPush, Rasterizer, RenderSettings,
-    RenderedFrame, SurfelBuffers, SurfelSet, STATS_FLOATS,
+    EmitPush, ForwardRecord, FrameSize, GatherPush, PreprocessPush, RasterPush, Rasterizer,
+    RenderSettings, RenderedFrame, SurfelBuffers, SurfelSet, STATS_FLOATS,
 };
 pub use surfels::{ColorModel, RandomSurfels, SurfelError, Surfels, SH_C0, SH_COEFFS, SH_FLOATS};
 

@@ -243,8 +243,19 @@ pub struct Rasterizer {
     image: Option<ImageStage>,
     /// Buffers replaced while a recorded frame may still use them; freed by `finish_frame`.
     retired: Vec<Box<dyn Any>>,
-    /// Push constants of the last recorded forward, for its backward.
-    last: Option<(PreprocessPush, RasterPush)>,
+    /// Forwards recorded so far: a `ForwardRecord` is valid while its
+    /// number is the latest (the next forward reuses the buffers).
+    forwards: u64,
+}
+
+/// What a recorded forward leaves for its backward: its push constants and
+/// which forward it was. `record_backward` takes it, so a backward cannot
+/// be recorded without its forward, nor after another forward replaced it.
+#[derive(Clone, Copy)]
+pub struct ForwardRecord {
+    number: u64,
+    pre: PreprocessPush,
+    raster: RasterPush,
 }
 
 fn sort_config() -> SortConfig {
@@ -287,7 +298,7 @@ impl Rasterizer {
             pairs: Self::pair_stage(ctx, 1 << 16)?,
             image: None,
             retired: Vec::new(),
-            last: None,
+            forwards: 0,
         })
     }
 
@@ -386,14 +397,15 @@ impl Rasterizer {
         self.image.as_ref().map(|i| &i.contributors)
     }
 
-    /// Records the forward pass of `surfels` seen by `camera`.
+    /// Records the forward pass of `surfels` seen by `camera`; the record
+    /// is what its backward takes.
     pub fn record_forward(
         &mut self,
         rec: &mut Recorder,
         surfels: &SurfelSet,
         camera: &Camera,
         settings: &RenderSettings,
-    ) -> gpu::Result<()> {
+    ) -> gpu::Result<ForwardRecord> {
         let size = FrameSize {
             width: camera.width,
             height: camera.height,
@@ -432,12 +444,48 @@ impl Rasterizer {
             tiles_y,
             background: [r, g, b, 0.0],
         };
-        self.last = Some((pre, raster));
+        self.forwards += 1;
+        let record = ForwardRecord {
+            number: self.forwards,
+            pre,
+            raster,
+        };
+        self.record_preprocess(rec, surfels, &pre)?;
+        self.record_pairs(rec, count, tiles_x, tiles_y)?;
+        self.record_tile_ranges(rec, tiles_x, tiles_y)?;
         let s = self.surfels.as_ref().unwrap();
         let p = &self.pairs;
         let img = self.image.as_ref().unwrap();
-        let groups = (count as u64).div_ceil(WORKGROUP as u64);
+        rec.begin_scope("raster forward");
+        rec.run(
+            &self.forward,
+            &[
+                s.projected.binding(),
+                p.surfel_from_entry.binding(),
+                img.ranges.binding(),
+                img.maps.binding(),
+                img.contributors.binding(),
+                self.counts.binding(),
+            ],
+            &raster,
+            Grid::Groups((tiles_x * tiles_y) as u64),
+        )?;
+        rec.barrier();
+        rec.end_scope();
+        Ok(record)
+    }
 
+    /// Projects the surfels and sorts them by depth.
+    fn record_preprocess(
+        &self,
+        rec: &mut Recorder,
+        surfels: &SurfelSet,
+        pre: &PreprocessPush,
+    ) -> gpu::Result<()> {
+        let count = surfels.count;
+        let s = self.surfels.as_ref().unwrap();
+        let img = self.image.as_ref().unwrap();
+        let groups = (count as u64).div_ceil(WORKGROUP as u64);
         rec.begin_scope("preprocess");
         rec.fill(&self.counts, 0);
         rec.fill(&img.ranges, 0);
@@ -455,7 +503,7 @@ impl Rasterizer {
                 s.surfel_ids.binding(),
                 s.covers.binding(),
             ],
-            &pre,
+            pre,
             Grid::Groups(groups),
         )?;
         rec.barrier();
@@ -471,6 +519,20 @@ impl Rasterizer {
         )?;
         rec.end_scope();
 
+        Ok(())
+    }
+
+    /// One (tile, surfel) pair per tile each surfel touches, in depth order.
+    fn record_pairs(
+        &self,
+        rec: &mut Recorder,
+        count: usize,
+        tiles_x: u32,
+        tiles_y: u32,
+    ) -> gpu::Result<()> {
+        let s = self.surfels.as_ref().unwrap();
+        let p = &self.pairs;
+        let groups = (count as u64).div_ceil(WORKGROUP as u64);
         rec.begin_scope("emit pairs");
         rec.run(
             &self.gather,
@@ -513,6 +575,19 @@ impl Rasterizer {
         rec.barrier();
         rec.end_scope();
 
+        Ok(())
+    }
+
+    /// The emitted pairs sorted by tile (depth order within a tile is the
+    /// depth sort's, kept by the stable radix sort) and each tile's range.
+    fn record_tile_ranges(
+        &self,
+        rec: &mut Recorder,
+        tiles_x: u32,
+        tiles_y: u32,
+    ) -> gpu::Result<()> {
+        let p = &self.pairs;
+        let img = self.image.as_ref().unwrap();
         rec.begin_scope("tile sort");
         // Keys run to the sentinel tile, tiles_x * tiles_y.
         let tile_bits = 32 - (tiles_x * tiles_y).leading_zeros();
@@ -547,42 +622,28 @@ impl Rasterizer {
         rec.barrier();
         rec.end_scope();
 
-        rec.begin_scope("raster forward");
-        rec.run(
-            &self.forward,
-            &[
-                s.projected.binding(),
-                p.surfel_from_entry.binding(),
-                img.ranges.binding(),
-                img.maps.binding(),
-                img.contributors.binding(),
-                self.counts.binding(),
-            ],
-            &raster,
-            Grid::Groups((tiles_x * tiles_y) as u64),
-        )?;
-        rec.barrier();
-        rec.end_scope();
         Ok(())
     }
 
-    /// Records the backward of the last recorded forward: `v_maps` holds
-    /// dL/d(plane) for the first `channel::OUTPUTS` planes; parameter gradients
-    /// are ADDED to `grads` and statistics to `stats` (`STATS_FLOATS` per surfel).
+    /// Records the backward of `forward` (the latest recorded): `v_maps`
+    /// holds dL/d(plane) for the first `channel::OUTPUTS` planes; parameter
+    /// gradients are ADDED to `grads` and statistics to `stats`
+    /// (`STATS_FLOATS` per surfel).
     pub fn record_backward(
         &mut self,
         rec: &mut Recorder,
+        forward: &ForwardRecord,
         surfels: &SurfelSet,
         v_maps: &Buffer<f32>,
         grads: &SurfelSet,
         stats: &Buffer<f32>,
     ) -> gpu::Result<()> {
-        let Some((pre, raster)) = self.last else {
-            return Err(gpu::GpuError::BufferSize {
-                name: "rasterizer".into(),
-                problem: "backward recorded before any forward".into(),
+        if forward.number != self.forwards {
+            return Err(gpu::GpuError::StaleRecord {
+                what: "rasterizer backward",
             });
-        };
+        }
+        let (pre, raster) = (forward.pre, forward.raster);
         let count = surfels.count;
         let img = self.image.as_ref().unwrap();
         let pixels = (img.size.width * img.size.height) as usize;
@@ -689,7 +750,7 @@ impl Rasterizer {
         settings: &RenderSettings,
     ) -> gpu::Result<Vec<f32>> {
         loop {
-            self.record_forward(rec, surfels, camera, settings)?;
+            let _ = self.record_forward(rec, surfels, camera, settings)?;
             rec.submit()?;
             if !self.finish_frame()?.overflowed {
                 return self.maps().unwrap().download();

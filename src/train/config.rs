@@ -7,6 +7,7 @@ use super::StaticConfig;
 use crate::data::Format;
 use crate::deform::{FieldConfig, OpacityMode, RegulariserWeights};
 use crate::loss::{DepthSource, LossWeights};
+use crate::render::parse_colour;
 use serde_json::{Map, Value};
 
 /// Every option; `KEYS` documents them.
@@ -395,6 +396,15 @@ impl TrainConfig {
         Ok(())
     }
 
+    /// The background colour: `auto` is white for D-NeRF, black otherwise.
+    pub fn background_colour(&self, format: Format) -> Result<[f32; 3], String> {
+        match self.background.as_str() {
+            "auto" if format == Format::DNerf => Ok([1.0; 3]),
+            "auto" => Ok([0.0; 3]),
+            s => parse_colour(s).map_err(|e| format!("key \"background\": {e}")),
+        }
+    }
+
     /// Checks ranges and names; every problem names its key.
     pub fn validate(&self) -> Result<(), String> {
         let check = |ok: bool, key: &str, what: &str| {
@@ -404,16 +414,7 @@ impl TrainConfig {
                 Err(format!("key {key:?}: {what}"))
             }
         };
-        crate::cli::parse_color(&self.background)
-            .map(|_| ())
-            .or_else(|e| {
-                if self.background == "auto" {
-                    Ok(())
-                } else {
-                    Err(e)
-                }
-            })
-            .map_err(|e| format!("key \"background\": {e}"))?;
+        self.background_colour(Format::Panoptic)?;
         check(
             ["auto", "points", "hull", "random"].contains(&self.init.as_str()),
             "init",

@@ -1,17 +1,21 @@
 //! Initial surfels (NOTES §2): from a point cloud (scales from the mean
 //! distance to the 3 nearest neighbours), random points in a box, or a visual
 //! hull carved from foreground masks when a dataset has neither.
+use super::camera_extent;
 use crate::camera::Camera;
-use crate::data::TargetImage;
+use crate::data::{point_cloud, DataError, Format, TargetImage};
 use crate::rng::Pcg32;
 use crate::splat::{ColorModel, Surfels, SH_C0, SH_FLOATS};
 use glam::DVec3;
+use std::path::Path;
 use thiserror::Error;
 
 #[derive(Debug, Error)]
 pub enum InitError {
     #[error("initialisation: {0}")]
     Invalid(String),
+    #[error(transparent)]
+    Data(#[from] DataError),
 }
 
 const INIT_OPACITY: f32 = 0.1;
@@ -292,4 +296,78 @@ fn pixel_offset(c: &Camera, img: &TargetImage, p: DVec3) -> Option<usize> {
         return None;
     }
     Some(4 * (v as usize * img.width as usize + u as usize))
+}
+
+/// The initial surfels: `config.init` resolved against what the data offers.
+pub fn initial_surfels(
+    method: &str,
+    random_points: usize,
+    format: Format,
+    dir: Option<&Path>,
+    cameras: &[Camera],
+    images: &[TargetImage],
+    rng: &mut Pcg32,
+) -> Result<(Surfels, &'static str), InitError> {
+    let cloud = match dir {
+        Some(d) => point_cloud(d)?,
+        None => None,
+    };
+    let masks = images.iter().all(|i| i.has_mask) && cameras.len() >= 3;
+    let method = match method {
+        "auto" if cloud.is_some() => "points",
+        "auto" if masks && format == Format::Panoptic => "hull",
+        "auto" => "random",
+        "points" => "points",
+        "hull" => "hull",
+        "random" => "random",
+        other => {
+            return Err(InitError::Invalid(format!(
+                "init {other:?}: auto, points, hull or random"
+            )))
+        }
+    };
+    let surfels = match method {
+        "points" => {
+            let pts = cloud.ok_or_else(|| {
+                InitError::Invalid("init points: the dataset has no init_pt_cld.npz".into())
+            })?;
+            init_from_points(&pts, rng)?
+        }
+        "hull" => {
+            // Monocular video sees each pose once: keep what at least half the views call foreground.
+            let min_foreground = if format == Format::DNerf { 0.5 } else { 1.0 };
+            visual_hull(cameras, images, 96, 3, min_foreground, rng)?.0
+        }
+        _ => {
+            // D-NeRF's box (NOTES §2), else the region every camera looks at.
+            let (lo, hi) = if format == Format::DNerf {
+                ([-1.3; 3], [1.3; 3])
+            } else {
+                let e = camera_extent(cameras) as f32 * 0.3;
+                ([-e; 3], [e; 3])
+            };
+            random_init(random_points, lo, hi, rng)?
+        }
+    };
+    Ok((surfels, method))
+}
+
+/// The field's box: the canonical surfel centres' 1st..99th percentiles per
+/// axis, padded by 20% of their span (points outside clamp to the border).
+pub fn field_box(surfels: &Surfels) -> ([f32; 3], [f32; 3]) {
+    let n = surfels.len();
+    let mut lo = [-1.0f32; 3];
+    let mut hi = [1.0f32; 3];
+    if n == 0 {
+        return (lo, hi);
+    }
+    for axis in 0..3 {
+        let mut v: Vec<f32> = (0..n).map(|i| surfels.means[3 * i + axis]).collect();
+        v.sort_by(f32::total_cmp);
+        let (a, b) = (v[n / 100], v[(n - 1) - n / 100]);
+        let pad = 0.2 * (b - a).max(1e-3);
+        lo[axis] = a - pad;
+        hi[axis] = b + pad;
+    }
+    (lo, hi)
 }

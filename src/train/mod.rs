@@ -1,11 +1,9 @@
-//! Training: surfel optimisation state, densification, initialisation and
-//! the static (one timestamp) fit.
-pub mod checkpoint;
+//! Training: surfel optimisation state, densification, initialisation, the
+//! optimiser step (`Trainer`), the config and presets, and the session that
+//! runs the stages (`Session`: warm-up, then joint training with the field).
 mod config;
 mod densify;
 mod init;
-pub mod profile;
-pub mod run;
 pub mod session;
 mod state;
 mod trainer;
@@ -15,9 +13,9 @@ pub use densify::{
     ClassifyPush, Densifier, DensifySettings, ExpandPush, GatherPush as DensifyGatherPush,
     ResetPush, SplitPush,
 };
-pub use init::{init_from_points, random_init, visual_hull, InitError};
+pub use init::{field_box, init_from_points, initial_surfels, random_init, visual_hull, InitError};
 pub use state::SurfelState;
 pub use trainer::{
-    camera_extent, fit_dynamic, fit_static, psnr, rgb_mse, AdamSnapshot, FieldSnapshot, FieldStage,
-    Fit, StaticConfig, StepLog, StepView, Trainer, TrainerSnapshot,
+    camera_extent, AdamSnapshot, FieldSnapshot, FieldStage, StaticConfig, StepLog, StepView,
+    Trainer, TrainerSnapshot,
 };

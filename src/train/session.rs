@@ -2,10 +2,9 @@
 //! joint training with the field), the view sampler and the trainer,
 //! stepped one iteration at a time. `train` (run.rs) drives it with logs and
 //! checkpoints; the C ABI drives it directly.
-use super::run::{distinct_times, field_box, initial_surfels};
-use super::{StepLog, StepView, TrainConfig, Trainer, TrainerSnapshot};
+use super::{field_box, initial_surfels, StepLog, StepView, TrainConfig, Trainer, TrainerSnapshot};
 use crate::camera::Camera;
-use crate::data::{Format, TargetImage, View};
+use crate::data::{distinct_times, Format, TargetImage, View};
 use crate::gpu::Context;
 use crate::rng::Pcg32;
 use std::path::Path;
@@ -224,7 +223,8 @@ impl Session {
             &warm_cams,
             &warm_imgs,
             &mut rng,
-        )?;
+        )
+        .map_err(|e| e.to_string())?;
         let trainer = Trainer::new(
             ctx,
             &cameras,

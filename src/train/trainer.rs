@@ -6,9 +6,13 @@
 use super::{Densifier, DensifySettings, SurfelState};
 use crate::camera::Camera;
 use crate::data::TargetImage;
-use crate::deform::{init_params, Field, FieldBuffers, FieldConfig, RegulariserWeights};
+use crate::deform::{
+    init_params, Field, FieldBuffers, FieldConfig, FieldParams, RegulariserWeights,
+};
 use crate::gpu::{self, Buffer, Context, Recorder};
 use crate::loss::{slot, DepthSource, LossWeights, Losses};
+use crate::metrics;
+use crate::model::Model;
 use crate::optim::{log_linear, Adam, AdamGroup, AdamSettings, ParamGroup};
 use crate::rng::Pcg32;
 use crate::splat::{channel, Rasterizer, RenderSettings, SurfelBuffers, SurfelSet, Surfels};
@@ -96,20 +100,6 @@ pub fn camera_extent(cameras: &[Camera]) -> f64 {
         .map(|c| (*c - mean).length())
         .fold(0.0, f64::max)
         .max(1e-6)
-}
-
-pub fn psnr(mse: f64) -> f64 {
-    -10.0 * mse.max(1e-20).log10()
-}
-
-/// Mean squared error of the RGB planes of `maps` against `target` planes.
-pub fn rgb_mse(maps: &[f32], target: &[f32], pixels: usize) -> f64 {
-    let mut s = 0.0;
-    for i in 0..3 * pixels {
-        let d = (maps[i] - target[i]) as f64;
-        s += d * d;
-    }
-    s / (3 * pixels) as f64
 }
 
 /// The field, its optimiser state and the per-surfel deformed buffers.
@@ -246,22 +236,6 @@ impl Trainer {
         Ok(())
     }
 
-    /// One optimiser step on one view.
-    pub fn step(
-        &mut self,
-        camera: &Camera,
-        image: &TargetImage,
-        time: f32,
-        cache_key: usize,
-    ) -> gpu::Result<StepLog> {
-        self.step_batch(&[StepView {
-            camera,
-            image,
-            time,
-            cache_key,
-        }])
-    }
-
     /// One optimiser step on the summed gradients of `views`: each view is
     /// rendered and differentiated in its own submit, the last one also runs
     /// Adam (one host wait per view).
@@ -312,7 +286,7 @@ impl Trainer {
             let pixels = (view.camera.width * view.camera.height) as usize;
             let rgb = self.raster.maps().unwrap().download_prefix(3 * pixels)?;
             let target = self.planes_cache[view.cache_key].as_deref().unwrap();
-            mse += rgb_mse(&rgb, target, pixels);
+            mse += metrics::mse(&rgb, target, pixels);
             let p = l[slot::PHOTOMETRIC] as f64;
             photometric += p;
             loss += p
@@ -356,7 +330,7 @@ impl Trainer {
             iteration: it,
             loss,
             photometric,
-            psnr: psnr(mse),
+            psnr: metrics::psnr_of_mse(mse),
             surfels: self.state.count(),
             step_ms: start.elapsed().as_secs_f64() * 1e3,
             time: views.iter().map(|v| v.time as f64).sum::<f64>() / views.len().max(1) as f64,
@@ -365,19 +339,26 @@ impl Trainer {
 
     /// Records (field forward →) render → losses → backward (→ field
     /// backward) of one view, gradients added to the accumulated ones.
+    /// The view's image on the background as the loss's target planes
+    /// (cached per view on the host).
+    fn upload_target(&mut self, view: &StepView) -> gpu::Result<()> {
+        if self.planes_cache.len() <= view.cache_key {
+            self.planes_cache.resize(view.cache_key + 1, None);
+        }
+        let background = self.config.background;
+        let planes =
+            self.planes_cache[view.cache_key].get_or_insert_with(|| view.image.planes(background));
+        self.target.upload(planes)
+    }
+
     fn record_view(
         &mut self,
         view: &StepView,
         settings: &RenderSettings,
         weights: LossWeights,
     ) -> gpu::Result<()> {
+        self.upload_target(view)?;
         let c = &self.config;
-        if self.planes_cache.len() <= view.cache_key {
-            self.planes_cache.resize(view.cache_key + 1, None);
-        }
-        let planes = self.planes_cache[view.cache_key]
-            .get_or_insert_with(|| view.image.planes(c.background));
-        self.target.upload(planes)?;
         let rec = &mut self.rec;
         rec.begin_scope("step");
         rec.fill(&self.loss_buf, 0);
@@ -413,7 +394,8 @@ impl Trainer {
                 (canonical, self.state.grads.set())
             }
         };
-        self.raster
+        let forward = self
+            .raster
             .record_forward(rec, &render_set, view.camera, settings)?;
         self.losses.record(
             rec,
@@ -427,6 +409,7 @@ impl Trainer {
         )?;
         self.raster.record_backward(
             rec,
+            &forward,
             &render_set,
             &self.v_maps,
             &grad_set,
@@ -538,74 +521,6 @@ pub struct StepView<'a> {
     pub cache_key: usize,
 }
 
-/// Result of a fit.
-pub struct Fit {
-    pub trainer: Trainer,
-    pub log: Vec<StepLog>,
-}
-
-/// 2DGS on `cameras`/`images` as one static scene: the static fit and the
-/// canonical warm-up.
-pub fn fit_static(
-    ctx: &Context,
-    cameras: &[Camera],
-    images: &[TargetImage],
-    initial: &Surfels,
-    config: &StaticConfig,
-    progress: &mut dyn FnMut(&StepLog),
-) -> gpu::Result<Fit> {
-    let mut trainer = Trainer::new(ctx, cameras, initial, config)?;
-    let mut rng = Pcg32::new(config.seed ^ 0x5eed);
-    let mut log = Vec::new();
-    for _ in 0..config.iterations {
-        let v = rng.below(cameras.len() as u32) as usize;
-        let entry = trainer.step(&cameras[v], &images[v], 0.0, v)?;
-        progress(&entry);
-        log.push(entry);
-    }
-    Ok(Fit { trainer, log })
-}
-
-/// The space-time fit (paper §3): `warmup` static iterations on the
-/// canonical surfels, then `config.iterations` joint iterations with the
-/// deformation field, each on a random (camera, time) view.
-#[allow(clippy::too_many_arguments)]
-pub fn fit_dynamic(
-    ctx: &Context,
-    cameras: &[Camera],
-    times: &[f32],
-    images: &[TargetImage],
-    initial: &Surfels,
-    config: &StaticConfig,
-    warmup: u64,
-    field: &FieldConfig,
-    progress: &mut dyn FnMut(&StepLog),
-) -> gpu::Result<Fit> {
-    let warm = StaticConfig {
-        iterations: warmup,
-        ..config.clone()
-    };
-    let mut trainer = Trainer::new(ctx, cameras, initial, &warm)?;
-    let mut rng = Pcg32::new(config.seed ^ 0x5eed);
-    let mut log = Vec::new();
-    for _ in 0..warmup {
-        let v = rng.below(cameras.len() as u32) as usize;
-        let entry = trainer.step(&cameras[v], &images[v], times[v], v)?;
-        progress(&entry);
-        log.push(entry);
-    }
-    trainer.config = config.clone();
-    trainer.enable_field(field, config.seed)?;
-    for _ in 0..config.iterations {
-        let v = rng.below(cameras.len() as u32) as usize;
-        let mut entry = trainer.step(&cameras[v], &images[v], times[v], v)?;
-        entry.iteration += warmup;
-        progress(&entry);
-        log.push(entry);
-    }
-    Ok(Fit { trainer, log })
-}
-
 /// Adam moments and step count of one parameter array, on the host.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AdamSnapshot {
@@ -641,6 +556,16 @@ pub struct FieldSnapshot {
     pub adam_mlp: AdamSnapshot,
 }
 
+impl FieldSnapshot {
+    pub fn params(&self) -> FieldParams<'_> {
+        FieldParams {
+            config: &self.config,
+            planes: &self.planes,
+            mlp: &self.mlp,
+        }
+    }
+}
+
 /// Everything that decides a trainer's next steps, on the host: what a
 /// checkpoint holds. Gradients are not included: they are zero between steps.
 #[derive(Clone, Debug, PartialEq)]
@@ -651,6 +576,14 @@ pub struct TrainerSnapshot {
     pub field: Option<FieldSnapshot>,
     pub iteration: u64,
     pub pair_capacity: usize,
+}
+
+impl TrainerSnapshot {
+    /// The snapshot's model (canonical surfels and field) on the GPU.
+    pub fn model(&self, ctx: &Context, background: [f32; 3]) -> gpu::Result<Model> {
+        let field = self.field.as_ref().map(FieldSnapshot::params);
+        Model::new(ctx, &self.surfels, field, background)
+    }
 }
 
 impl Trainer {

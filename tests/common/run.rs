@@ -1,7 +1,7 @@
 //! A tiny synthetic multi-view dataset and train jobs on it.
 #![allow(dead_code)]
+use st2dgs_vk::jobs::train::TrainRun;
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
-use st2dgs_vk::train::run::TrainRun;
 use std::path::{Path, PathBuf};
 
 pub fn temp(name: &str) -> PathBuf {

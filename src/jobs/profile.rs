@@ -2,15 +2,12 @@
 //! run's checkpoint (its config, surfels and stage) or fresh from a dataset
 //! with a preset. Opacity resets are off and one densification runs at the
 //! last measured step, so every step but that one sees the same surfels.
-use super::run::{
-    distinct_times, field_box, initial_surfels, load_views, resolve_config, TrainRun,
-};
-use super::{checkpoint, StepView, TrainConfig, Trainer};
-use crate::cli::parse_background;
-use crate::data::{self, Format};
+use crate::data::{self, distinct_times, Format, Views};
 use crate::fsutil::write_atomic;
-use crate::gpu::{chrome_trace, json_string, Context, Profile};
+use crate::gpu::{chrome_trace, json_string, Context, Profile, ScopeTime};
 use crate::rng::Pcg32;
+use crate::run::{self, SavedRun};
+use crate::train::{field_box, initial_surfels, StepView, TrainConfig, Trainer};
 use std::path::PathBuf;
 
 pub struct ProfileRun {
@@ -29,72 +26,8 @@ pub struct ProfileRun {
 }
 
 pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
-    let resumed = match &p.run {
-        Some(dir) => Some(checkpoint::read(&dir.join(super::run::CHECKPOINT))?),
-        None => None,
-    };
-    let data_dir = match (&p.data, &resumed, &p.run) {
-        (given, Some(c), Some(dir)) => super::run::run_dataset(
-            &c.meta,
-            &dir.join(super::run::CHECKPOINT),
-            given.as_deref(),
-            "--data",
-        )?,
-        (Some(d), _, _) => d.clone(),
-        _ => return Err("give --run or --data".into()),
-    };
-    let format = data::detect_format(&data_dir).map_err(|e| e.to_string())?;
-    let config: TrainConfig = match &resumed {
-        Some(c) => TrainConfig::from_json(&c.meta["config"], "quick", format, "checkpoint")?,
-        None => {
-            let job = TrainRun {
-                preset: p.preset.clone(),
-                overrides: p.overrides.clone(),
-                ..TrainRun::default()
-            };
-            resolve_config(&job, format, ctx.info().is_gpu())?
-        }
-    };
-    let background = parse_background(&config.background, format)?;
-    let views = load_views(&data_dir, format, &config)?;
+    let (mut trainer, views) = prepare(ctx, p)?;
     let cameras: Vec<_> = views.train.iter().map(|v| v.camera.clone()).collect();
-    let times = distinct_times(&views.train);
-    // One densification, at the last measured step, so its passes show.
-    let mut stage = config.stage(p.warmup + p.steps, background, p.joint);
-    stage.densify_from = p.warmup + p.steps;
-    stage.densify_every = p.warmup + p.steps;
-    stage.densify_until = u64::MAX;
-    stage.opacity_reset_every = 0;
-    let mut trainer = match &resumed {
-        Some(c) => {
-            let mut t =
-                Trainer::restore(ctx, &cameras, &stage, &c.trainer).map_err(|e| e.to_string())?;
-            t.iteration = 0;
-            t
-        }
-        None => {
-            let mut rng = Pcg32::new(config.seed);
-            let (initial, _) = initial_surfels(
-                &config.init,
-                config.random_points,
-                format,
-                Some(&data_dir),
-                &cameras,
-                &views.train_images,
-                &mut rng,
-            )?;
-            let mut t = Trainer::new(ctx, &cameras, &initial, &stage).map_err(|e| e.to_string())?;
-            if p.joint {
-                let field = config.field(field_box(&initial), times.len(), format == Format::DNerf);
-                t.enable_field(&field, config.seed)
-                    .map_err(|e| e.to_string())?;
-            }
-            t
-        }
-    };
-    // Late-schedule losses (distortion, normals) on, as in most of a run.
-    trainer.config.distortion_start = 0.0;
-    trainer.config.normal_start = 0.0;
     let mut rng = Pcg32::new(1);
     let mut profile = Profile::default();
     let mut frames = Vec::new();
@@ -115,6 +48,84 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
             frames.push(trainer.last_times.clone());
         }
     }
+    let mean_host = host_ms.iter().sum::<f64>() / host_ms.len().max(1) as f64;
+    report(ctx, p, &trainer, &cameras, &profile, &frames, mean_host)
+}
+
+/// The trainer to time (from the run's checkpoint, or fresh) and its views.
+fn prepare(ctx: &Context, p: &ProfileRun) -> Result<(Trainer, Views), String> {
+    let saved = p.run.as_deref().map(SavedRun::read).transpose()?;
+    let data_dir = match (&p.data, &saved) {
+        (given, Some(saved)) => saved.dataset(given.as_deref(), "--data")?,
+        (Some(d), None) => d.clone(),
+        _ => return Err("give --run or --data".into()),
+    };
+    let format = data::detect_format(&data_dir).map_err(|e| e.to_string())?;
+    let config: TrainConfig = match &saved {
+        Some(saved) => saved.config(format)?,
+        None => run::resolve_config(
+            p.preset.as_deref(),
+            None,
+            &p.overrides,
+            format,
+            ctx.info().is_gpu(),
+        )?,
+    };
+    let background = config.background_colour(format)?;
+    let views = run::load_views(&data_dir, format, &config)?;
+    let cameras: Vec<_> = views.train.iter().map(|v| v.camera.clone()).collect();
+    // One densification, at the last measured step, so its passes show.
+    let mut stage = config.stage(p.warmup + p.steps, background, p.joint);
+    stage.densify_from = p.warmup + p.steps;
+    stage.densify_every = p.warmup + p.steps;
+    stage.densify_until = u64::MAX;
+    stage.opacity_reset_every = 0;
+    let mut trainer = match &saved {
+        Some(saved) => {
+            let c = &saved.checkpoint;
+            let mut t =
+                Trainer::restore(ctx, &cameras, &stage, &c.trainer).map_err(|e| e.to_string())?;
+            t.iteration = 0;
+            t
+        }
+        None => {
+            let mut rng = Pcg32::new(config.seed);
+            let (initial, _) = initial_surfels(
+                &config.init,
+                config.random_points,
+                format,
+                Some(&data_dir),
+                &cameras,
+                &views.train_images,
+                &mut rng,
+            )
+            .map_err(|e| e.to_string())?;
+            let mut t = Trainer::new(ctx, &cameras, &initial, &stage).map_err(|e| e.to_string())?;
+            if p.joint {
+                let times = distinct_times(&views.train).len();
+                let field = config.field(field_box(&initial), times, format == Format::DNerf);
+                t.enable_field(&field, config.seed)
+                    .map_err(|e| e.to_string())?;
+            }
+            t
+        }
+    };
+    // Late-schedule losses (distortion, normals) on, as in most of a run.
+    trainer.config.distortion_start = 0.0;
+    trainer.config.normal_start = 0.0;
+    Ok((trainer, views))
+}
+
+/// The per-pass table, and with `--out` profile.json and trace.json.
+fn report(
+    ctx: &Context,
+    p: &ProfileRun,
+    trainer: &Trainer,
+    cameras: &[crate::camera::Camera],
+    profile: &Profile,
+    frames: &[Vec<ScopeTime>],
+    mean_host: f64,
+) -> Result<(), String> {
     let cam = &cameras[0];
     let stage_name = if trainer.field.is_some() {
         "joint (field on)"
@@ -133,7 +144,6 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
         trainer.last_pairs
     );
     print!("{}", profile.table());
-    let mean_host = host_ms.iter().sum::<f64>() / host_ms.len().max(1) as f64;
     println!("host time per step (submit to results, incl. GPU): {mean_host:.1} ms");
     if let Some(out) = &p.out {
         std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
@@ -149,7 +159,7 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
             profile.to_json()
         );
         write_atomic(&out.join("profile.json"), json.as_bytes()).map_err(|e| e.to_string())?;
-        write_atomic(&out.join("trace.json"), chrome_trace(&frames).as_bytes())
+        write_atomic(&out.join("trace.json"), chrome_trace(frames).as_bytes())
             .map_err(|e| e.to_string())?;
         println!(
             "wrote {} and {}",

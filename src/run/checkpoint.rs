@@ -6,10 +6,10 @@
 //! Layout: `ST2DGS-CHECKPOINT\n`, u32 version, u64 header length, header
 //! JSON, the arrays in header order, then (version 3) the FNV-1a 64 of all
 //! the bytes before it, so that a changed value is found, not trained on.
-use super::{AdamSnapshot, FieldSnapshot, TrainerSnapshot};
 use crate::deform::{FieldConfig, OpacityMode};
 use crate::fsutil::{fnv1a64, write_atomic, FNV_START};
 use crate::splat::{ColorModel, Surfels};
+use crate::train::{AdamSnapshot, FieldSnapshot, TrainerSnapshot};
 use serde_json::{json, Value};
 use std::path::Path;
 
@@ -25,6 +25,22 @@ const CHECKSUM_BYTES: usize = 8;
 pub struct Checkpoint {
     pub meta: Value,
     pub trainer: TrainerSnapshot,
+}
+
+impl Checkpoint {
+    /// The background `meta` records (black when absent).
+    pub fn background(&self) -> [f32; 3] {
+        self.meta["background"]
+            .as_array()
+            .and_then(|a| {
+                a.iter()
+                    .map(|v| v.as_f64().map(|x| x as f32))
+                    .collect::<Option<Vec<_>>>()
+            })
+            .filter(|v| v.len() == 3)
+            .map(|v| [v[0], v[1], v[2]])
+            .unwrap_or([0.0; 3])
+    }
 }
 
 pub fn field_config_json(f: &FieldConfig) -> Value {

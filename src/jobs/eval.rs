@@ -1,0 +1,251 @@
+//! `st2dgs-vk eval`: a run's PSNR and SSIM on its evaluation views, and
+//! the Chamfer distances of its meshes to ground truth, per frame.
+use crate::fsutil::write_atomic;
+use crate::gpu::Context;
+use crate::mesh::chamfer::{chamfer, Chamfer};
+use crate::mesh::TriMesh;
+use crate::metrics::evaluate_views;
+use crate::rng::Pcg32;
+use crate::run::{self, OpenRun};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug)]
+pub struct EvalRun {
+    pub run: PathBuf,
+    /// The run's dataset at a new place (default: where it trained).
+    pub data: Option<PathBuf>,
+    /// Per-frame meshes (meshes.json); default RUN/meshes.
+    pub meshes: Option<PathBuf>,
+    /// Ground truth: gt/frames.json with point clouds; default the dataset's gt/.
+    pub gt: Option<PathBuf>,
+    /// Points sampled on each mesh.
+    pub points: usize,
+    /// Millimetres per scene unit (adds mm figures).
+    pub mm_per_unit: Option<f64>,
+    pub quiet: bool,
+}
+
+/// Geometry of one frame.
+#[derive(Clone, Debug)]
+pub struct FrameGeometry {
+    pub time: f64,
+    pub chamfer: Chamfer,
+}
+
+pub struct EvalReport {
+    pub psnr: f64,
+    pub ssim: f64,
+    pub frames: Vec<FrameGeometry>,
+    pub mean: Option<Chamfer>,
+}
+
+fn read_json(path: &Path) -> Result<Value, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: not valid JSON: {e}", path.display()))
+}
+
+pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, String> {
+    if let Some(mm) = job.mm_per_unit.filter(|mm| !(mm.is_finite() && *mm > 0.0)) {
+        return Err(format!(
+            "--mm-per-unit must be a positive number of millimetres, not {mm}"
+        ));
+    }
+    check_folders(job)?;
+    let run = OpenRun::open(&job.run, job.data.as_deref())?;
+    let mut model = run.saved.model(ctx)?;
+    // Image metrics on the run's evaluation views.
+    let views = run::load_views(&run.data, run.format, &run.config)?;
+    let background = run.config.background_colour(run.format)?;
+    let (psnr, ssim, per_view) = evaluate_views(
+        &mut model,
+        &views.test,
+        &views.test_images,
+        background,
+        None,
+    )?;
+    // Geometry against ground truth where there is some.
+    let gt_dir = job.gt.clone().unwrap_or_else(|| run.data.join("gt"));
+    let meshes_dir = job.meshes.clone().unwrap_or_else(|| job.run.join("meshes"));
+    let frames = if gt_dir.join("frames.json").exists() && meshes_dir.join("meshes.json").exists() {
+        frame_geometry(job, &gt_dir, &meshes_dir)?
+    } else {
+        Vec::new()
+    };
+    let report = EvalReport {
+        psnr,
+        ssim,
+        mean: mean_chamfer(&frames),
+        frames,
+    };
+    let (frames, mean, mm) = (&report.frames, &report.mean, job.mm_per_unit);
+    let geometry = |c: &Chamfer| {
+        let mut v =
+            json!({"accuracy": c.accuracy, "completeness": c.completeness, "overall": c.overall});
+        if let Some(s) = mm {
+            v["accuracy_mm"] = json!(c.accuracy * s);
+            v["completeness_mm"] = json!(c.completeness * s);
+            v["overall_mm"] = json!(c.overall * s);
+        }
+        v
+    };
+    let json = json!({
+        "psnr": psnr, "ssim": ssim, "views": views.test.len(), "evaluated_on": views.evaluated_on,
+        "per_view": per_view,
+        "geometry": {
+            "frames": frames.iter().map(|f| { let mut v = geometry(&f.chamfer); v["time"] = json!(f.time); v }).collect::<Vec<_>>(),
+            "mean": mean.as_ref().map(geometry),
+            "points_per_mesh": job.points,
+        },
+    });
+    write_atomic(
+        &job.run.join("eval.json"),
+        format!("{}\n", serde_json::to_string_pretty(&json).unwrap()).as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
+    if !job.quiet {
+        print_report(&report, job, &views, &gt_dir, &meshes_dir);
+    }
+    Ok(report)
+}
+
+/// Folders given explicitly must hold what they are for; the defaults may
+/// be absent (no meshes yet, no ground truth for real data).
+fn check_folders(job: &EvalRun) -> Result<(), String> {
+    if let Some(dir) = job
+        .meshes
+        .as_ref()
+        .filter(|d| !d.join("meshes.json").is_file())
+    {
+        return Err(format!(
+            "{}: no meshes.json (`st2dgs-vk mesh` writes one)",
+            dir.display()
+        ));
+    }
+    if let Some(dir) = job.gt.as_ref().filter(|d| !d.join("frames.json").is_file()) {
+        return Err(format!(
+            "{}: no frames.json (ground truth as `st2dgs-vk synth` writes it under gt/)",
+            dir.display()
+        ));
+    }
+    Ok(())
+}
+
+/// Each mesh of `meshes_dir` against the ground-truth frame nearest its time.
+fn frame_geometry(
+    job: &EvalRun,
+    gt_dir: &Path,
+    meshes_dir: &Path,
+) -> Result<Vec<FrameGeometry>, String> {
+    let mut frames = Vec::new();
+    {
+        let gt = read_json(&gt_dir.join("frames.json"))?;
+        let gt_frames = gt["frames"].as_array().ok_or_else(|| {
+            format!(
+                "{}: no \"frames\" list",
+                gt_dir.join("frames.json").display()
+            )
+        })?;
+        let meshes = read_json(&meshes_dir.join("meshes.json"))?;
+        let list = meshes
+            .as_array()
+            .ok_or_else(|| format!("{}: not a list", meshes_dir.join("meshes.json").display()))?;
+        let mut rng = Pcg32::new(7);
+        for m in list {
+            let time = m["time"]
+                .as_f64()
+                .ok_or("meshes.json: an entry without time")?;
+            let file = m["file"]
+                .as_str()
+                .ok_or("meshes.json: an entry without file")?;
+            let nearest = gt_frames
+                .iter()
+                .filter_map(|f| Some((f["time"].as_f64()?, f["points"].as_str()?)))
+                .min_by(|a, b| (a.0 - time).abs().total_cmp(&(b.0 - time).abs()))
+                .ok_or("gt/frames.json lists no frames")?;
+            let (positions, triangles) =
+                crate::splat::ply::read_mesh(&meshes_dir.join(file)).map_err(|e| e.to_string())?;
+            let mesh = TriMesh {
+                positions,
+                triangles,
+                ..TriMesh::default()
+            };
+            let predicted = if mesh.triangles.is_empty() {
+                mesh.positions.clone()
+            } else {
+                mesh.sample_points(job.points, &mut rng)
+            };
+            // frames.json names files relative to the dataset root (gt/..).
+            let root = gt_dir.parent().unwrap_or(gt_dir);
+            let (truth, _) =
+                crate::splat::ply::read_mesh(&root.join(nearest.1)).map_err(|e| e.to_string())?;
+            frames.push(FrameGeometry {
+                time,
+                chamfer: chamfer(&predicted, &truth),
+            });
+        }
+    }
+    Ok(frames)
+}
+
+/// The frames' mean accuracy, completeness and overall distance.
+fn mean_chamfer(frames: &[FrameGeometry]) -> Option<Chamfer> {
+    (!frames.is_empty()).then(|| {
+        let n = frames.len() as f64;
+        let avg = |f: fn(&Chamfer) -> f64| frames.iter().map(|g| f(&g.chamfer)).sum::<f64>() / n;
+        Chamfer {
+            accuracy: avg(|c| c.accuracy),
+            completeness: avg(|c| c.completeness),
+            overall: avg(|c| c.overall),
+        }
+    })
+}
+
+fn print_report(
+    report: &EvalReport,
+    job: &EvalRun,
+    views: &crate::data::Views,
+    gt_dir: &Path,
+    meshes_dir: &Path,
+) {
+    let (psnr, ssim, frames, mm) = (report.psnr, report.ssim, &report.frames, job.mm_per_unit);
+    println!(
+        "images: PSNR {psnr:.2} dB, SSIM {ssim:.4} over {} views ({})",
+        views.test.len(),
+        views.evaluated_on
+    );
+    if frames.is_empty() {
+        println!(
+            "geometry: no ground truth ({}) or meshes ({}) to compare",
+            gt_dir.display(),
+            meshes_dir.display()
+        );
+    } else {
+        let unit = if mm.is_some() { "mm" } else { "units" };
+        let s = mm.unwrap_or(1.0);
+        println!(
+            "{:>8} {:>12} {:>12} {:>12}   ({unit})",
+            "time", "accuracy", "completeness", "overall"
+        );
+        for f in frames {
+            let c = &f.chamfer;
+            println!(
+                "{:>8.3} {:>12.5} {:>12.5} {:>12.5}",
+                f.time,
+                c.accuracy * s,
+                c.completeness * s,
+                c.overall * s
+            );
+        }
+        if let Some(c) = &report.mean {
+            println!(
+                "{:>8} {:>12.5} {:>12.5} {:>12.5}",
+                "mean",
+                c.accuracy * s,
+                c.completeness * s,
+                c.overall * s
+            );
+        }
+    }
+    println!("wrote {}", job.run.join("eval.json").display());
+}

@@ -1,0 +1,121 @@
+//! `st2dgs-vk mesh`: per-timestamp meshes of a training run, one PLY per
+//! timestamp in RUN/meshes with meshes.json.
+use crate::camera::Camera;
+use crate::data::{self, distinct_times, Format, Split, View};
+use crate::fsutil::write_atomic;
+use crate::gpu::Context;
+use crate::mesh::{mesh_at, FusionSettings};
+use crate::progress::Progress;
+use crate::run::OpenRun;
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug)]
+pub struct MeshRun {
+    pub run: PathBuf,
+    /// The run's dataset at a new place (default: where it trained).
+    pub data: Option<PathBuf>,
+    /// Times in [0, 1]; `None`: every training timestamp.
+    pub times: Option<Vec<f64>>,
+    pub fusion: FusionSettings,
+    /// Output folder (default RUN/meshes).
+    pub out: Option<PathBuf>,
+    pub quiet: bool,
+}
+
+impl MeshRun {
+    pub fn new(run: &Path) -> Self {
+        Self {
+            run: run.to_path_buf(),
+            data: None,
+            times: None,
+            fusion: FusionSettings::default(),
+            out: None,
+            quiet: false,
+        }
+    }
+}
+
+/// The training cameras the run saw (scaled as in training), one per pose.
+pub(crate) fn training_cameras(run: &OpenRun) -> Result<(Vec<Camera>, Vec<View>), String> {
+    let mut views = data::load_views(&run.data, Split::Train).map_err(|e| e.to_string())?;
+    data::limit_side(&mut views, run.config.max_side);
+    let mut cams: Vec<Camera> = Vec::new();
+    if run.format == Format::DNerf {
+        cams = views.iter().map(|v| v.camera.clone()).collect();
+    } else {
+        let mut seen = Vec::new();
+        for v in &views {
+            if !seen.contains(&v.camera_id) {
+                seen.push(v.camera_id);
+                cams.push(v.camera.clone());
+            }
+        }
+    }
+    Ok((cams, views))
+}
+
+pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
+    if job.fusion.resolution < 8 || job.fusion.resolution > 1024 {
+        return Err(format!("--resolution {}: 8..=1024", job.fusion.resolution));
+    }
+    let run = OpenRun::open(&job.run, job.data.as_deref())?;
+    let mut model = run.saved.model(ctx)?;
+    let (cams, views) = training_cameras(&run)?;
+    let times = match &job.times {
+        Some(t) => t.clone(),
+        None => distinct_times(&views),
+    };
+    if let Some(t) = times.iter().find(|t| !(0.0..=1.0).contains(*t)) {
+        return Err(format!("--times: {t} is outside [0, 1]"));
+    }
+    let cameras = job.fusion.cameras(&cams);
+    let out = job.out.clone().unwrap_or_else(|| job.run.join("meshes"));
+    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    if !job.quiet {
+        eprintln!(
+            "meshing {} timestamps from {} views each ({} cameras{}), {} voxels on the longest side",
+            times.len(),
+            cameras.len(),
+            cams.len().min(job.fusion.max_cameras),
+            if job.fusion.pseudo_views { " + pseudo views" } else { "" },
+            job.fusion.resolution
+        );
+    }
+    let mut progress = Progress::new((times.len() * cameras.len()) as u64, 0);
+    let mut done = 0u64;
+    let mut list = Vec::new();
+    let mut written = Vec::new();
+    for (k, &t) in times.iter().enumerate() {
+        let start = std::time::Instant::now();
+        let (mesh, parts) = mesh_at(ctx, &mut model, &cameras, t as f32, &job.fusion, || {
+            done += 1;
+            if !job.quiet {
+                progress.update(done, &format!("frame {}/{}", k + 1, times.len()));
+            }
+        })?;
+        let name = format!("frame_{k:04}.ply");
+        mesh.write_ply(&out.join(&name))?;
+        list.push(json!({
+            "file": name, "time": t, "vertices": mesh.positions.len(),
+            "triangles": mesh.triangles.len(), "seconds": start.elapsed().as_secs_f64(),
+            "fuse_seconds": parts.fuse, "extract_seconds": parts.extract,
+            "simplify_seconds": parts.simplify,
+        }));
+        written.push(out.join(&name));
+    }
+    progress.finish();
+    write_atomic(
+        &out.join("meshes.json"),
+        format!(
+            "{}\n",
+            serde_json::to_string_pretty(&Value::Array(list)).unwrap()
+        )
+        .as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
+    if !job.quiet {
+        println!("wrote {} meshes to {}", written.len(), out.display());
+    }
+    Ok(written)
+}

@@ -1,0 +1,512 @@
+//! `st2dgs-vk train`: a dataset (or the built-in synthetic scene) to a run
+//! folder holding the resolved config, checkpoints, a JSON-lines log, the
+//! canonical surfels, test renders, metrics and optionally per-timestamp
+//! deformed surfels.
+//!
+//! Stages (paper §3, NOTES §2): a canonical warm-up without deformation (all
+//! frames of monocular data, one timestamp of multi-view data), then joint
+//! training of surfels and deformation field on random (camera, time) views.
+use crate::camera::{rig_centre_and_up, Camera};
+use crate::data::{self, distinct_times, Views};
+use crate::fsutil::write_atomic;
+use crate::gpu::Context;
+use crate::metrics::evaluate_views;
+use crate::progress::{format_duration, Progress};
+use crate::run::checkpoint::{self, Checkpoint};
+use crate::run::{self, RunRecord, SavedRun};
+use crate::splat::ply;
+use crate::train::session::Session;
+use crate::train::{TrainConfig, Trainer};
+use serde_json::{json, Value};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What the command line asks for.
+#[derive(Clone, Debug, Default)]
+pub struct TrainRun {
+    /// Dataset folder; `None` trains on the built-in synthetic scene.
+    pub data: Option<PathBuf>,
+    pub out: PathBuf,
+    /// quick or paper; `None`: the config file's, else quick on CPU devices
+    /// and paper on GPUs.
+    pub preset: Option<String>,
+    pub config_file: Option<PathBuf>,
+    /// `key=value` overrides, applied last.
+    pub overrides: Vec<String>,
+    pub resume: bool,
+    pub export_frames: bool,
+    /// Stop after this (total) iteration with a checkpoint, as Ctrl-C does.
+    pub pause_at: Option<u64>,
+    /// Print progress (the tests turn it off).
+    pub quiet: bool,
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug)]
+pub struct RunSummary {
+    pub test_psnr: f64,
+    pub test_ssim: f64,
+    pub surfels: usize,
+    pub iterations: u64,
+    pub wall_seconds: f64,
+    /// Set when the run stopped early on request (Ctrl-C); a checkpoint holds its state.
+    pub interrupted: bool,
+}
+
+/// The built-in scene: the synthetic multi-view generator's `simple` preset
+/// (ground-truth surfaces included), written into the run folder.
+fn builtin_scene(out: &Path) -> Result<PathBuf, String> {
+    let dir = out.join("scene");
+    if dir.join("train_meta.json").exists() {
+        return Ok(dir);
+    }
+    let options = crate::synth::SynthOptions {
+        preset: "simple".into(),
+        format: crate::synth::Format::Panoptic,
+        width: 128,
+        height: 96,
+        frames: 8,
+        cameras: 12,
+        test_views: 4,
+        gt_points: 20_000,
+        seed: 0,
+    };
+    crate::synth::write_dataset(&dir, &options, &mut |_| {}).map_err(|e| e.to_string())?;
+    Ok(dir)
+}
+
+/// Everything a run starts from, fresh or resumed.
+struct Setup {
+    resumed: Option<Checkpoint>,
+    record: RunRecord,
+    config: TrainConfig,
+    views: Views,
+}
+
+/// The checkpoint to continue (`--resume`), the dataset, the config (written
+/// to the run folder) and the views with their images.
+fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, String> {
+    let resumed = if run.resume {
+        if run.config_file.is_some() || !run.overrides.is_empty() || run.preset.is_some() {
+            return Err(
+                "--resume continues a run with its own config: drop --config, --preset and --set"
+                    .into(),
+            );
+        }
+        Some(SavedRun::read(&run.out)?)
+    } else {
+        if run.out.join(run::CHECKPOINT).exists() {
+            return Err(format!(
+                "{} already holds a run (checkpoint.bin): continue it with --resume or choose another --out",
+                run.out.display()
+            ));
+        }
+        None
+    };
+    let data = match (&run.data, &resumed) {
+        (given, Some(saved)) => saved.dataset(given.as_deref(), "--data")?,
+        (Some(d), None) => run::absolute_dataset(d)?,
+        (None, None) => {
+            if !run.quiet {
+                eprintln!("no --data: training on the built-in synthetic scene");
+            }
+            run::absolute_dataset(&builtin_scene(&run.out)?)?
+        }
+    };
+    let format = data::detect_format(&data).map_err(|e| e.to_string())?;
+    let config = match &resumed {
+        Some(saved) => saved.config(format)?,
+        None => run::resolve_config(
+            run.preset.as_deref(),
+            run.config_file.as_deref(),
+            &run.overrides,
+            format,
+            ctx.info().is_gpu(),
+        )?,
+    };
+    write_atomic(
+        &run.out.join(run::CONFIG),
+        run::config_text(&config).as_bytes(),
+    )
+    .map_err(|e| format!("{}: {e}", run.out.display()))?;
+    let views = run::load_views(&data, format, &config)?;
+    let cameras: Vec<Camera> = views.train.iter().map(|v| v.camera.clone()).collect();
+    let record = RunRecord {
+        data_fingerprint: data::fingerprint(&data).map_err(|e| e.to_string())?,
+        data,
+        format,
+        background: config.background_colour(format)?,
+        orbit: rig_centre_and_up(&cameras),
+    };
+    Ok(Setup {
+        resumed: resumed.map(|s| s.checkpoint),
+        record,
+        config,
+        views,
+    })
+}
+
+/// A fresh session, its initial surfels reported.
+fn new_session(ctx: &Context, setup: &Setup, quiet: bool) -> Result<Session, String> {
+    let (config, views) = (&setup.config, &setup.views);
+    let (session, method, count) = Session::new(
+        ctx,
+        config,
+        setup.record.background,
+        setup.record.format,
+        Some(&setup.record.data),
+        views.train.clone(),
+        views.train_images.clone(),
+    )?;
+    if !quiet {
+        eprintln!(
+            "{} training views ({} timestamps), {} evaluation views; {count} initial surfels ({method}); preset {}",
+            views.train.len(),
+            session.times().len(),
+            views.test.len(),
+            config.preset
+        );
+    }
+    Ok(session)
+}
+
+/// The session a checkpoint continues, and the iteration it is at.
+fn resume_session(
+    ctx: &Context,
+    setup: &Setup,
+    c: &Checkpoint,
+    path: &Path,
+) -> Result<(Session, u64), String> {
+    let (state, done) =
+        run::session_state(&c.meta, path, &setup.config, c.trainer.field.is_some())?;
+    let session = Session::restore(
+        ctx,
+        &setup.config,
+        setup.record.background,
+        setup.record.format,
+        setup.views.train.clone(),
+        setup.views.train_images.clone(),
+        &c.trainer,
+        &state,
+    )?;
+    Ok((session, done))
+}
+
+/// Training seconds: the time before a resume plus this session's, less
+/// the periodic evaluations.
+struct Clock {
+    command_start: Instant,
+    session_start: Instant,
+    before: f64,
+    evaluating: f64,
+}
+
+impl Clock {
+    fn training_seconds(&self) -> f64 {
+        self.before + self.session_start.elapsed().as_secs_f64() - self.evaluating
+    }
+}
+
+/// Where the run stopped.
+enum Stop {
+    Finished,
+    Interrupted,
+}
+
+pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
+    let command_start = Instant::now();
+    if run.pause_at == Some(0) {
+        return Err("--pause-at 0: iterations count from 1, so the run would never pause".into());
+    }
+    std::fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
+    let _lock = run::lock(&run.out)?;
+    let setup = setup(ctx, run)?;
+    let ckpt_path = run.out.join(run::CHECKPOINT);
+    let (log_path, eval_path) = (run.out.join(run::LOG), run.out.join(run::EVALUATION_LOG));
+    let (mut session, before) = match &setup.resumed {
+        Some(c) => {
+            let (session, done) = resume_session(ctx, &setup, c, &ckpt_path)?;
+            run::truncate_log(&log_path, done)?;
+            run::truncate_log(&eval_path, done)?;
+            (session, c.meta["elapsed_s"].as_f64().unwrap_or(0.0))
+        }
+        None => {
+            let session = new_session(ctx, &setup, run.quiet)?;
+            let _ = std::fs::remove_file(&log_path);
+            let _ = std::fs::remove_file(&eval_path);
+            (session, 0.0)
+        }
+    };
+    let done_before = session.iteration();
+    if let Some(n) = run
+        .pause_at
+        .filter(|&n| n <= done_before || n > session.total())
+    {
+        return Err(format!(
+            "--pause-at {n}: this run goes from iteration {} to {}, so it would never pause there",
+            done_before + 1,
+            session.total()
+        ));
+    }
+    let mut clock = Clock {
+        command_start,
+        session_start: Instant::now(),
+        before,
+        evaluating: 0.0,
+    };
+    let save = |session: &Session, elapsed: f64| -> Result<(), String> {
+        let meta = setup.record.meta(
+            &setup.config,
+            &session.state(),
+            session.iteration(),
+            elapsed,
+        );
+        let trainer = session.trainer.snapshot().map_err(|e| e.to_string())?;
+        checkpoint::write(&ckpt_path, &Checkpoint { meta, trainer })
+    };
+    let stop = train_loop(ctx, run, &setup, &mut session, &mut clock, &save)?;
+    let elapsed = clock.training_seconds();
+    save(&session, elapsed)?;
+    if let Stop::Interrupted = stop {
+        if !run.quiet {
+            eprintln!(
+                "interrupted: state saved in {}; continue with --resume",
+                ckpt_path.display()
+            );
+        }
+        return Ok(RunSummary {
+            test_psnr: f64::NAN,
+            test_ssim: f64::NAN,
+            surfels: session.trainer.state.count(),
+            iterations: session.iteration(),
+            wall_seconds: elapsed,
+            interrupted: true,
+        });
+    }
+    finish_run(
+        ctx,
+        run,
+        &setup,
+        session.times(),
+        &session.trainer,
+        session.iteration(),
+        elapsed,
+    )
+}
+
+/// Steps the session to its end or an interruption: the log, checkpoints,
+/// the time budget and periodic evaluations.
+fn train_loop(
+    ctx: &Context,
+    run: &TrainRun,
+    setup: &Setup,
+    session: &mut Session,
+    clock: &mut Clock,
+    save: &dyn Fn(&Session, f64) -> Result<(), String>,
+) -> Result<Stop, String> {
+    let config = &setup.config;
+    let log_path = run.out.join(run::LOG);
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| format!("{}: {e}", log_path.display()))?;
+    let mut progress = Progress::new(session.total(), session.iteration());
+    crate::interrupt::install();
+    let mut budget_noted = false;
+    while !session.finished() {
+        let (iteration, stage, entry) = session.step().map_err(|e| {
+            progress.finish();
+            format!(
+                "{e}; the last checkpoint ({}) is intact",
+                run.out.join(run::CHECKPOINT).display()
+            )
+        })?;
+        let elapsed = clock.training_seconds();
+        writeln!(
+            log,
+            "{{\"iteration\": {iteration}, \"stage\": \"{stage}\", \"time\": {:.4}, \"loss\": {:.6}, \"photometric\": {:.6}, \"psnr\": {:.3}, \"surfels\": {}, \"step_ms\": {:.2}, \"elapsed_s\": {elapsed:.2}}}",
+            entry.time, entry.loss, entry.photometric, entry.psnr, entry.surfels, entry.step_ms
+        )
+        .map_err(|e| format!("{}: {e}", log_path.display()))?;
+        if !run.quiet {
+            progress.update(
+                iteration,
+                &format!(
+                    "{stage}  loss {:.4}  PSNR {:.2}  surfels {}",
+                    entry.loss, entry.psnr, entry.surfels
+                ),
+            );
+        }
+        if let Some(planned) = fit_to_budget(run, setup, session, clock) {
+            progress.set_total(session.total());
+            if !run.quiet && !budget_noted {
+                budget_noted = true;
+                eprintln!(
+                    "\ntime budget {}: {stage} stage planned to {planned} iterations at {:.0} ms per step",
+                    format_duration(config.time_budget * 60.0),
+                    session.recent_step_ms().unwrap_or(0.0)
+                );
+            }
+        }
+        if crate::interrupt::requested() || run.pause_at == Some(iteration) {
+            progress.finish();
+            return Ok(Stop::Interrupted);
+        }
+        if config.checkpoint_every > 0 && iteration.is_multiple_of(config.checkpoint_every) {
+            save(session, elapsed)?;
+        }
+        // The last iteration's evaluation is finish_run's.
+        if config.eval_every > 0
+            && iteration.is_multiple_of(config.eval_every)
+            && !session.finished()
+        {
+            let start = Instant::now();
+            evaluate_now(ctx, run, setup, session, elapsed)?;
+            clock.evaluating += start.elapsed().as_secs_f64();
+        }
+    }
+    progress.finish();
+    Ok(Stop::Finished)
+}
+
+/// Replans the current stage when `time_budget` cannot afford it; the
+/// planned iterations when it did.
+fn fit_to_budget(
+    run: &TrainRun,
+    setup: &Setup,
+    session: &mut Session,
+    clock: &Clock,
+) -> Option<u64> {
+    if setup.config.time_budget <= 0.0 {
+        return None;
+    }
+    let budget_s = setup.config.time_budget * 60.0;
+    let spent_s = clock.before + clock.command_start.elapsed().as_secs_f64();
+    // What follows training: the evaluation renders and exports, at about
+    // half a training step each, and a margin.
+    let exports = if run.export_frames {
+        session.times().len()
+    } else {
+        0
+    };
+    let finishing = setup.views.test.len() + exports;
+    let reserve_s = 10.0 + finishing as f64 * session.recent_step_ms().unwrap_or(0.0) * 0.5e-3;
+    session.fit_to_budget(budget_s, spent_s, reserve_s)
+}
+
+/// One line of evaluation.jsonl for the model as it is.
+fn evaluate_now(
+    ctx: &Context,
+    run: &TrainRun,
+    setup: &Setup,
+    session: &Session,
+    elapsed: f64,
+) -> Result<(), String> {
+    let snapshot = session.trainer.snapshot().map_err(|e| e.to_string())?;
+    let mut model = snapshot
+        .model(ctx, setup.record.background)
+        .map_err(|e| e.to_string())?;
+    let views = &setup.views;
+    let (psnr, ssim, _) = evaluate_views(
+        &mut model,
+        &views.test,
+        &views.test_images,
+        setup.record.background,
+        None,
+    )?;
+    let path = run.out.join(run::EVALUATION_LOG);
+    run::append_evaluation(&path, session.iteration(), elapsed, psnr, ssim)
+}
+
+/// Final outputs: canonical surfels, test renders and metrics, exported frames.
+fn finish_run(
+    ctx: &Context,
+    run: &TrainRun,
+    setup: &Setup,
+    times: &[f64],
+    trainer: &Trainer,
+    iterations: u64,
+    train_seconds: f64,
+) -> Result<RunSummary, String> {
+    let (config, views, background) = (&setup.config, &setup.views, setup.record.background);
+    let snapshot = trainer.snapshot().map_err(|e| e.to_string())?;
+    ply::write(&run.out.join("surfels.ply"), &snapshot.surfels).map_err(|e| e.to_string())?;
+    let mut model = snapshot.model(ctx, background).map_err(|e| e.to_string())?;
+    if !run.quiet {
+        eprintln!("rendering {} evaluation views", views.test.len());
+    }
+    let (test_psnr, test_ssim, per_view) = evaluate_views(
+        &mut model,
+        &views.test,
+        &views.test_images,
+        background,
+        Some(&run.out.join("test")),
+    )?;
+    if config.eval_every > 0 && iterations.is_multiple_of(config.eval_every) {
+        let path = run.out.join(run::EVALUATION_LOG);
+        run::append_evaluation(&path, iterations, train_seconds, test_psnr, test_ssim)?;
+    }
+    if views.train_images.iter().all(|i| i.has_mask)
+        && views.test_images.iter().any(|i| !i.has_mask)
+    {
+        eprintln!(
+            "warning: training targets are masked foregrounds but some evaluation views have no mask, so their \
+             PSNR compares against the full image (background included); holdout=N evaluates on masked training cameras"
+        );
+    }
+    let metrics = json!({
+        "test_psnr": test_psnr,
+        "test_ssim": test_ssim,
+        "evaluated_on": views.evaluated_on,
+        "views": views.test.len(),
+        "timestamps": distinct_times(&views.test),
+        "per_view": per_view,
+        "iterations": iterations,
+        "configured_iterations": config.warmup_iterations + config.iterations,
+        "surfels": snapshot.surfels.len(),
+        "train_seconds": train_seconds,
+        "preset": config.preset,
+        "device": ctx.info().name,
+    });
+    write_atomic(
+        &run.out.join("metrics.json"),
+        format!("{}\n", serde_json::to_string_pretty(&metrics).unwrap()).as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
+    if run.export_frames {
+        let dir = run.out.join("frames");
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let mut list = Vec::new();
+        for (k, &t) in times.iter().enumerate() {
+            let s = model.surfels_at(t as f32).map_err(|e| e.to_string())?;
+            let name = format!("frame_{k:04}.ply");
+            ply::write(&dir.join(&name), &s).map_err(|e| e.to_string())?;
+            list.push(json!({"file": name, "time": t}));
+        }
+        write_atomic(
+            &dir.join("frames.json"),
+            format!("{}\n", Value::Array(list)).as_bytes(),
+        )
+        .map_err(|e| e.to_string())?;
+    }
+    if !run.quiet {
+        println!(
+            "test PSNR {test_psnr:.2} dB, SSIM {test_ssim:.4} over {} views ({}); {} surfels; {} training; results in {}",
+            views.test.len(),
+            views.evaluated_on,
+            snapshot.surfels.len(),
+            format_duration(train_seconds),
+            run.out.display()
+        );
+    }
+    Ok(RunSummary {
+        test_psnr,
+        test_ssim,
+        surfels: snapshot.surfels.len(),
+        iterations,
+        wall_seconds: train_seconds,
+        interrupted: false,
+    })
+}

@@ -1,0 +1,385 @@
+//! A training run's folder as every command sees it: the files it holds
+//! (resolved config, checkpoint, logs, lock), the checkpoint format, how
+//! the config resolves (preset, file, overrides), where the run's dataset
+//! is, and a saved run opened for render, mesh, eval, profile, resume and
+//! the C ABI.
+pub mod checkpoint;
+
+use crate::data::{self, Format, Views};
+use crate::fsutil::write_atomic;
+use crate::gpu::{json_string, Context};
+use crate::model::Model;
+use crate::train::session::SessionState;
+use crate::train::{TrainConfig, CONFIG_KEYS};
+use checkpoint::Checkpoint;
+use serde_json::{json, Value};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub const CHECKPOINT: &str = "checkpoint.bin";
+pub const CONFIG: &str = "config.json";
+pub const LOG: &str = "log.jsonl";
+pub const EVALUATION_LOG: &str = "evaluation.jsonl";
+pub const LOCK: &str = "train.lock";
+
+/// The resolved config: preset, then the file, then the overrides.
+pub fn resolve_config(
+    preset: Option<&str>,
+    file: Option<&Path>,
+    overrides: &[String],
+    format: Format,
+    gpu_device: bool,
+) -> Result<TrainConfig, String> {
+    let default_preset = if gpu_device { "paper" } else { "quick" };
+    let mut config = match file {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let value: Value = serde_json::from_str(&text)
+                .map_err(|e| format!("{}: not valid JSON: {e}", path.display()))?;
+            let mut value = value;
+            if let (Some(p), Some(obj)) = (preset, value.as_object_mut()) {
+                obj.insert("preset".into(), Value::String(p.into()));
+            }
+            TrainConfig::from_json(&value, default_preset, format, &path.display().to_string())?
+        }
+        None => TrainConfig::preset(preset.unwrap_or(default_preset), format)?,
+    };
+    for o in overrides {
+        config.apply_override(o)?;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
+/// Resolved config as pretty JSON in `KEYS` order.
+pub fn config_text(config: &TrainConfig) -> String {
+    let v = config.to_json();
+    let lines: Vec<String> = CONFIG_KEYS
+        .iter()
+        .map(|(k, _)| format!("  {}: {}", json_string(k), v[*k]))
+        .collect();
+    format!("{{\n{}\n}}\n", lines.join(",\n"))
+}
+
+/// A dataset folder as an absolute path, as a run records it.
+pub fn absolute_dataset(dir: &Path) -> Result<PathBuf, String> {
+    data::detect_format(dir).map_err(|e| e.to_string())?;
+    std::fs::canonicalize(dir).map_err(|e| format!("{}: {e}", dir.display()))
+}
+
+/// The dataset of the run whose checkpoint (at `checkpoint`) holds `meta`:
+/// `given` when the user names one (a moved copy: its fingerprint must be
+/// the recorded one), else the recorded absolute path, which must still hold
+/// the same dataset. `flag` is the option that names a new place.
+pub fn run_dataset(
+    meta: &Value,
+    checkpoint: &Path,
+    given: Option<&Path>,
+    flag: &str,
+) -> Result<PathBuf, String> {
+    let recorded = meta["data"]
+        .as_str()
+        .map(PathBuf::from)
+        .ok_or_else(|| format!("{}: the checkpoint names no dataset", checkpoint.display()))?;
+    let dir = match given {
+        Some(d) => absolute_dataset(d)?,
+        None if recorded.is_dir() => recorded.clone(),
+        None => {
+            return Err(format!(
+                "{}: the run's dataset {} is not there any more; if it moved, give its new place with {flag}",
+                checkpoint.display(),
+                recorded.display()
+            ))
+        }
+    };
+    // Runs from before fingerprints were recorded are taken on trust.
+    if let Some(expected) = meta["data_fingerprint"].as_str() {
+        if data::fingerprint(&dir).map_err(|e| e.to_string())? != expected {
+            return Err(match given {
+                Some(d) => format!(
+                    "{}: not the dataset the run in {} trained on ({}): their camera files differ",
+                    d.display(),
+                    checkpoint.parent().unwrap_or(checkpoint).display(),
+                    recorded.display()
+                ),
+                None => format!(
+                    "{}: the run's dataset changed since training (its camera files differ); give the original with {flag}",
+                    recorded.display()
+                ),
+            });
+        }
+    }
+    Ok(dir)
+}
+
+/// One line of evaluation.jsonl.
+pub fn append_evaluation(
+    path: &Path,
+    iteration: u64,
+    elapsed: f64,
+    psnr: f64,
+    ssim: f64,
+) -> Result<(), String> {
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    writeln!(
+        file,
+        "{{\"iteration\": {iteration}, \"elapsed_s\": {elapsed:.2}, \"test_psnr\": {psnr:.4}, \"test_ssim\": {ssim:.5}}}"
+    )
+    .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Keeps the log's lines up to `iteration` (a resumed run rewrites the rest).
+pub fn truncate_log(path: &Path, iteration: u64) -> Result<(), String> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: String = text
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<Value>(l)
+                .ok()
+                .and_then(|v| v["iteration"].as_u64())
+                .is_some_and(|i| i <= iteration)
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    write_atomic(path, kept.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Holds `dir/train.lock` for the life of the returned file: a second trainer
+/// on the same folder (a `--resume` while the first still runs) would
+/// overwrite its checkpoint and log. The OS drops the lock when the process
+/// ends, crashes included, so it never goes stale.
+pub fn lock(dir: &Path) -> Result<std::fs::File, String> {
+    let path = dir.join(LOCK);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(format!(
+            "{}: another st2dgs-vk train is using this run folder ({LOCK} is locked); wait for it to finish or stop it first",
+            dir.display()
+        )),
+        Err(std::fs::TryLockError::Error(e)) => Err(format!("{}: {e}", path.display())),
+    }
+}
+
+/// A run folder's checkpoint, read whole.
+pub struct SavedRun {
+    pub dir: PathBuf,
+    pub checkpoint: Checkpoint,
+}
+
+impl SavedRun {
+    pub fn read(dir: &Path) -> Result<Self, String> {
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            checkpoint: checkpoint::read(&dir.join(CHECKPOINT))?,
+        })
+    }
+
+    pub fn meta(&self) -> &Value {
+        &self.checkpoint.meta
+    }
+
+    /// The run's dataset: `given` (a moved copy, named by option `flag`)
+    /// or where it trained; see `run_dataset`.
+    pub fn dataset(&self, given: Option<&Path>, flag: &str) -> Result<PathBuf, String> {
+        run_dataset(self.meta(), &self.dir.join(CHECKPOINT), given, flag)
+    }
+
+    /// The run's config, read as `format`'s defaults complete it.
+    pub fn config(&self, format: Format) -> Result<TrainConfig, String> {
+        let path = self.dir.join(CHECKPOINT);
+        TrainConfig::from_json(
+            &self.meta()["config"],
+            "quick",
+            format,
+            &path.display().to_string(),
+        )
+    }
+
+    pub fn background(&self) -> [f32; 3] {
+        self.checkpoint.background()
+    }
+
+    /// What orbits turn around: the rig's centre and up direction (the
+    /// origin and +z for runs that did not record them).
+    pub fn orbit(&self) -> ([f64; 3], [f64; 3]) {
+        let vec3 = |key: &str, default: [f64; 3]| -> [f64; 3] {
+            self.meta()[key]
+                .as_array()
+                .and_then(|a| a.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
+                .filter(|v| v.len() == 3)
+                .map(|v| [v[0], v[1], v[2]])
+                .unwrap_or(default)
+        };
+        (
+            vec3("orbit_centre", [0.0; 3]),
+            vec3("orbit_up", [0.0, 0.0, 1.0]),
+        )
+    }
+
+    /// The trained model on the GPU.
+    pub fn model(&self, ctx: &Context) -> Result<Model, String> {
+        self.checkpoint
+            .trainer
+            .model(ctx, self.background())
+            .map_err(|e| e.to_string())
+    }
+}
+
+/// A saved run with its dataset: what mesh, eval and profile start from.
+pub struct OpenRun {
+    pub saved: SavedRun,
+    pub data: PathBuf,
+    pub format: Format,
+    pub config: TrainConfig,
+}
+
+impl OpenRun {
+    /// The run in `dir` and its dataset (`data`: where it moved to).
+    pub fn open(dir: &Path, data: Option<&Path>) -> Result<Self, String> {
+        let saved = SavedRun::read(dir)?;
+        let data = saved.dataset(data, "--data")?;
+        let format = data::detect_format(&data).map_err(|e| e.to_string())?;
+        let config = saved.config(format)?;
+        Ok(Self {
+            saved,
+            data,
+            format,
+            config,
+        })
+    }
+}
+
+/// What a checkpoint records beside the trainer, besides the session's
+/// state: where the data is, the background and the rig.
+pub struct RunRecord {
+    /// The dataset's absolute path.
+    pub data: PathBuf,
+    pub data_fingerprint: String,
+    pub format: Format,
+    pub background: [f32; 3],
+    /// The rig's centre and up direction (what orbits turn around).
+    pub orbit: ([f64; 3], [f64; 3]),
+}
+
+impl RunRecord {
+    /// The checkpoint's `meta`; `session_state` reads it back.
+    pub fn meta(
+        &self,
+        config: &TrainConfig,
+        state: &SessionState,
+        iteration: u64,
+        elapsed_s: f64,
+    ) -> Value {
+        let [a, b] = state.rng;
+        json!({
+            "data": self.data.display().to_string(),
+            "data_fingerprint": self.data_fingerprint,
+            "format": format!("{:?}", self.format),
+            "config": config.to_json(),
+            "stage": state.stage,
+            "stage_iterations": state.stage_iterations,
+            "iteration": iteration,
+            "rng": [a.to_string(), b.to_string()],
+            "elapsed_s": elapsed_s,
+            "background": self.background,
+            "orbit_centre": self.orbit.0,
+            "orbit_up": self.orbit.1,
+        })
+    }
+}
+
+/// The session state and iteration a checkpoint's `meta` (at `path`)
+/// records, every field checked; `has_field`: whether the checkpoint holds
+/// a field (the joint stage's).
+pub fn session_state(
+    meta: &Value,
+    path: &Path,
+    config: &TrainConfig,
+    has_field: bool,
+) -> Result<(SessionState, u64), String> {
+    let field_error = |field: &str, what: &str| format!("{}: meta.{field} {what}", path.display());
+    let decimal = |v: &Value| v.as_str().and_then(|s| s.parse::<u64>().ok());
+    let rng = match meta["rng"].as_array() {
+        None => return Err(field_error("rng", "is missing")),
+        Some(parts) => match parts
+            .iter()
+            .map(decimal)
+            .collect::<Option<Vec<_>>>()
+            .as_deref()
+        {
+            Some(&[state, inc]) if inc % 2 == 1 => [state, inc],
+            _ => {
+                return Err(field_error(
+                    "rng",
+                    "must be two decimal u64 strings, the second odd",
+                ))
+            }
+        },
+    };
+    let stage_iterations = match meta["stage_iterations"].as_array().map(|a| a.as_slice()) {
+        None => [config.warmup_iterations, config.iterations],
+        Some([w, j]) if w.is_u64() && j.is_u64() => [w.as_u64().unwrap(), j.as_u64().unwrap()],
+        Some(_) => {
+            return Err(field_error(
+                "stage_iterations",
+                "must be two iteration counts",
+            ))
+        }
+    };
+    let stage = match meta["stage"].as_u64() {
+        Some(s @ 0..=2) => s as usize,
+        _ => {
+            return Err(field_error(
+                "stage",
+                "must be 0 (warm-up), 1 (joint) or 2 (finished)",
+            ))
+        }
+    };
+    let done = meta["iteration"]
+        .as_u64()
+        .filter(|&i| i <= stage_iterations[0] + stage_iterations[1])
+        .ok_or_else(|| field_error("iteration", "is missing or past the stages' iterations"))?;
+    let field_expected = match stage {
+        0 => false,
+        1 => true,
+        _ => stage_iterations[1] > 0,
+    };
+    if field_expected != has_field {
+        return Err(field_error(
+            "stage",
+            "disagrees with the checkpoint: the field exists in the joint stage only",
+        ));
+    }
+    let state = SessionState {
+        stage,
+        rng,
+        stage_iterations,
+    };
+    Ok((state, done))
+}
+
+/// A run's views and images: the split its `holdout` gives; a static fit of
+/// multi-view data (`iterations` 0) is scored at the timestamp it fits.
+pub fn load_views(dir: &Path, format: Format, config: &TrainConfig) -> Result<Views, String> {
+    let mut split = data::split_views(dir, format, config.holdout).map_err(|e| e.to_string())?;
+    if format != Format::DNerf && config.iterations == 0 {
+        let times = data::distinct_times(&split.train);
+        if let Some(&t) = times.get(config.warmup_index(times.len())) {
+            split.evaluate_at(t, dir).map_err(|e| e.to_string())?;
+        }
+    }
+    split.load(config.max_side).map_err(|e| e.to_string())
+}

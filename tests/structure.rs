@@ -1,0 +1,287 @@
+//! The crate's shape, read from its sources: the top-level modules of
+//! `src/` import each other without cycles, the C ABI is a leaf nothing
+//! imports, the jobs are imported by the C ABI alone, and functions stay
+//! short (a ratchet: the listed long ones may only shrink).
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            rust_files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+fn sources() -> Vec<(String, String)> {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    files.sort();
+    files
+        .iter()
+        .map(|p| {
+            let rel = p
+                .strip_prefix(&src)
+                .unwrap()
+                .to_string_lossy()
+                .replace('\\', "/");
+            (rel, std::fs::read_to_string(p).unwrap())
+        })
+        .collect()
+}
+
+/// The top-level module a file of `src/` belongs to (`lib.rs` and `main.rs`
+/// are the crate root).
+fn module_of(rel: &str) -> &str {
+    let first = rel.split('/').next().unwrap();
+    first.strip_suffix(".rs").unwrap_or(first)
+}
+
+/// The code of a file without its unit tests (`#[cfg(test)] mod tests`,
+/// which may use anything) and comments.
+fn code(text: &str) -> String {
+    let end = text.find("#[cfg(test)]\nmod tests").unwrap_or(text.len());
+    text[..end]
+        .lines()
+        .map(|l| match l.find("//") {
+            Some(i) => &l[..i],
+            None => l,
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn is_ident_char(c: char) -> bool {
+    c.is_ascii_alphanumeric() || c == '_'
+}
+
+/// Top-level modules named by `crate::` paths in `code`: `crate::a::..`,
+/// and each name of `crate::{a, b::c}`. Macros (`crate::m!`) are not modules.
+fn crate_imports(code: &str) -> BTreeSet<String> {
+    let mut found = BTreeSet::new();
+    let mut rest = code;
+    while let Some(i) = rest.find("crate::") {
+        let before = rest[..i].chars().last();
+        rest = &rest[i + "crate::".len()..];
+        if before.is_some_and(is_ident_char) {
+            continue; // e.g. `st2dgs_crate::`
+        }
+        if let Some(group) = rest.strip_prefix('{') {
+            let close = group.find('}').unwrap_or(group.len());
+            for part in group[..close].split(',') {
+                let name: String = part
+                    .trim()
+                    .chars()
+                    .take_while(|&c| is_ident_char(c))
+                    .collect();
+                if !name.is_empty() {
+                    found.insert(name);
+                }
+            }
+            continue;
+        }
+        let name: String = rest.chars().take_while(|&c| is_ident_char(c)).collect();
+        if !rest[name.len()..].starts_with('!') && !name.is_empty() {
+            found.insert(name);
+        }
+    }
+    found
+}
+
+fn module_graph() -> BTreeMap<String, BTreeSet<String>> {
+    let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for (rel, text) in sources() {
+        let from = module_of(&rel);
+        if from == "lib" || from == "main" {
+            continue;
+        }
+        let entry = graph.entry(from.to_string()).or_default();
+        for to in crate_imports(&code(&text)) {
+            if to != from {
+                entry.insert(to);
+            }
+        }
+    }
+    graph
+}
+
+/// A cycle through `graph`, if there is one, as the modules along it.
+fn find_cycle(graph: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
+    fn visit(
+        node: &str,
+        graph: &BTreeMap<String, BTreeSet<String>>,
+        path: &mut Vec<String>,
+        done: &mut BTreeSet<String>,
+    ) -> Option<Vec<String>> {
+        if let Some(i) = path.iter().position(|n| n == node) {
+            let mut cycle = path[i..].to_vec();
+            cycle.push(node.to_string());
+            return Some(cycle);
+        }
+        if done.contains(node) {
+            return None;
+        }
+        path.push(node.to_string());
+        for next in graph.get(node).into_iter().flatten() {
+            if let Some(c) = visit(next, graph, path, done) {
+                return Some(c);
+            }
+        }
+        path.pop();
+        done.insert(node.to_string());
+        None
+    }
+    let mut done = BTreeSet::new();
+    graph
+        .keys()
+        .find_map(|n| visit(n, graph, &mut Vec::new(), &mut done))
+}
+
+#[test]
+fn the_reader_finds_imports_and_cycles() {
+    let code = "use crate::a::b;\nuse crate::{c, d::e};\nlet x = crate::f::g();\ncrate::m!(x);";
+    let found: Vec<_> = crate_imports(code).into_iter().collect();
+    assert_eq!(found, ["a", "c", "d", "f"]);
+    let graph = |edges: &[(&str, &str)]| {
+        let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+        for (a, b) in edges {
+            g.entry(a.to_string()).or_default().insert(b.to_string());
+        }
+        g
+    };
+    assert_eq!(find_cycle(&graph(&[("a", "b"), ("b", "c")])), None);
+    assert_eq!(
+        find_cycle(&graph(&[("a", "b"), ("b", "c"), ("c", "a")])),
+        Some(vec!["a".into(), "b".into(), "c".into(), "a".into()])
+    );
+}
+
+#[test]
+fn modules_import_each_other_without_cycles() {
+    let graph = module_graph();
+    assert!(graph.contains_key("train") && graph["jobs"].contains("train"));
+    if let Some(cycle) = find_cycle(&graph) {
+        panic!("module cycle: {}", cycle.join(" -> "));
+    }
+}
+
+#[test]
+fn the_c_abi_is_a_leaf_and_only_it_takes_the_jobs() {
+    for (from, imports) in module_graph() {
+        assert!(!imports.contains("capi"), "{from} imports capi");
+        assert!(!imports.contains("main"), "{from} imports main");
+        assert!(
+            from == "capi" || !imports.contains("jobs"),
+            "{from} imports jobs (a command); only the C ABI and main.rs may"
+        );
+    }
+}
+
+/// Functions of more than this many lines (signature to closing brace).
+const LONGEST_FUNCTION: usize = 80;
+
+/// Functions still longer than `LONGEST_FUNCTION`, with their length today:
+/// each may shrink (then lower or remove its entry), none may grow, and no
+/// other function may pass the limit. The CPU reference twins of kernels
+/// (`src/reference/`) are exempt: they follow the kernels line by line.
+const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
+    ("main.rs", "run", 267),
+    ("gpu/reflect.rs", "reflect_spirv", 188),
+    ("run/checkpoint.rs", "read", 164),
+    ("synth/scene.rs", "preset", 158),
+    ("loss/mod.rs", "record", 140),
+    ("gpu/pipeline.rs", "new", 140),
+    ("train/densify.rs", "densify", 129),
+    ("train/init.rs", "visual_hull", 124),
+    ("gpu/context.rs", "new", 121),
+    ("gpu/context.rs", "describe", 113),
+    ("train/config.rs", "set", 112),
+    ("mesh/extract.rs", "cube", 107),
+    ("splat/ply.rs", "read_header", 100),
+    ("gpu/recorder.rs", "run", 99),
+    ("train/trainer.rs", "step_batch", 97),
+    ("train/config.rs", "validate", 96),
+    ("train/session.rs", "step", 91),
+    ("synth/export.rs", "write_panoptic", 91),
+    ("jobs/train.rs", "finish_run", 89),
+    ("data/panoptic.rs", "load_panoptic", 83),
+    ("splat/ply.rs", "read_surfels", 81),
+];
+
+/// (name, lines) of every function with a body in `text` (rustfmt layout:
+/// the body closes with a `}` at the signature's indentation).
+fn function_lengths(text: &str) -> Vec<(String, usize)> {
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        let trimmed = line.trim_start();
+        let indent = &line[..line.len() - trimmed.len()];
+        let Some(at) = trimmed.find("fn ") else {
+            continue;
+        };
+        let prefix = &trimmed[..at];
+        let qualifiers = ["pub", "pub(crate)", "unsafe", "extern", "\"C\"", "const"];
+        if !prefix.split_whitespace().all(|w| qualifiers.contains(&w)) {
+            continue;
+        }
+        let name: String = trimmed[at + 3..]
+            .chars()
+            .take_while(|&c| is_ident_char(c))
+            .collect();
+        let Some(open) = (i..lines.len()).find(|&j| {
+            let l = lines[j].trim_end();
+            l.ends_with('{') || l.ends_with(';')
+        }) else {
+            continue;
+        };
+        if lines[open].trim_end().ends_with(';') {
+            continue; // a declaration without a body
+        }
+        let close = format!("{indent}}}");
+        if let Some(end) = (open + 1..lines.len()).find(|&j| lines[j] == close) {
+            out.push((name, end - i + 1));
+        }
+    }
+    out
+}
+
+#[test]
+fn functions_stay_short() {
+    let mut problems = Vec::new();
+    for (rel, text) in sources() {
+        if rel.starts_with("reference/") {
+            continue;
+        }
+        for (name, n) in function_lengths(&text) {
+            if n <= LONGEST_FUNCTION {
+                continue;
+            }
+            match LONG_FUNCTIONS
+                .iter()
+                .find(|(file, f, _)| *file == rel && *f == name)
+            {
+                Some(&(_, _, allowed)) if n <= allowed => {}
+                Some(&(_, _, allowed)) => problems.push(format!(
+                    "{rel}: {name} grew to {n} lines (listed at {allowed})"
+                )),
+                None => problems.push(format!(
+                    "{rel}: {name} has {n} lines (at most {LONGEST_FUNCTION}): split it"
+                )),
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
+#[test]
+fn function_lengths_are_read_from_rustfmt_layout() {
+    let text = "fn a() {\n    x();\n}\n\n    pub fn b(\n        y: u32,\n    ) -> u32 {\n        y\n    }\nfn c();\n";
+    assert_eq!(
+        function_lengths(text),
+        [("a".to_string(), 3), ("b".to_string(), 5)]
+    );
+}
