@@ -1,11 +1,12 @@
 //! The `st2dgs-vk` command line.
-use clap::{Parser, Subcommand};
+use clap::builder::BoolishValueParser;
+use clap::{ArgAction, Args, Parser, Subcommand};
 use st2dgs_vk::data::Split;
 use st2dgs_vk::gpu::{Context, ContextOptions, DeviceInfo};
 use st2dgs_vk::jobs;
 use st2dgs_vk::mesh::FusionSettings;
 use st2dgs_vk::render::{parse_colour, DepthKind};
-use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
+use st2dgs_vk::synth::{write_dataset, Format as SynthFormat, SynthOptions};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,239 +36,267 @@ enum Command {
     Info,
     /// Run scan, radix sort and compaction on random data, check them against
     /// the CPU reference and print their GPU times.
-    Selftest {
-        /// Number of elements per primitive.
-        #[arg(long, default_value_t = 1 << 20)]
-        elements: usize,
-    },
+    Selftest(SelftestArgs),
     /// Render a trained run (at any time) or 2DGS surfels from a PLY: RGB,
     /// alpha, normal and depth images (16-bit PNG + raw f32) for a camera
     /// file or views of a dataset; --frames N renders a sequence (time sweep
     /// and/or orbit) as numbered PNG frames.
-    Render {
-        /// A training run folder (its checkpoint: canonical surfels and field).
-        #[arg(long, conflicts_with = "splats", required_unless_present = "splats")]
-        run: Option<PathBuf>,
-        /// Surfels in the 2DGS PLY layout (e.g. written by training or by 2DGS).
-        #[arg(long)]
-        splats: Option<PathBuf>,
-        /// A camera file: {"width", "height", "fx", "fy", "cx", "cy",
-        /// "world_to_camera": 4x4 rows}, OpenCV axes.
-        #[arg(long, conflicts_with = "dataset")]
-        camera: Option<PathBuf>,
-        /// A D-NeRF or Panoptic dataset folder whose cameras to use (with
-        /// --run, the run's dataset when neither --camera nor --dataset is given).
-        #[arg(long)]
-        dataset: Option<PathBuf>,
-        /// Dataset split: train, test or val (D-NeRF).
-        #[arg(long, default_value = "test")]
-        split: String,
-        /// Views of the split: comma-separated indices, or "all".
-        #[arg(long, default_value = "0")]
-        views: String,
-        /// Output folder (created).
-        #[arg(long)]
-        out: PathBuf,
-        /// Time in [0, 1] at which a run's surfels are deformed (default: a
-        /// dataset view's own time; 0 for --camera).
-        #[arg(long, allow_negative_numbers = true)]
-        time: Option<f64>,
-        /// Frames of a sequence per camera (numbered <view>_<frame>_rgb.png ...).
-        #[arg(long, default_value_t = 1)]
-        frames: u32,
-        /// With --frames: time goes from 0 to 1 over the sequence.
-        #[arg(long)]
-        sweep: bool,
-        /// With --frames: the camera turns once around the scene's up axis
-        /// (through the point the training cameras look at).
-        #[arg(long)]
-        orbit: bool,
-        /// black, white, or r,g,b in [0, 1] (default: the run's, else black).
-        #[arg(long)]
-        background: Option<String>,
-        /// Active SH degree, 0..=3.
-        #[arg(long, default_value_t = 3)]
-        sh_degree: u32,
-        /// Depth images hold the median or the expected depth.
-        #[arg(long, default_value = "median")]
-        depth: String,
-        /// Resolution factor applied to the cameras (e.g. 0.5).
-        #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
-        scale: f64,
-    },
+    Render(RenderArgs),
     /// Train a space-time surfel model: canonical warm-up, then surfels and
     /// deformation field jointly. Writes into --out: config.json (resolved),
     /// checkpoint.bin, log.jsonl, surfels.ply (canonical), test/ renders,
     /// metrics.json (PSNR, SSIM) and with --export-frames frames/*.ply.
     /// Ctrl-C saves a checkpoint; --resume continues exactly.
     #[command(after_long_help = config_keys_help())]
-    Train {
-        /// A D-NeRF or Panoptic (Dynamic 3D Gaussians layout) dataset folder;
-        /// without it, the built-in synthetic multi-view scene (written to OUT/scene).
-        #[arg(long)]
-        data: Option<PathBuf>,
-        /// Run folder (created).
-        #[arg(long)]
-        out: PathBuf,
-        /// quick (sized for lavapipe) or paper (the paper's settings). Default:
-        /// the config file's, else quick on CPU devices and paper on GPUs.
-        #[arg(long)]
-        preset: Option<String>,
-        /// A JSON object of config keys (listed below); unknown keys are errors.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Override one config key, e.g. --set iterations=500 --set opacity_mode=addition
-        /// (repeatable; applied after the preset and the file).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// Continue the run in --out from its checkpoint, with its config.
-        #[arg(long)]
-        resume: bool,
-        /// Also write the deformed surfels of every training timestamp as 2DGS PLY (frames/).
-        #[arg(long)]
-        export_frames: bool,
-        /// Stop after iteration N with a checkpoint (continue with --resume).
-        #[arg(long, value_name = "N")]
-        pause_at: Option<u64>,
-        /// The best model in this many minutes of wall time: the same as
-        /// --set time_budget=MINUTES (the quick preset has 20; 0: none).
-        #[arg(long, value_name = "MINUTES")]
-        time_budget: Option<f64>,
-    },
+    Train(TrainArgs),
     /// Time training steps on the GPU: per-pass times (mean, min, max, share
     /// of the step) from timestamp queries, host time, surfel and pair counts;
     /// with --out also profile.json and a Chrome trace (trace.json).
     /// Opacity resets are off; one densification runs at the last step.
-    Profile {
-        /// A run folder: continue from its checkpoint (config, surfels, stage).
-        #[arg(long, conflicts_with = "data", required_unless_present = "data")]
-        run: Option<PathBuf>,
-        /// A D-NeRF or Panoptic dataset folder to start fresh on.
-        #[arg(long)]
-        data: Option<PathBuf>,
-        /// Preset of a fresh start (as train).
-        #[arg(long)]
-        preset: Option<String>,
-        /// Config overrides of a fresh start (as train).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-        /// Fresh start: time joint steps (field on) instead of warm-up steps.
-        #[arg(long)]
-        joint: bool,
-        /// Folder for profile.json and trace.json.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Measured steps.
-        #[arg(long, default_value_t = 20)]
-        steps: u64,
-        /// Steps run first and not measured.
-        #[arg(long, default_value_t = 3)]
-        warmup: u64,
-    },
+    Profile(ProfileArgs),
     /// Per-timestamp meshes of a trained run: depth and colour rendered from
     /// the training cameras (plus two interpolated views between neighbours)
     /// fused into a TSDF on the GPU, marching cubes, the largest connected
     /// components kept, simplified by quadric edge collapses; one PLY
     /// (vertex colours and normals) per timestamp in RUN/meshes/ with
     /// meshes.json.
-    Mesh {
-        /// A training run folder.
-        #[arg(long)]
-        run: PathBuf,
-        /// The run's dataset, where it moved to (default: the folder it
-        /// trained on, as its checkpoint records it).
-        #[arg(long)]
-        data: Option<PathBuf>,
-        /// Comma-separated times in [0, 1] (default: every training timestamp).
-        #[arg(long)]
-        times: Option<String>,
-        /// Voxels along the longest side of the box around the surfels.
-        #[arg(long, default_value_t = 256)]
-        resolution: u32,
-        /// TSDF truncation in voxels.
-        #[arg(long, default_value_t = 5.0)]
-        trunc: f32,
-        /// Pseudo views between neighbouring cameras: on or off.
-        #[arg(long, default_value = "on")]
-        pseudo_views: String,
-        /// Training cameras used at most (evenly spread around the rig).
-        #[arg(long, default_value_t = 60)]
-        max_cameras: usize,
-        /// Keep the N largest connected components (0: keep all).
-        #[arg(long, default_value_t = 50)]
-        components: usize,
-        /// Simplify while the surface moves by at most this many voxels
-        /// (root mean square over the area; 0: keep every triangle).
-        #[arg(long, default_value_t = 0.25)]
-        simplify: f32,
-        /// Depth fused: median or expected.
-        #[arg(long, default_value = "median")]
-        depth: String,
-        /// Output folder (default RUN/meshes).
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
+    Mesh(MeshArgs),
     /// Evaluate a run: PSNR and SSIM on its evaluation views, and Chamfer
     /// accuracy / completeness / overall of its meshes against ground-truth
     /// point clouds (the synthetic scenes' gt/), per frame and averaged;
     /// prints a table and writes RUN/eval.json.
-    Eval {
-        /// A training run folder.
-        #[arg(long)]
-        run: PathBuf,
-        /// The run's dataset, where it moved to (default: the folder it
-        /// trained on, as its checkpoint records it).
-        #[arg(long)]
-        data: Option<PathBuf>,
-        /// Meshes folder with meshes.json (default RUN/meshes).
-        #[arg(long)]
-        meshes: Option<PathBuf>,
-        /// Ground-truth folder with frames.json (default: the dataset's gt/).
-        #[arg(long)]
-        gt: Option<PathBuf>,
-        /// Points sampled by area on each mesh.
-        #[arg(long, default_value_t = 100_000)]
-        points: usize,
-        /// Millimetres per scene unit: also report distances in mm.
-        #[arg(long, allow_negative_numbers = true)]
-        mm_per_unit: Option<f64>,
-    },
+    Eval(EvalArgs),
     /// Write a built-in synthetic dynamic scene as a dataset (D-NeRF or the
     /// Dynamic 3D Gaussians / CMU Panoptic layout) with per-timestamp
     /// ground-truth surface points and normals under gt/.
-    Synth {
-        /// Scene preset: simple (one deforming object), occlusion (objects
-        /// crossing, one appearing at t = 0.5), thin (thin parts) or walkers
-        /// (three articulated figures walking past each other across the
-        /// scene, one thin: large motion with occlusions).
-        #[arg(long, default_value = "simple")]
-        preset: String,
-        /// dnerf (monocular: one moving camera) or panoptic (multi-view ring).
-        #[arg(long, default_value = "dnerf")]
-        format: String,
-        /// Output folder (created).
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long, default_value_t = 200)]
-        width: u32,
-        #[arg(long, default_value_t = 200)]
-        height: u32,
-        /// Timestamps, evenly spaced over [0, 1].
-        #[arg(long, default_value_t = 24)]
-        frames: u32,
-        /// Training cameras of the multi-view ring.
-        #[arg(long, default_value_t = 12)]
-        cameras: u32,
-        /// Test cameras (panoptic) or test and val views (dnerf).
-        #[arg(long, default_value_t = 4)]
-        test_views: u32,
-        /// Ground-truth surface points per timestamp.
-        #[arg(long, default_value_t = 20000)]
-        gt_points: usize,
-        /// Same seed, byte-identical output.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-    },
+    Synth(SynthArgs),
+}
+
+/// `selftest`: see `Command::Selftest`.
+#[derive(Args)]
+struct SelftestArgs {
+    /// Number of elements per primitive.
+    #[arg(long, default_value_t = 1 << 20)]
+    elements: usize,
+}
+
+/// `render`: see `Command::Render`.
+#[derive(Args)]
+struct RenderArgs {
+    /// A training run folder (its checkpoint: canonical surfels and field).
+    #[arg(long, conflicts_with = "splats", required_unless_present = "splats")]
+    run: Option<PathBuf>,
+    /// Surfels in the 2DGS PLY layout (e.g. written by training or by 2DGS).
+    #[arg(long)]
+    splats: Option<PathBuf>,
+    /// A camera file: {"width", "height", "fx", "fy", "cx", "cy",
+    /// "world_to_camera": 4x4 rows}, OpenCV axes.
+    #[arg(long, conflicts_with = "dataset")]
+    camera: Option<PathBuf>,
+    /// A D-NeRF or Panoptic dataset folder whose cameras to use (with
+    /// --run, the run's dataset when neither --camera nor --dataset is given).
+    #[arg(long)]
+    dataset: Option<PathBuf>,
+    /// Dataset split (val: D-NeRF only).
+    #[arg(long, value_enum, default_value_t = Split::Test)]
+    split: Split,
+    /// Views of the split: comma-separated indices, or "all".
+    #[arg(long, default_value = "0")]
+    views: String,
+    /// Output folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Time in [0, 1] at which a run's surfels are deformed (default: a
+    /// dataset view's own time; 0 for --camera).
+    #[arg(long, allow_negative_numbers = true)]
+    time: Option<f64>,
+    /// Frames of a sequence per camera (numbered <view>_<frame>_rgb.png ...).
+    #[arg(long, default_value_t = 1)]
+    frames: u32,
+    /// With --frames: time goes from 0 to 1 over the sequence.
+    #[arg(long)]
+    sweep: bool,
+    /// With --frames: the camera turns once around the scene's up axis
+    /// (through the point the training cameras look at).
+    #[arg(long)]
+    orbit: bool,
+    /// black, white, or r,g,b in [0, 1] (default: the run's, else black).
+    #[arg(long)]
+    background: Option<String>,
+    /// Active SH degree, 0..=3.
+    #[arg(long, default_value_t = 3)]
+    sh_degree: u32,
+    /// Which depth the depth images hold.
+    #[arg(long, value_enum, default_value_t = DepthKind::Median)]
+    depth: DepthKind,
+    /// Resolution factor applied to the cameras (e.g. 0.5).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    scale: f64,
+}
+
+/// `train`: see `Command::Train`.
+#[derive(Args)]
+struct TrainArgs {
+    /// A D-NeRF or Panoptic (Dynamic 3D Gaussians layout) dataset folder;
+    /// without it, the built-in synthetic multi-view scene (written to OUT/scene).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Run folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// quick (sized for lavapipe) or paper (the paper's settings). Default:
+    /// the config file's, else quick on CPU devices and paper on GPUs.
+    #[arg(long)]
+    preset: Option<String>,
+    /// A JSON object of config keys (listed below); unknown keys are errors.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override one config key, e.g. --set iterations=500 --set opacity_mode=addition
+    /// (repeatable; applied after the preset and the file).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Continue the run in --out from its checkpoint, with its config.
+    #[arg(long)]
+    resume: bool,
+    /// Also write the deformed surfels of every training timestamp as 2DGS PLY (frames/).
+    #[arg(long)]
+    export_frames: bool,
+    /// Stop after iteration N with a checkpoint (continue with --resume).
+    #[arg(long, value_name = "N")]
+    pause_at: Option<u64>,
+    /// The best model in this many minutes of wall time: the same as
+    /// --set time_budget=MINUTES (the quick preset has 20; 0: none).
+    #[arg(long, value_name = "MINUTES")]
+    time_budget: Option<f64>,
+}
+
+/// `profile`: see `Command::Profile`.
+#[derive(Args)]
+struct ProfileArgs {
+    /// A run folder: continue from its checkpoint (config, surfels, stage).
+    #[arg(long, conflicts_with = "data", required_unless_present = "data")]
+    run: Option<PathBuf>,
+    /// A D-NeRF or Panoptic dataset folder to start fresh on.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Preset of a fresh start (as train).
+    #[arg(long)]
+    preset: Option<String>,
+    /// Config overrides of a fresh start (as train).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Fresh start: time joint steps (field on) instead of warm-up steps.
+    #[arg(long)]
+    joint: bool,
+    /// Folder for profile.json and trace.json.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Measured steps.
+    #[arg(long, default_value_t = 20)]
+    steps: u64,
+    /// Steps run first and not measured.
+    #[arg(long, default_value_t = 3)]
+    warmup: u64,
+}
+
+/// `mesh`: see `Command::Mesh`.
+#[derive(Args)]
+struct MeshArgs {
+    /// A training run folder.
+    #[arg(long)]
+    run: PathBuf,
+    /// The run's dataset, where it moved to (default: the folder it
+    /// trained on, as its checkpoint records it).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Comma-separated times in [0, 1] (default: every training timestamp).
+    #[arg(long, value_delimiter = ',')]
+    times: Option<Vec<f64>>,
+    /// Voxels along the longest side of the box around the surfels.
+    #[arg(long, default_value_t = 256)]
+    resolution: u32,
+    /// TSDF truncation in voxels.
+    #[arg(long, default_value_t = 5.0)]
+    trunc: f32,
+    /// Pseudo views between neighbouring cameras: on or off.
+    #[arg(long, default_value = "on", value_parser = BoolishValueParser::new(), action = ArgAction::Set)]
+    pseudo_views: bool,
+    /// Training cameras used at most (evenly spread around the rig).
+    #[arg(long, default_value_t = 60)]
+    max_cameras: usize,
+    /// Keep the N largest connected components (0: keep all).
+    #[arg(long, default_value_t = 50)]
+    components: usize,
+    /// Simplify while the surface moves by at most this many voxels
+    /// (root mean square over the area; 0: keep every triangle).
+    #[arg(long, default_value_t = 0.25)]
+    simplify: f32,
+    /// Depth fused.
+    #[arg(long, value_enum, default_value_t = DepthKind::Median)]
+    depth: DepthKind,
+    /// Output folder (default RUN/meshes).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+/// `eval`: see `Command::Eval`.
+#[derive(Args)]
+struct EvalArgs {
+    /// A training run folder.
+    #[arg(long)]
+    run: PathBuf,
+    /// The run's dataset, where it moved to (default: the folder it
+    /// trained on, as its checkpoint records it).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Meshes folder with meshes.json (default RUN/meshes).
+    #[arg(long)]
+    meshes: Option<PathBuf>,
+    /// Ground-truth folder with frames.json (default: the dataset's gt/).
+    #[arg(long)]
+    gt: Option<PathBuf>,
+    /// Points sampled by area on each mesh.
+    #[arg(long, default_value_t = 100_000)]
+    points: usize,
+    /// Millimetres per scene unit: also report distances in mm.
+    #[arg(long, allow_negative_numbers = true)]
+    mm_per_unit: Option<f64>,
+}
+
+/// `synth`: see `Command::Synth`.
+#[derive(Args)]
+struct SynthArgs {
+    /// Scene preset: simple (one deforming object), occlusion (objects
+    /// crossing, one appearing at t = 0.5), thin (thin parts) or walkers
+    /// (three articulated figures walking past each other across the
+    /// scene, one thin: large motion with occlusions).
+    #[arg(long, default_value = "simple")]
+    preset: String,
+    /// Dataset layout.
+    #[arg(long, value_enum, default_value_t = SynthFormat::DNerf)]
+    format: SynthFormat,
+    /// Output folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 200)]
+    width: u32,
+    #[arg(long, default_value_t = 200)]
+    height: u32,
+    /// Timestamps, evenly spaced over [0, 1].
+    #[arg(long, default_value_t = 24)]
+    frames: u32,
+    /// Training cameras of the multi-view ring.
+    #[arg(long, default_value_t = 12)]
+    cameras: u32,
+    /// Test cameras (panoptic) or test and val views (dnerf).
+    #[arg(long, default_value_t = 4)]
+    test_views: u32,
+    /// Ground-truth surface points per timestamp.
+    #[arg(long, default_value_t = 20000)]
+    gt_points: usize,
+    /// Same seed, byte-identical output.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 fn open(cli: &Cli) -> Result<Context, String> {
@@ -317,269 +346,200 @@ fn print_device(info: &DeviceInfo) {
 }
 
 fn run(cli: Cli) -> Result<(), String> {
-    match cli.command {
-        Command::Info => {
-            let all = Context::list_devices().map_err(|e| e.to_string())?;
-            println!("{} Vulkan device(s):", all.len());
-            for d in &all {
-                let missing = d.missing();
-                let status = if missing.is_empty() {
-                    "usable".to_string()
-                } else {
-                    format!("missing {}", missing.join(", "))
-                };
-                println!("  {}: {} ({}) - {status}", d.index, d.name, d.kind_name());
-            }
-            println!();
-            let ctx = open(&cli)?;
-            print_device(ctx.info());
-            Ok(())
-        }
-        Command::Synth {
-            preset,
-            format,
-            out,
-            width,
-            height,
-            frames,
-            cameras,
-            test_views,
-            gt_points,
-            seed,
-        } => {
-            let format = match format.as_str() {
-                "dnerf" => Format::DNerf,
-                "panoptic" => Format::Panoptic,
-                other => return Err(format!("unknown format {other:?} (dnerf or panoptic)")),
-            };
-            let options = SynthOptions {
-                preset,
-                format,
-                width,
-                height,
-                frames,
-                cameras,
-                test_views,
-                gt_points,
-                seed,
-            };
-            // A one-line progress display on a terminal; quiet in logs.
-            let live = std::io::stderr().is_terminal();
-            let files = write_dataset(&out, &options, &mut |step| {
-                if live {
-                    eprint!("\r\x1b[K{step}");
-                }
-            })
-            .map_err(|e| e.to_string())?;
-            if live {
-                eprintln!();
-            }
-            println!("wrote {files} files to {}", out.display());
-            Ok(())
-        }
-        Command::Render {
-            ref run,
-            ref splats,
-            ref camera,
-            ref dataset,
-            ref split,
-            ref views,
-            ref out,
-            time,
-            frames,
-            sweep,
-            orbit,
-            ref background,
-            sh_degree,
-            ref depth,
-            scale,
-        } => {
-            let split = Split::parse(split)
-                .ok_or_else(|| format!("--split {split:?}: train, test or val"))?;
-            let depth = DepthKind::parse(depth)
-                .ok_or_else(|| format!("--depth {depth:?}: median or expected"))?;
-            let background = background.as_deref().map(parse_colour).transpose()?;
-            let job = jobs::render::RenderJob {
-                run: run.clone(),
-                splats: splats.clone(),
-                camera: camera.clone(),
-                dataset: dataset.clone(),
-                split,
-                views: views.clone(),
-                out: out.clone(),
-                time,
-                frames,
-                sweep,
-                orbit,
-                background,
-                sh_degree,
-                depth,
-                scale,
-            };
+    let open = || open(&cli);
+    match &cli.command {
+        Command::Info => info(&open()?),
+        Command::Selftest(a) => selftest(&open()?, a.elements),
+        Command::Synth(a) => synth(a),
+        Command::Render(a) => {
+            let job = a.job()?;
             job.check()?;
-            let ctx = open(&cli)?;
-            jobs::render::render(&ctx, &job)
+            jobs::render::render(&open()?, &job)
         }
-        Command::Train {
-            ref data,
-            ref out,
-            ref preset,
-            ref config,
-            ref set,
-            resume,
-            export_frames,
-            pause_at,
-            time_budget,
-        } => {
-            let mut overrides = set.clone();
-            if let Some(minutes) = time_budget {
-                overrides.push(format!("time_budget={minutes}"));
-            }
-            let run = jobs::train::TrainRun {
-                data: data.clone(),
-                out: out.clone(),
-                preset: preset.clone(),
-                config_file: config.clone(),
-                overrides,
-                resume,
-                export_frames,
-                pause_at,
-                quiet: false,
-            };
-            let ctx = open(&cli)?;
-            jobs::train::train(&ctx, &run).map(|_| ())
-        }
-        Command::Profile {
-            ref run,
-            ref data,
-            ref preset,
-            ref set,
-            joint,
-            ref out,
-            steps,
-            warmup,
-        } => {
-            if steps == 0 {
+        Command::Train(a) => jobs::train::train(&open()?, &a.job()).map(|_| ()),
+        Command::Profile(a) => {
+            if a.steps == 0 {
                 return Err("--steps must be at least 1".into());
             }
-            let ctx = open(&cli)?;
-            let job = jobs::profile::ProfileRun {
-                run: run.clone(),
-                data: data.clone(),
-                preset: preset.clone(),
-                overrides: set.clone(),
-                joint,
-                out: out.clone(),
-                steps,
-                warmup,
-            };
-            jobs::profile::profile(&ctx, &job)
+            jobs::profile::profile(&open()?, &a.job())
         }
-        Command::Mesh {
-            ref run,
-            ref data,
-            ref times,
-            resolution,
-            trunc,
-            ref pseudo_views,
-            max_cameras,
-            components,
-            simplify,
-            ref depth,
-            ref out,
-        } => {
-            let depth = DepthKind::parse(depth)
-                .ok_or_else(|| format!("--depth {depth:?}: median or expected"))?;
-            let pseudo = match pseudo_views.as_str() {
-                "on" => true,
-                "off" => false,
-                other => return Err(format!("--pseudo-views {other:?}: on or off")),
-            };
-            let times = match times {
-                Some(list) => Some(
-                    list.split(',')
-                        .map(|t| {
-                            t.trim()
-                                .parse::<f64>()
-                                .map_err(|_| format!("--times {list:?}: numbers in [0, 1]"))
-                        })
-                        .collect::<Result<Vec<_>, _>>()?,
-                ),
-                None => None,
-            };
-            if trunc.is_nan() || trunc <= 0.0 {
-                return Err(format!("--trunc {trunc}: positive"));
-            }
-            if !(0.0..=4.0).contains(&simplify) {
-                return Err(format!("--simplify {simplify}: voxels in [0, 4]"));
-            }
-            let ctx = open(&cli)?;
-            let job = jobs::mesh::MeshRun {
-                times,
-                fusion: FusionSettings {
-                    resolution,
-                    trunc_voxels: trunc,
-                    keep_components: components,
-                    simplify_voxels: simplify,
-                    depth,
-                    max_cameras: max_cameras.max(1),
-                    pseudo_views: pseudo,
-                },
-                out: out.clone(),
-                data: data.clone(),
-                ..jobs::mesh::MeshRun::new(run)
-            };
-            jobs::mesh::mesh(&ctx, &job).map(|_| ())
+        Command::Mesh(a) => {
+            let job = a.job()?;
+            jobs::mesh::mesh(&open()?, &job).map(|_| ())
         }
-        Command::Eval {
-            ref run,
-            ref data,
-            ref meshes,
-            ref gt,
-            points,
-            mm_per_unit,
-        } => {
-            if points == 0 {
+        Command::Eval(a) => {
+            if a.points == 0 {
                 return Err("--points must be at least 1".into());
             }
-            let ctx = open(&cli)?;
-            let job = jobs::eval::EvalRun {
-                run: run.clone(),
-                data: data.clone(),
-                meshes: meshes.clone(),
-                gt: gt.clone(),
-                points,
-                mm_per_unit,
-                quiet: false,
-            };
-            jobs::eval::eval(&ctx, &job).map(|_| ())
+            jobs::eval::eval(&open()?, &a.job()).map(|_| ())
         }
-        Command::Selftest { elements } => {
-            let ctx = open(&cli)?;
-            println!("device: {} ({})", ctx.info().name, ctx.info().driver);
-            let results = st2dgs_vk::selftest::run(&ctx, elements).map_err(|e| e.to_string())?;
-            println!(
-                "{:<36} {:>10} {:>10} {:>12} {:>6}",
-                "primitive", "elements", "GPU ms", "M elem/s", "check"
-            );
-            let mut failed = 0;
-            for r in &results {
-                println!(
-                    "{:<36} {:>10} {:>10.3} {:>12.1} {:>6}",
-                    r.name,
-                    r.elements,
-                    r.gpu_ms,
-                    r.elements as f64 / r.gpu_ms.max(1e-9) / 1e3,
-                    if r.ok { "ok" } else { "FAIL" }
-                );
-                failed += (!r.ok) as usize;
-            }
-            if failed > 0 {
-                return Err(format!(
-                    "{failed} primitive(s) disagree with the CPU reference"
-                ));
-            }
-            Ok(())
+    }
+}
+
+fn info(ctx: &Context) -> Result<(), String> {
+    let all = Context::list_devices().map_err(|e| e.to_string())?;
+    println!("{} Vulkan device(s):", all.len());
+    for d in &all {
+        let missing = d.missing();
+        let status = if missing.is_empty() {
+            "usable".to_string()
+        } else {
+            format!("missing {}", missing.join(", "))
+        };
+        println!("  {}: {} ({}) - {status}", d.index, d.name, d.kind_name());
+    }
+    println!();
+    print_device(ctx.info());
+    Ok(())
+}
+
+fn selftest(ctx: &Context, elements: usize) -> Result<(), String> {
+    println!("device: {} ({})", ctx.info().name, ctx.info().driver);
+    let results = st2dgs_vk::selftest::run(ctx, elements).map_err(|e| e.to_string())?;
+    println!(
+        "{:<36} {:>10} {:>10} {:>12} {:>6}",
+        "primitive", "elements", "GPU ms", "M elem/s", "check"
+    );
+    let mut failed = 0;
+    for r in &results {
+        println!(
+            "{:<36} {:>10} {:>10.3} {:>12.1} {:>6}",
+            r.name,
+            r.elements,
+            r.gpu_ms,
+            r.elements as f64 / r.gpu_ms.max(1e-9) / 1e3,
+            if r.ok { "ok" } else { "FAIL" }
+        );
+        failed += (!r.ok) as usize;
+    }
+    if failed > 0 {
+        return Err(format!(
+            "{failed} primitive(s) disagree with the CPU reference"
+        ));
+    }
+    Ok(())
+}
+
+fn synth(a: &SynthArgs) -> Result<(), String> {
+    let options = SynthOptions {
+        preset: a.preset.clone(),
+        format: a.format,
+        width: a.width,
+        height: a.height,
+        frames: a.frames,
+        cameras: a.cameras,
+        test_views: a.test_views,
+        gt_points: a.gt_points,
+        seed: a.seed,
+    };
+    // A one-line progress display on a terminal; quiet in logs.
+    let live = std::io::stderr().is_terminal();
+    let files = write_dataset(&a.out, &options, &mut |step| {
+        if live {
+            eprint!("\r\x1b[K{step}");
+        }
+    })
+    .map_err(|e| e.to_string())?;
+    if live {
+        eprintln!();
+    }
+    println!("wrote {files} files to {}", a.out.display());
+    Ok(())
+}
+
+impl RenderArgs {
+    fn job(&self) -> Result<jobs::render::RenderJob, String> {
+        Ok(jobs::render::RenderJob {
+            run: self.run.clone(),
+            splats: self.splats.clone(),
+            camera: self.camera.clone(),
+            dataset: self.dataset.clone(),
+            split: self.split,
+            views: self.views.clone(),
+            out: self.out.clone(),
+            time: self.time,
+            frames: self.frames,
+            sweep: self.sweep,
+            orbit: self.orbit,
+            background: self.background.as_deref().map(parse_colour).transpose()?,
+            sh_degree: self.sh_degree,
+            depth: self.depth,
+            scale: self.scale,
+        })
+    }
+}
+
+impl TrainArgs {
+    fn job(&self) -> jobs::train::TrainRun {
+        let mut overrides = self.set.clone();
+        if let Some(minutes) = self.time_budget {
+            overrides.push(format!("time_budget={minutes}"));
+        }
+        jobs::train::TrainRun {
+            data: self.data.clone(),
+            out: self.out.clone(),
+            preset: self.preset.clone(),
+            config_file: self.config.clone(),
+            overrides,
+            resume: self.resume,
+            export_frames: self.export_frames,
+            pause_at: self.pause_at,
+            quiet: false,
+        }
+    }
+}
+
+impl ProfileArgs {
+    fn job(&self) -> jobs::profile::ProfileRun {
+        jobs::profile::ProfileRun {
+            run: self.run.clone(),
+            data: self.data.clone(),
+            preset: self.preset.clone(),
+            overrides: self.set.clone(),
+            joint: self.joint,
+            out: self.out.clone(),
+            steps: self.steps,
+            warmup: self.warmup,
+        }
+    }
+}
+
+impl MeshArgs {
+    fn job(&self) -> Result<jobs::mesh::MeshRun, String> {
+        if self.trunc.is_nan() || self.trunc <= 0.0 {
+            return Err(format!("--trunc {}: positive", self.trunc));
+        }
+        if !(0.0..=4.0).contains(&self.simplify) {
+            return Err(format!("--simplify {}: voxels in [0, 4]", self.simplify));
+        }
+        Ok(jobs::mesh::MeshRun {
+            times: self.times.clone(),
+            fusion: FusionSettings {
+                resolution: self.resolution,
+                trunc_voxels: self.trunc,
+                keep_components: self.components,
+                simplify_voxels: self.simplify,
+                depth: self.depth,
+                max_cameras: self.max_cameras.max(1),
+                pseudo_views: self.pseudo_views,
+            },
+            out: self.out.clone(),
+            data: self.data.clone(),
+            ..jobs::mesh::MeshRun::new(&self.run)
+        })
+    }
+}
+
+impl EvalArgs {
+    fn job(&self) -> jobs::eval::EvalRun {
+        jobs::eval::EvalRun {
+            run: self.run.clone(),
+            data: self.data.clone(),
+            meshes: self.meshes.clone(),
+            gt: self.gt.clone(),
+            points: self.points,
+            mm_per_unit: self.mm_per_unit,
+            quiet: false,
         }
     }
 }

@@ -7,14 +7,40 @@ use crate::gpu::{self, Context, Recorder};
 use crate::splat::{Rasterizer, RenderSettings, SurfelBuffers, SurfelSet, Surfels};
 
 pub struct Model {
+    surfels: Deformed,
+    raster: Rasterizer,
+    rec: Recorder,
+    pub settings: RenderSettings,
+}
+
+/// The canonical surfels, the field and the surfels it last deformed.
+struct Deformed {
     canonical: SurfelBuffers,
     field: Option<(Field, FieldBuffers)>,
     deformed: SurfelBuffers,
     /// The time `deformed` holds (the field runs once per time, not per view).
-    deformed_time: Option<f32>,
-    raster: Rasterizer,
-    rec: Recorder,
-    pub settings: RenderSettings,
+    time: Option<f32>,
+}
+
+impl Deformed {
+    /// Records the field at `time` into `deformed` unless it holds that
+    /// time already; the set to draw (canonical colours, deformed geometry),
+    /// or the canonical set without a field. The caller sets `time` once
+    /// the recording has run.
+    fn record(&self, rec: &mut Recorder, time: f32) -> gpu::Result<SurfelSet<'_>> {
+        let c = self.canonical.set();
+        let Some((field, params)) = &self.field else {
+            return Ok(c);
+        };
+        if self.time != Some(time) {
+            field.record_forward(rec, params, &c, &self.deformed.set(), time, None)?;
+            rec.barrier();
+        }
+        Ok(SurfelSet {
+            colors: c.colors,
+            ..self.deformed.set()
+        })
+    }
 }
 
 impl Model {
@@ -25,7 +51,6 @@ impl Model {
         field: Option<FieldParams>,
         background: [f32; 3],
     ) -> gpu::Result<Self> {
-        let canonical = SurfelBuffers::from_surfels(ctx, "model canonical", s)?;
         let field = match field {
             Some(f) => {
                 let field = Field::new(ctx, f.config)?;
@@ -37,10 +62,12 @@ impl Model {
             None => None,
         };
         Ok(Self {
-            deformed: SurfelBuffers::new(ctx, "model deformed", s.len(), s.color_model)?,
-            deformed_time: None,
-            canonical,
-            field,
+            surfels: Deformed {
+                canonical: SurfelBuffers::from_surfels(ctx, "model canonical", s)?,
+                field,
+                deformed: SurfelBuffers::new(ctx, "model deformed", s.len(), s.color_model)?,
+                time: None,
+            },
             raster: Rasterizer::new(ctx)?,
             rec: Recorder::new(ctx)?,
             settings: RenderSettings {
@@ -51,11 +78,11 @@ impl Model {
     }
 
     pub fn surfel_count(&self) -> usize {
-        self.canonical.count
+        self.surfels.canonical.count
     }
 
     pub fn is_dynamic(&self) -> bool {
-        self.field.is_some()
+        self.surfels.field.is_some()
     }
 
     /// All output planes (`splat::channel`) of `camera` at `time` in [0, 1].
@@ -66,19 +93,12 @@ impl Model {
     /// Renders and waits; the planes stay on the GPU for further passes.
     pub fn render_on_gpu(&mut self, camera: &Camera, time: f32) -> gpu::Result<&gpu::Buffer<f32>> {
         loop {
-            let set = record_deform(
-                &mut self.rec,
-                &self.canonical,
-                &self.field,
-                &self.deformed,
-                time,
-                self.deformed_time == Some(time),
-            )?;
+            let set = self.surfels.record(&mut self.rec, time)?;
             let _ = self
                 .raster
                 .record_forward(&mut self.rec, &set, camera, &self.settings)?;
             self.rec.submit()?;
-            self.deformed_time = Some(time);
+            self.surfels.time = Some(time);
             if !self.raster.finish_frame()?.overflowed {
                 return Ok(self.raster.maps().unwrap());
             }
@@ -87,48 +107,15 @@ impl Model {
 
     /// The deformed surfels at `time` (canonical colours), e.g. for a PLY.
     pub fn surfels_at(&mut self, time: f32) -> gpu::Result<Surfels> {
-        if self.field.is_none() {
-            return self.canonical.download();
+        let s = &mut self.surfels;
+        if s.field.is_none() {
+            return s.canonical.download();
         }
-        record_deform(
-            &mut self.rec,
-            &self.canonical,
-            &self.field,
-            &self.deformed,
-            time,
-            self.deformed_time == Some(time),
-        )?;
+        let _ = s.record(&mut self.rec, time)?;
         self.rec.submit()?;
-        self.deformed_time = Some(time);
-        let mut s = self.deformed.download()?;
-        s.colors = self.canonical.colors.download()?;
-        Ok(s)
-    }
-}
-
-/// Records the field at `time` into `deformed` (unless `current`: it holds
-/// that time already); the set to draw (canonical colours, deformed
-/// geometry), or the canonical set without a field.
-fn record_deform<'a>(
-    rec: &mut Recorder,
-    canonical: &'a SurfelBuffers,
-    field: &Option<(Field, FieldBuffers)>,
-    deformed: &'a SurfelBuffers,
-    time: f32,
-    current: bool,
-) -> gpu::Result<SurfelSet<'a>> {
-    let c = canonical.set();
-    match field {
-        Some((field, params)) => {
-            if !current {
-                field.record_forward(rec, params, &c, &deformed.set(), time, None)?;
-                rec.barrier();
-            }
-            Ok(SurfelSet {
-                colors: c.colors,
-                ..deformed.set()
-            })
-        }
-        None => Ok(c),
+        s.time = Some(time);
+        let mut out = s.deformed.download()?;
+        out.colors = s.canonical.colors.download()?;
+        Ok(out)
     }
 }

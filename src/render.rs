@@ -7,22 +7,12 @@ use image::{ImageBuffer, Luma, Rgb};
 use std::path::{Path, PathBuf};
 
 /// Which depth the depth images hold.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum DepthKind {
     /// Depth of the surfel where transmittance crosses 0.5 (bounded scenes).
     Median,
     /// Sum w·z / alpha.
     Expected,
-}
-
-impl DepthKind {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "median" => Some(Self::Median),
-            "expected" => Some(Self::Expected),
-            _ => None,
-        }
-    }
 }
 
 /// One rendered view: the rasterizer's planes (`channel::ALL` x H x W).

@@ -189,7 +189,6 @@ const LONGEST_FUNCTION: usize = 80;
 /// other function may pass the limit. The CPU reference twins of kernels
 /// (`src/reference/`) are exempt: they follow the kernels line by line.
 const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
-    ("main.rs", "run", 267),
     ("gpu/reflect.rs", "reflect_spirv", 188),
     ("run/checkpoint.rs", "read", 164),
     ("synth/scene.rs", "preset", 158),
@@ -252,6 +251,7 @@ fn function_lengths(text: &str) -> Vec<(String, usize)> {
 #[test]
 fn functions_stay_short() {
     let mut problems = Vec::new();
+    let mut listed_and_long = Vec::new();
     for (rel, text) in sources() {
         if rel.starts_with("reference/") {
             continue;
@@ -264,7 +264,7 @@ fn functions_stay_short() {
                 .iter()
                 .find(|(file, f, _)| *file == rel && *f == name)
             {
-                Some(&(_, _, allowed)) if n <= allowed => {}
+                Some(&(_, _, allowed)) if n <= allowed => listed_and_long.push((rel.clone(), name)),
                 Some(&(_, _, allowed)) => problems.push(format!(
                     "{rel}: {name} grew to {n} lines (listed at {allowed})"
                 )),
@@ -272,6 +272,13 @@ fn functions_stay_short() {
                     "{rel}: {name} has {n} lines (at most {LONGEST_FUNCTION}): split it"
                 )),
             }
+        }
+    }
+    for (file, name, _) in LONG_FUNCTIONS {
+        if !listed_and_long.iter().any(|(f, n)| f == file && n == name) {
+            problems.push(format!(
+                "{file}: {name} is listed as long but is not (any more): remove its entry"
+            ));
         }
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));

@@ -34,7 +34,7 @@ pub enum DataError {
     UnknownFormat { path: PathBuf },
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Split {
     Train,
     Test,
@@ -43,15 +43,6 @@ pub enum Split {
 }
 
 impl Split {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "train" => Some(Self::Train),
-            "test" => Some(Self::Test),
-            "val" => Some(Self::Val),
-            _ => None,
-        }
-    }
-
     pub fn name(self) -> &'static str {
         match self {
             Self::Train => "train",

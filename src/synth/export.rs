@@ -25,9 +25,10 @@ pub enum SynthError {
     },
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
     /// Monocular: one moving camera, one view per timestamp (transforms_*.json + PNG).
+    #[value(name = "dnerf")]
     DNerf,
     /// Multi-view: a ring of fixed cameras, every camera at every timestamp
     /// (train_meta.json, test_meta.json, ims/, seg/, init_pt_cld.npz).

@@ -186,6 +186,67 @@ fn check_fits_device(
     Ok(())
 }
 
+/// What a session is built from besides its trainer: the views and their
+/// cameras, times and stages.
+struct Parts {
+    cameras: Vec<Camera>,
+    views: Vec<View>,
+    images: Vec<TargetImage>,
+    times: Vec<f64>,
+    stages: [Stage; 2],
+    monocular: bool,
+}
+
+impl Parts {
+    fn new(
+        config: &TrainConfig,
+        format: Format,
+        views: Vec<View>,
+        images: Vec<TargetImage>,
+    ) -> Result<Self, String> {
+        let monocular = format == Format::DNerf;
+        let times = distinct_times(&views);
+        let stages = stages(config, &views, &times, monocular)?;
+        let cameras = views.iter().map(|v| v.camera.clone()).collect();
+        Ok(Self {
+            cameras,
+            views,
+            images,
+            times,
+            stages,
+            monocular,
+        })
+    }
+
+    /// The session around `trainer`, in `stage`.
+    fn session(
+        self,
+        trainer: Trainer,
+        config: &TrainConfig,
+        background: [f32; 3],
+        stage: usize,
+        rng: Pcg32,
+    ) -> Session {
+        let coarse = coarse_levels(config, &self.cameras, &self.images);
+        Session {
+            trainer,
+            config: config.clone(),
+            background,
+            cameras: self.cameras,
+            views: self.views,
+            images: self.images,
+            times: self.times,
+            coarse,
+            level: 0,
+            stages: self.stages,
+            stage,
+            rng,
+            monocular: self.monocular,
+            recent_ms: Default::default(),
+        }
+    }
+}
+
 impl Session {
     /// A fresh session; `dir` is the dataset folder (for its point cloud).
     /// Also returns the initialisation used.
@@ -202,11 +263,15 @@ impl Session {
         if views.is_empty() || views.len() != images.len() {
             return Err("a training session needs views with one image each".into());
         }
-        let monocular = format == Format::DNerf;
-        let times = distinct_times(&views);
+        let Parts {
+            cameras,
+            views,
+            images,
+            times,
+            stages,
+            monocular,
+        } = Parts::new(config, format, views, images)?;
         check_fits_device(ctx, config, times.len(), monocular)?;
-        let stages = stages(config, &views, &times, monocular)?;
-        let cameras: Vec<Camera> = views.iter().map(|v| v.camera.clone()).collect();
         let mut rng = Pcg32::new(config.seed);
         let warm = &stages[0].views;
         let warm_cams: Vec<Camera> = warm.iter().map(|&i| cameras[i].clone()).collect();
@@ -233,24 +298,19 @@ impl Session {
         )
         .map_err(|e| e.to_string())?;
         let count = initial.len();
-        let coarse = coarse_levels(config, &cameras, &images);
-        let session = Self {
-            trainer,
-            config: config.clone(),
-            background,
+        let parts = Parts {
             cameras,
             views,
             images,
             times,
-            coarse,
-            level: 0,
             stages,
-            stage: 0,
-            rng,
             monocular,
-            recent_ms: Default::default(),
         };
-        Ok((session, method, count))
+        Ok((
+            parts.session(trainer, config, background, 0, rng),
+            method,
+            count,
+        ))
     }
 
     /// A session continuing from a checkpoint's trainer and state.
@@ -265,39 +325,21 @@ impl Session {
         snapshot: &TrainerSnapshot,
         state: &SessionState,
     ) -> Result<Self, String> {
-        let monocular = format == Format::DNerf;
-        let times = distinct_times(&views);
-        let mut stages = stages(config, &views, &times, monocular)?;
-        for (stage, &iterations) in stages.iter_mut().zip(&state.stage_iterations) {
+        let mut parts = Parts::new(config, format, views, images)?;
+        for (stage, &iterations) in parts.stages.iter_mut().zip(&state.stage_iterations) {
             stage.iterations = iterations;
         }
-        let cameras: Vec<Camera> = views.iter().map(|v| v.camera.clone()).collect();
         let stage = state.stage.min(2);
-        let iterations = stages[stage.min(1)].iterations;
+        let iterations = parts.stages[stage.min(1)].iterations;
         let trainer = Trainer::restore(
             ctx,
-            &cameras,
+            &parts.cameras,
             &config.stage(iterations, background, stage >= 1),
             snapshot,
         )
         .map_err(|e| e.to_string())?;
-        let coarse = coarse_levels(config, &cameras, &images);
-        Ok(Self {
-            trainer,
-            config: config.clone(),
-            background,
-            cameras,
-            views,
-            images,
-            times,
-            coarse,
-            level: 0,
-            stages,
-            stage,
-            rng: Pcg32::from_parts(state.rng),
-            monocular,
-            recent_ms: Default::default(),
-        })
+        let rng = Pcg32::from_parts(state.rng);
+        Ok(parts.session(trainer, config, background, stage, rng))
     }
 
     /// Iterations of both stages (as a time budget may have cut them).
