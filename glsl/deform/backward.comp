@@ -21,20 +21,15 @@
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
 #include "field.glsl"
+#include "surfel_buffers.glsl"
 layout(local_size_x_id = 0) in;
 
 layout(set = 0, binding = 0) readonly buffer Planes { vec4 planes4[]; };
 layout(set = 0, binding = 1) uniform MlpChunk { vec4 v[MLP_CHUNK_VEC4S]; } mlp_chunk[MLP_CHUNKS];
 layout(set = 0, binding = 2) readonly buffer Means { float means[]; };
 layout(set = 0, binding = 3) readonly buffer OpacityLogits { float opacity_logits[]; };
-layout(set = 0, binding = 4) readonly buffer VOutMeans { float v_out_means[]; };
-layout(set = 0, binding = 5) readonly buffer VOutQuats { vec4 v_out_quats[]; };
-layout(set = 0, binding = 6) readonly buffer VOutLogScales { vec2 v_out_log_scales[]; };
-layout(set = 0, binding = 7) readonly buffer VOutOpacityLogits { float v_out_opacity_logits[]; };
-layout(set = 0, binding = 8) buffer VMeans { float v_means[]; };
-layout(set = 0, binding = 9) buffer VQuats { vec4 v_quats[]; };
-layout(set = 0, binding = 10) buffer VLogScales { vec2 v_log_scales[]; };
-layout(set = 0, binding = 11) buffer VOpacityLogits { float v_opacity_logits[]; };
+SURFEL_GEOMETRY_OF(4, readonly, VOut, v_out_)
+SURFEL_GEOMETRY_OF(8, , V, v_)
 layout(set = 0, binding = 12) buffer VPlanes { float v_planes[]; };
 layout(set = 0, binding = 13) buffer VMlp { float v_mlp[]; };
 layout(set = 0, binding = 14) readonly buffer Activations { vec4 activations[]; };

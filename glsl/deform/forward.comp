@@ -13,18 +13,13 @@
 #extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "field.glsl"
+#include "surfel_buffers.glsl"
 layout(local_size_x_id = 0) in;
 
 layout(set = 0, binding = 0) readonly buffer Planes { vec4 planes4[]; };
 layout(set = 0, binding = 1) uniform MlpChunk { vec4 v[MLP_CHUNK_VEC4S]; } mlp_chunk[MLP_CHUNKS];
-layout(set = 0, binding = 2) readonly buffer Means { float means[]; };
-layout(set = 0, binding = 3) readonly buffer Quats { vec4 quats[]; };
-layout(set = 0, binding = 4) readonly buffer LogScales { vec2 log_scales[]; };
-layout(set = 0, binding = 5) readonly buffer OpacityLogits { float opacity_logits[]; };
-layout(set = 0, binding = 6) writeonly buffer OutMeans { float out_means[]; };
-layout(set = 0, binding = 7) writeonly buffer OutQuats { vec4 out_quats[]; };
-layout(set = 0, binding = 8) writeonly buffer OutLogScales { vec2 out_log_scales[]; };
-layout(set = 0, binding = 9) writeonly buffer OutOpacityLogits { float out_opacity_logits[]; };
+SURFEL_GEOMETRY(2, readonly)
+SURFEL_GEOMETRY_OF(6, writeonly, Out, out_)
 layout(set = 0, binding = 10) writeonly buffer Activations { vec4 activations[]; };
 
 // Each invocation deforms SPI surfels (workgroup-size apart), so every

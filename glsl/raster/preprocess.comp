@@ -13,12 +13,10 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "surfel.glsl"
+#include "surfel_buffers.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Means { float means[]; };
-layout(set = 0, binding = 1) readonly buffer Quats { vec4 quats[]; };
-layout(set = 0, binding = 2) readonly buffer LogScales { vec2 log_scales[]; };
-layout(set = 0, binding = 3) readonly buffer OpacityLogits { float opacity_logits[]; };
+SURFEL_GEOMETRY(0, readonly)
 layout(set = 0, binding = 4) readonly buffer Colors { float colors[]; };
 layout(set = 0, binding = 5) writeonly buffer Out { Projected projected[]; };
 layout(set = 0, binding = 6) writeonly buffer TilesTouched { uint tiles_touched[]; };

@@ -8,6 +8,7 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "surfel.glsl"
+#include "surfel_buffers.glsl"
 layout(local_size_x_id = 0) in;
 
 layout(set = 0, binding = 0) readonly buffer Means { float means[]; };
@@ -17,10 +18,7 @@ layout(set = 0, binding = 3) readonly buffer Colors { float colors[]; };
 layout(set = 0, binding = 4) readonly buffer In { Projected projected[]; };
 layout(set = 0, binding = 5) readonly buffer TilesTouched { uint tiles_touched[]; };
 layout(set = 0, binding = 6) readonly buffer VProjected { float v_projected[]; };
-layout(set = 0, binding = 7) buffer VMeans { float v_means[]; };
-layout(set = 0, binding = 8) buffer VQuats { vec4 v_quats[]; };
-layout(set = 0, binding = 9) buffer VLogScales { vec2 v_log_scales[]; };
-layout(set = 0, binding = 10) buffer VOpacityLogits { float v_opacity_logits[]; };
+SURFEL_GEOMETRY_OF(7, , V, v_)
 layout(set = 0, binding = 11) buffer VColors { float v_colors[]; };
 layout(set = 0, binding = 12) buffer Stats { float densify_stats[]; };
 #include "camera_push.glsl"

@@ -305,18 +305,12 @@ impl Field {
         rec.run(
             &self.forward,
             &[
-                params.planes.binding(),
-                params.mlp.binding(),
-                canonical.means.binding(),
-                canonical.quats.binding(),
-                canonical.log_scales.binding(),
-                canonical.opacity_logits.binding(),
-                deformed.means.binding(),
-                deformed.quats.binding(),
-                deformed.log_scales.binding(),
-                deformed.opacity_logits.binding(),
-                activations.unwrap_or(&self.no_activations).binding(),
-            ],
+                &[params.planes.binding(), params.mlp.binding()][..],
+                &canonical.geometry_bindings(),
+                &deformed.geometry_bindings(),
+                &[activations.unwrap_or(&self.no_activations).binding()],
+            ]
+            .concat(),
             &push,
             Grid::Groups((n as u64).div_ceil(WORKGROUP as u64 * self.forward_spi as u64)),
         )?;
@@ -354,22 +348,21 @@ impl Field {
         self.check_activations(activations, n)?;
         rec.begin_scope("field backward");
         let bindings = [
-            params.planes.binding(),
-            params.mlp.binding(),
-            canonical.means.binding(),
-            canonical.opacity_logits.binding(),
-            v_deformed.means.binding(),
-            v_deformed.quats.binding(),
-            v_deformed.log_scales.binding(),
-            v_deformed.opacity_logits.binding(),
-            v_canonical.means.binding(),
-            v_canonical.quats.binding(),
-            v_canonical.log_scales.binding(),
-            v_canonical.opacity_logits.binding(),
-            v_params.planes.binding(),
-            v_params.mlp.binding(),
-            activations.binding(),
-        ];
+            &[
+                params.planes.binding(),
+                params.mlp.binding(),
+                canonical.means.binding(),
+                canonical.opacity_logits.binding(),
+            ][..],
+            &v_deformed.geometry_bindings(),
+            &v_canonical.geometry_bindings(),
+            &[
+                v_params.planes.binding(),
+                v_params.mlp.binding(),
+                activations.binding(),
+            ],
+        ]
+        .concat();
         let per_group = self.backward_group as u64 * self.backward_spi as u64;
         let groups = (n as u64).div_ceil(per_group);
         rec.run(

@@ -13,7 +13,7 @@
 //! grows them and says the frame must be recorded again.
 use super::{channel, tile_grid, ColorModel, Surfels, PIXEL_CENTRE, TILE};
 use crate::camera::Camera;
-use crate::gpu::{self, Buffer, Context, Grid, Pipeline, Recorder, Specialization};
+use crate::gpu::{self, Binding, Buffer, Context, Grid, Pipeline, Recorder, Specialization};
 use crate::prims::{Count, GridFromCount, RadixSort, Scan, ScanConfig, SortConfig};
 use std::any::Any;
 
@@ -160,6 +160,14 @@ pub struct SurfelSet<'a> {
     pub colors: &'a Buffer<f32>,
     pub count: usize,
     pub color_model: ColorModel,
+}
+
+impl SurfelSet<'_> {
+    /// Means, quats, log-scales and opacity logits, in the order
+    /// `glsl/include/surfel_buffers.glsl` declares them.
+    pub fn geometry_bindings(&self) -> [Binding; 4] {
+        [self.means, self.quats, self.log_scales, self.opacity_logits].map(Buffer::binding)
+    }
 }
 
 impl SurfelBuffers {
@@ -492,17 +500,17 @@ impl Rasterizer {
         rec.run(
             &self.preprocess,
             &[
-                surfels.means.binding(),
-                surfels.quats.binding(),
-                surfels.log_scales.binding(),
-                surfels.opacity_logits.binding(),
-                surfels.colors.binding(),
-                s.projected.binding(),
-                s.tiles_touched.binding(),
-                s.depth_keys.binding(),
-                s.surfel_ids.binding(),
-                s.covers.binding(),
-            ],
+                &surfels.geometry_bindings()[..],
+                &[
+                    surfels.colors.binding(),
+                    s.projected.binding(),
+                    s.tiles_touched.binding(),
+                    s.depth_keys.binding(),
+                    s.surfel_ids.binding(),
+                    s.covers.binding(),
+                ],
+            ]
+            .concat(),
             pre,
             Grid::Groups(groups),
         )?;
@@ -688,20 +696,19 @@ impl Rasterizer {
         rec.run(
             &self.preprocess_backward,
             &[
-                surfels.means.binding(),
-                surfels.quats.binding(),
-                surfels.log_scales.binding(),
-                surfels.colors.binding(),
-                s.projected.binding(),
-                s.tiles_touched.binding(),
-                s.v_projected.binding(),
-                grads.means.binding(),
-                grads.quats.binding(),
-                grads.log_scales.binding(),
-                grads.opacity_logits.binding(),
-                grads.colors.binding(),
-                stats.binding(),
-            ],
+                &[
+                    surfels.means.binding(),
+                    surfels.quats.binding(),
+                    surfels.log_scales.binding(),
+                    surfels.colors.binding(),
+                    s.projected.binding(),
+                    s.tiles_touched.binding(),
+                    s.v_projected.binding(),
+                ][..],
+                &grads.geometry_bindings(),
+                &[grads.colors.binding(), stats.binding()],
+            ]
+            .concat(),
             &pre,
             Grid::Groups((count as u64).div_ceil(WORKGROUP as u64)),
         )?;
