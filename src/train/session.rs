@@ -263,22 +263,16 @@ impl Session {
         if views.is_empty() || views.len() != images.len() {
             return Err("a training session needs views with one image each".into());
         }
-        let Parts {
-            cameras,
-            views,
-            images,
-            times,
-            stages,
-            monocular,
-        } = Parts::new(config, format, views, images)?;
-        check_fits_device(ctx, config, times.len(), monocular)?;
+        let parts = Parts::new(config, format, views, images)?;
+        let (times, monocular) = (parts.times.len(), parts.monocular);
+        check_fits_device(ctx, config, times, monocular)?;
         let mut rng = Pcg32::new(config.seed);
-        let warm = &stages[0].views;
-        let warm_cams: Vec<Camera> = warm.iter().map(|&i| cameras[i].clone()).collect();
-        let warm_imgs: Vec<TargetImage> = warm.iter().map(|&i| images[i].clone()).collect();
+        let warm = &parts.stages[0].views;
+        let warm_cams: Vec<Camera> = warm.iter().map(|&i| parts.cameras[i].clone()).collect();
+        let warm_imgs: Vec<TargetImage> = warm.iter().map(|&i| parts.images[i].clone()).collect();
         // A multi-view point cloud is of the first timestamp (Dynamic 3D
         // Gaussians' layout): `auto` takes it only when the warm-up fits that.
-        let first_frame = config.warmup_index(times.len()) == 0;
+        let first_frame = config.warmup_index(times) == 0;
         let cloud_dir = dir.filter(|_| monocular || first_frame || config.init != "auto");
         let (initial, method) = initial_surfels(
             &config.init,
@@ -292,20 +286,12 @@ impl Session {
         .map_err(|e| e.to_string())?;
         let trainer = Trainer::new(
             ctx,
-            &cameras,
+            &parts.cameras,
             &initial,
             &config.stage(config.warmup_iterations, background, false),
         )
         .map_err(|e| e.to_string())?;
         let count = initial.len();
-        let parts = Parts {
-            cameras,
-            views,
-            images,
-            times,
-            stages,
-            monocular,
-        };
         Ok((
             parts.session(trainer, config, background, 0, rng),
             method,
