@@ -93,7 +93,6 @@ fn main() -> Result<()> {
                 fwd.push(rec.submit()?[0].ns / 1e6);
                 grads.record_zero(&mut rec);
                 v_canon.record_zero(&mut rec);
-                rec.barrier();
                 rec.begin_scope("frame");
                 field.record_forward(
                     &mut rec,

@@ -94,7 +94,6 @@ fn main() -> Result<()> {
 
                 grads.record_zero(&mut rec);
                 rec.fill(&stats, 0);
-                rec.barrier();
                 rec.begin_scope("frame");
                 let record = raster.record_forward(&mut rec, &surfels.set(), &camera, &settings)?;
                 raster.record_backward(

@@ -15,17 +15,16 @@ pub fn fma_peak_gflops(ctx: &Context) -> gpu::Result<f64> {
     let mut rec = Recorder::new(ctx)?;
     let mut best = 0.0f64;
     for _ in 0..3 {
-        rec.begin_scope("fma");
-        rec.run(
+        rec.pass(
+            "fma",
             &kernel,
-            &[out.binding()],
+            &[out.bind("Out")],
             &FmaPush {
                 iterations,
                 seed: 1e-3,
             },
             Grid::Groups((invocations / 256) as u64),
         )?;
-        rec.end_scope();
         let t = rec.submit()?;
         let flops = invocations as f64 * iterations as f64 * 128.0;
         best = best.max(flops / t[0].ns);

@@ -34,16 +34,16 @@ struct Failure(c_int, String);
 
 type Outcome = Result<(), Failure>;
 
-fn invalid(message: impl Into<String>) -> Failure {
-    Failure(ST2DGS_INVALID_ARGUMENT, message.into())
+fn invalid(message: impl std::fmt::Display) -> Failure {
+    Failure(ST2DGS_INVALID_ARGUMENT, message.to_string())
 }
 
-fn io(message: impl Into<String>) -> Failure {
-    Failure(ST2DGS_IO, message.into())
+fn io(message: impl std::fmt::Display) -> Failure {
+    Failure(ST2DGS_IO, message.to_string())
 }
 
-fn device(message: impl Into<String>) -> Failure {
-    Failure(ST2DGS_DEVICE, message.into())
+fn device(message: impl std::fmt::Display) -> Failure {
+    Failure(ST2DGS_DEVICE, message.to_string())
 }
 
 /// Runs `body`, records its error (or a caught panic) and returns the status.
@@ -434,7 +434,7 @@ pub unsafe extern "C" fn st2dgs_trainer_create(
             TrainConfig::from_json(&value, default_preset, format, "config_json")
                 .map_err(invalid)?
         };
-        let background = config.background_colour(format).map_err(invalid)?;
+        let background = config.background_colour(format);
         let (session, _, _) = Session::new(
             &d.ctx,
             &config,

@@ -1,6 +1,24 @@
 //! File helpers: finished work is never half-written.
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A file or folder that could not be read or written.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {source}")]
+pub struct FileError {
+    pub path: PathBuf,
+    pub source: std::io::Error,
+}
+
+impl FileError {
+    /// For `map_err`: the error of an operation on `path`.
+    pub fn at(path: &Path) -> impl FnOnce(std::io::Error) -> Self + '_ {
+        move |source| Self {
+            path: path.into(),
+            source,
+        }
+    }
+}
 
 /// Writes `bytes` to a temporary file beside `path`, syncs it and renames it
 /// into place, so readers see the old file or the new one, never a torn one.
@@ -22,6 +40,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// `write_atomic`, naming `path` when it fails.
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
+    write_atomic(path, bytes).map_err(FileError::at(path))
 }
 
 /// FNV-1a, 64 bits, continuing from `hash` (start from `FNV_START`): the

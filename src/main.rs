@@ -299,13 +299,16 @@ struct SynthArgs {
     seed: u64,
 }
 
-fn open(cli: &Cli) -> Result<Context, String> {
+/// What a command reports when it fails (main prints it).
+type Failure = Box<dyn std::error::Error>;
+
+fn open(cli: &Cli) -> Result<Context, Failure> {
     let mut options = ContextOptions::from_env();
     if cli.device.is_some() {
         options.device = cli.device.clone();
     }
     options.validation |= cli.validation;
-    Context::new(&options).map_err(|e| e.to_string())
+    Ok(Context::new(&options)?)
 }
 
 fn print_device(info: &DeviceInfo) {
@@ -345,7 +348,7 @@ fn print_device(info: &DeviceInfo) {
     }
 }
 
-fn run(cli: Cli) -> Result<(), String> {
+fn run(cli: Cli) -> Result<(), Failure> {
     let open = || open(&cli);
     match &cli.command {
         Command::Info => info(&open()?),
@@ -354,29 +357,29 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Render(a) => {
             let job = a.job()?;
             job.check()?;
-            jobs::render::render(&open()?, &job)
+            Ok(jobs::render::render(&open()?, &job)?)
         }
-        Command::Train(a) => jobs::train::train(&open()?, &a.job()).map(|_| ()),
+        Command::Train(a) => Ok(jobs::train::train(&open()?, &a.job()).map(|_| ())?),
         Command::Profile(a) => {
             if a.steps == 0 {
                 return Err("--steps must be at least 1".into());
             }
-            jobs::profile::profile(&open()?, &a.job())
+            Ok(jobs::profile::profile(&open()?, &a.job())?)
         }
         Command::Mesh(a) => {
             let job = a.job()?;
-            jobs::mesh::mesh(&open()?, &job).map(|_| ())
+            Ok(jobs::mesh::mesh(&open()?, &job).map(|_| ())?)
         }
         Command::Eval(a) => {
             if a.points == 0 {
                 return Err("--points must be at least 1".into());
             }
-            jobs::eval::eval(&open()?, &a.job()).map(|_| ())
+            Ok(jobs::eval::eval(&open()?, &a.job()).map(|_| ())?)
         }
     }
 }
 
-fn info(ctx: &Context) -> Result<(), String> {
+fn info(ctx: &Context) -> Result<(), Failure> {
     let all = Context::list_devices().map_err(|e| e.to_string())?;
     println!("{} Vulkan device(s):", all.len());
     for d in &all {
@@ -393,7 +396,7 @@ fn info(ctx: &Context) -> Result<(), String> {
     Ok(())
 }
 
-fn selftest(ctx: &Context, elements: usize) -> Result<(), String> {
+fn selftest(ctx: &Context, elements: usize) -> Result<(), Failure> {
     println!("device: {} ({})", ctx.info().name, ctx.info().driver);
     let results = st2dgs_vk::selftest::run(ctx, elements).map_err(|e| e.to_string())?;
     println!(
@@ -413,14 +416,12 @@ fn selftest(ctx: &Context, elements: usize) -> Result<(), String> {
         failed += (!r.ok) as usize;
     }
     if failed > 0 {
-        return Err(format!(
-            "{failed} primitive(s) disagree with the CPU reference"
-        ));
+        return Err(format!("{failed} primitive(s) disagree with the CPU reference").into());
     }
     Ok(())
 }
 
-fn synth(a: &SynthArgs) -> Result<(), String> {
+fn synth(a: &SynthArgs) -> Result<(), Failure> {
     let options = SynthOptions {
         preset: a.preset.clone(),
         format: a.format,
@@ -448,7 +449,7 @@ fn synth(a: &SynthArgs) -> Result<(), String> {
 }
 
 impl RenderArgs {
-    fn job(&self) -> Result<jobs::render::RenderJob, String> {
+    fn job(&self) -> Result<jobs::render::RenderJob, Failure> {
         Ok(jobs::render::RenderJob {
             run: self.run.clone(),
             splats: self.splats.clone(),
@@ -505,12 +506,12 @@ impl ProfileArgs {
 }
 
 impl MeshArgs {
-    fn job(&self) -> Result<jobs::mesh::MeshRun, String> {
+    fn job(&self) -> Result<jobs::mesh::MeshRun, Failure> {
         if self.trunc.is_nan() || self.trunc <= 0.0 {
-            return Err(format!("--trunc {}: positive", self.trunc));
+            return Err(format!("--trunc {}: positive", self.trunc).into());
         }
         if !(0.0..=4.0).contains(&self.simplify) {
-            return Err(format!("--simplify {}: voxels in [0, 4]", self.simplify));
+            return Err(format!("--simplify {}: voxels in [0, 4]", self.simplify).into());
         }
         Ok(jobs::mesh::MeshRun {
             times: self.times.clone(),
@@ -548,7 +549,7 @@ impl EvalArgs {
 fn config_keys_help() -> String {
     let mut s = String::from("Config keys (for --config files and --set):\n");
     for (key, what) in st2dgs_vk::train::CONFIG_KEYS {
-        s += &format!("  {key:<26} {what}\n");
+        s += &format!("  {key:<26} {}\n", what.trim());
     }
     s
 }

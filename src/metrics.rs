@@ -4,7 +4,7 @@
 use crate::data::{TargetImage, View};
 use crate::model::Model;
 use crate::reference::loss::blur;
-use crate::render::{write_images, DepthKind, RenderedImage};
+use crate::render::{write_images, DepthKind, RenderError, RenderedImage};
 use serde_json::{json, Value};
 use std::path::Path;
 
@@ -67,13 +67,11 @@ pub fn evaluate_views(
     images: &[TargetImage],
     background: [f32; 3],
     renders: Option<&Path>,
-) -> Result<(f64, f64, Vec<Value>), String> {
+) -> Result<(f64, f64, Vec<Value>), RenderError> {
     let mut per_view = Vec::new();
     let (mut psnr_sum, mut ssim_sum) = (0.0, 0.0);
     for (i, (view, image)) in views.iter().zip(images).enumerate() {
-        let maps = model
-            .render(&view.camera, view.time as f32)
-            .map_err(|e| e.to_string())?;
+        let maps = model.render(&view.camera, view.time as f32)?;
         let (w, h) = (view.camera.width as usize, view.camera.height as usize);
         let target = image.planes(background);
         let p = psnr(&maps, &target, w * h);

@@ -34,7 +34,6 @@ impl Deformed {
         };
         if self.time != Some(time) {
             field.record_forward(rec, params, &c, &self.deformed.set(), time, None)?;
-            rec.barrier();
         }
         Ok(SurfelSet {
             colors: c.colors,

@@ -1,10 +1,31 @@
 //! Turning rasterizer output planes into image files: RGB and alpha PNGs, a
 //! normal PNG, depth as a 16-bit PNG plus raw little-endian f32, and a JSON
 //! description of what was written.
-use crate::fsutil::write_atomic;
+use crate::fsutil::{write_atomic, FileError};
+use crate::gpu::GpuError;
 use crate::splat::channel;
 use image::{ImageBuffer, Luma, Rgb};
 use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Rendering or writing the results failed.
+#[derive(Debug, Error)]
+pub enum RenderError {
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error("encoding a PNG: {0}")]
+    Png(#[from] image::ImageError),
+}
+
+/// A background colour that is not black, white or "r,g,b" in [0, 1].
+#[derive(Debug, Error)]
+#[error("--background {spec:?}: {problem}")]
+pub struct BadColour {
+    pub spec: String,
+    pub problem: &'static str,
+}
 
 /// Which depth the depth images hold.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -54,13 +75,12 @@ fn to_u8(v: f32) -> u8 {
 
 fn png_bytes<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(
     img: ImageBuffer<P, Vec<S>>,
-) -> Result<Vec<u8>, String>
+) -> Result<Vec<u8>, RenderError>
 where
     [S]: image::EncodableLayout,
 {
     let mut out = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut out, image::ImageFormat::Png)
-        .map_err(|e| e.to_string())?;
+    img.write_to(&mut out, image::ImageFormat::Png)?;
     Ok(out.into_inner())
 }
 
@@ -72,14 +92,14 @@ pub fn write_images(
     prefix: &str,
     img: &RenderedImage,
     depth: DepthKind,
-) -> Result<Vec<PathBuf>, String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+) -> Result<Vec<PathBuf>, RenderError> {
+    std::fs::create_dir_all(dir).map_err(FileError::at(dir))?;
     let (w, h) = (img.width, img.height);
     let n = (w * h) as usize;
     let mut written = Vec::new();
-    let mut put = |name: &str, bytes: Vec<u8>| -> Result<(), String> {
+    let mut put = |name: &str, bytes: Vec<u8>| -> Result<(), RenderError> {
         let path = dir.join(format!("{prefix}{name}"));
-        write_atomic(&path, &bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+        write_atomic(&path, &bytes).map_err(FileError::at(&path))?;
         written.push(path);
         Ok(())
     };
@@ -129,7 +149,11 @@ pub fn write_images(
 }
 
 /// `--background`: black, white or r,g,b in [0, 1].
-pub fn parse_colour(s: &str) -> Result<[f32; 3], String> {
+pub fn parse_colour(s: &str) -> Result<[f32; 3], BadColour> {
+    let bad = |problem| BadColour {
+        spec: s.into(),
+        problem,
+    };
     match s {
         "black" => Ok([0.0; 3]),
         "white" => Ok([1.0; 3]),
@@ -138,10 +162,10 @@ pub fn parse_colour(s: &str) -> Result<[f32; 3], String> {
                 .split(',')
                 .map(|x| x.trim().parse::<f32>())
                 .collect::<Result<_, _>>()
-                .map_err(|_| format!("--background {s:?}: black, white or r,g,b"))?;
+                .map_err(|_| bad("black, white or r,g,b"))?;
             match v.as_slice() {
                 [r, g, b] if v.iter().all(|x| (0.0..=1.0).contains(x)) => Ok([*r, *g, *b]),
-                _ => Err(format!("--background {s:?}: three values in [0, 1]")),
+                _ => Err(bad("three values in [0, 1]")),
             }
         }
     }

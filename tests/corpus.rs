@@ -410,7 +410,11 @@ fn malformed_inputs_are_refused_by_name_without_panics() {
         false,
         Refuse::All,
         &mut rng,
-        &|| checkpoint::read(&path).map(|_| ()),
+        &|| {
+            checkpoint::read(&path)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        },
     );
 
     // Config files.
@@ -427,7 +431,11 @@ fn malformed_inputs_are_refused_by_name_without_panics() {
         true,
         Refuse::Truncations,
         &mut rng,
-        &|| resolve_config(None, Some(&config), &[], data::Format::Panoptic, false).map(|_| ()),
+        &|| {
+            resolve_config(None, Some(&config), &[], data::Format::Panoptic, false)
+                .map(|_| ())
+                .map_err(|e| e.to_string())
+        },
     );
 
     eprintln!(

@@ -281,7 +281,6 @@ fn gpu_field_case_with(ctx: &Context, config: &FieldConfig, n: usize, seed: u64,
     for t in [0.0f32, 0.43, 1.0] {
         v_canonical.upload(&offset).unwrap();
         v_params.record_zero(&mut rec);
-        rec.barrier();
         field
             .record_forward(
                 &mut rec,
@@ -449,7 +448,6 @@ fn gpu_regulariser_matches_reference() {
     let loss_buf = Buffer::<f32>::from_slice(&ctx, "loss", &[0.0]).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
     v_params.record_zero(&mut rec);
-    rec.barrier();
     field
         .record_regularise(&mut rec, &params, &v_params, &loss_buf, weights)
         .unwrap();

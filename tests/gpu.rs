@@ -1,8 +1,8 @@
 //! The GPU layer: device choice, limits, layouts, recording and profiling.
 mod common;
 use st2dgs_vk::gpu::{
-    kernel, reflect, reflect_spirv, split_groups, BindingKind, Buffer, Context, ContextOptions,
-    GpuError, Grid, Pipeline, Profile, Recorder, Specialization, KERNELS,
+    kernel, reflect, reflect_spirv, split_groups, Access, BindingKind, Buffer, Context,
+    ContextOptions, GpuError, Grid, Pipeline, Profile, Recorder, Specialization, KERNELS,
 };
 use st2dgs_vk::layouts::HOST_LAYOUTS;
 use st2dgs_vk::prims::{Count, Scan, ScanConfig};
@@ -155,6 +155,11 @@ fn reflection_reads_bindings_push_constants_and_spec_ids() {
     assert_eq!(r.push_size, 8);
     assert_eq!(r.spec_ids, [0, 1]);
     assert!(r.buffers.iter().all(|b| b.kind == BindingKind::Storage));
+    let access: Vec<_> = r.buffers.iter().map(|b| b.access).collect();
+    use Access::{Read, ReadWrite, Write};
+    assert_eq!(access, [Read, Read, Write, Write, Read, Read]);
+    let adam = reflect(kernel("optim/adam").unwrap()).unwrap();
+    assert_eq!(adam.buffers[0].access, ReadWrite, "{:?}", adam.buffers[0]);
     // The field's MLP: an array of 64 KiB uniform blocks at binding 1.
     let field = reflect(kernel("deform/forward").unwrap()).unwrap();
     assert_eq!(field.buffers[1].block, "MlpChunk");
@@ -166,6 +171,7 @@ fn reflection_reads_bindings_push_constants_and_spec_ids() {
         }
     );
     assert_eq!(field.buffers[0].kind, BindingKind::Storage);
+    assert_eq!(field.buffers[1].access, Read, "uniform blocks are read");
     assert!(reflect_spirv(&[1, 2, 3]).is_err());
     assert!(
         reflect_spirv(&[0x0723_0203, 0, 0, 0, 0, 0x7fff_0001]).is_err(),
@@ -189,7 +195,6 @@ fn profiler_scopes_nest_and_report() {
         rec.end_scope();
         rec.begin_scope("fill");
         rec.fill(&data, 1);
-        rec.barrier();
         rec.end_scope();
         rec.end_scope();
         let times = rec.submit().unwrap();
@@ -214,7 +219,7 @@ fn profiler_scopes_nest_and_report() {
 }
 
 #[test]
-fn wrong_binding_counts_are_errors_not_dispatches() {
+fn wrong_bindings_are_errors_not_dispatches() {
     let ctx = common::context();
     let p = Pipeline::<()>::new(
         &ctx,
@@ -225,18 +230,90 @@ fn wrong_binding_counts_are_errors_not_dispatches() {
     let b = Buffer::<u32>::new(&ctx, "b", 4).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
     let err = rec
-        .run(&p, &[b.binding()], &(), Grid::Groups(1))
+        .run(&p, &[b.bind("Flags")], &(), Grid::Groups(1))
+        .unwrap_err();
+    assert!(
+        err.to_string().contains(
+            "1 buffers bound, the kernel declares 5 (Flags, Positions, Packed, OutCount, Meta)"
+        ),
+        "{err}"
+    );
+    let named = |names: [&'static str; 5]| names.map(|n| b.bind(n));
+    let err = rec
+        .run(
+            &p,
+            &named(["Flags", "Positions", "Flags", "OutCount", "Meta"]),
+            &(),
+            Grid::Groups(1),
+        )
         .unwrap_err();
     assert!(
         err.to_string()
-            .contains("1 buffers bound, the kernel declares 5"),
+            .contains("binding 2 is block Packed, the pass bound Flags there"),
         "{err}"
     );
     let err = rec
-        .run(&p, &[b.binding(); 5], &(), Grid::Indirect(&b, 2))
+        .run(
+            &p,
+            &named(["Flags", "Positions", "Packed", "OutCount", "Meta"]),
+            &(),
+            Grid::Indirect(&b, 2),
+        )
         .unwrap_err();
     assert!(err.to_string().contains("indirect"), "{err}");
     rec.submit().unwrap();
+}
+
+/// A barrier goes before a command that reads what an earlier one wrote or
+/// writes what an earlier one touched since the last barrier, and nowhere else.
+#[test]
+fn barriers_follow_the_declared_accesses() {
+    let ctx = common::context();
+    // Flags, Positions and Meta are readonly; Packed and OutCount writeonly.
+    let p = Pipeline::<()>::new(
+        &ctx,
+        "prims/compact_scatter",
+        &Specialization::workgroup(64),
+    )
+    .unwrap();
+    let buffers: Vec<_> = (0..7)
+        .map(|i| Buffer::<u32>::new(&ctx, &format!("b{i}"), 4).unwrap())
+        .collect();
+    let [a, b, c, d, e, f, g] = [0, 1, 2, 3, 4, 5, 6].map(|i| &buffers[i]);
+    let scatter = |rec: &mut Recorder, packed: &Buffer<u32>, count: &Buffer<u32>| {
+        let bindings = [
+            a.bind("Flags"),
+            b.bind("Positions"),
+            packed.bind("Packed"),
+            count.bind("OutCount"),
+            e.bind("Meta"),
+        ];
+        // No workgroups: nothing runs, the accesses still count.
+        rec.run(&p, &bindings, &(), Grid::Groups(0)).unwrap();
+    };
+    let mut rec = Recorder::new(&ctx).unwrap();
+    rec.fill(a, 0);
+    rec.fill(b, 0);
+    assert_eq!(rec.barriers(), 0, "two writes to different buffers");
+    scatter(&mut rec, c, d);
+    assert_eq!(rec.barriers(), 1, "reads after writes");
+    scatter(&mut rec, c, d);
+    assert_eq!(rec.barriers(), 2, "writes after writes");
+    scatter(&mut rec, f, g);
+    assert_eq!(
+        rec.barriers(),
+        2,
+        "reads after reads, writes to untouched buffers"
+    );
+    rec.fill(a, 1);
+    assert_eq!(rec.barriers(), 3, "a write after reads");
+    rec.copy(c, f, 4);
+    assert_eq!(rec.barriers(), 3, "a copy between buffers untouched since");
+    rec.copy(a, g, 4);
+    assert_eq!(rec.barriers(), 4, "a copy from a buffer written before");
+    rec.submit().unwrap();
+    assert_eq!(rec.barriers(), 5, "the writes are made visible to the host");
+    assert_eq!(a.download().unwrap(), [1; 4]);
 }
 
 #[test]

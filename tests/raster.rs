@@ -145,7 +145,6 @@ fn gpu_run(
             .record_forward(&mut rec, &params.set(), cam, settings)
             .unwrap();
         rec.fill(raster.maps().unwrap(), POISON); // overwritten only by the forward below
-        rec.barrier();
         let forward = raster
             .record_forward(&mut rec, &params.set(), cam, settings)
             .unwrap();

@@ -189,24 +189,22 @@ const LONGEST_FUNCTION: usize = 80;
 /// other function may pass the limit. The CPU reference twins of kernels
 /// (`src/reference/`) are exempt: they follow the kernels line by line.
 const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
-    ("gpu/reflect.rs", "reflect_spirv", 188),
+    ("gpu/reflect.rs", "reflect_spirv", 164),
     ("run/checkpoint.rs", "read", 164),
     ("synth/scene.rs", "preset", 158),
-    ("loss/mod.rs", "record", 140),
+    ("loss/mod.rs", "record", 132),
     ("gpu/pipeline.rs", "new", 140),
-    ("train/densify.rs", "densify", 129),
+    ("train/densify.rs", "densify", 127),
     ("train/init.rs", "visual_hull", 124),
-    ("gpu/context.rs", "new", 121),
+    ("gpu/context.rs", "new", 119),
     ("gpu/context.rs", "describe", 113),
-    ("train/config.rs", "set", 112),
     ("mesh/extract.rs", "cube", 107),
     ("splat/ply.rs", "read_header", 100),
     ("gpu/recorder.rs", "run", 99),
-    ("train/trainer.rs", "step_batch", 97),
-    ("train/config.rs", "validate", 96),
-    ("train/session.rs", "step", 91),
+    ("train/trainer.rs", "step_batch", 89),
+    ("train/session.rs", "step", 87),
     ("synth/export.rs", "write_panoptic", 91),
-    ("jobs/train.rs", "finish_run", 89),
+    ("jobs/train.rs", "finish_run", 87),
     ("data/panoptic.rs", "load_panoptic", 83),
     ("splat/ply.rs", "read_surfels", 81),
 ];
@@ -264,10 +262,14 @@ fn functions_stay_short() {
                 .iter()
                 .find(|(file, f, _)| *file == rel && *f == name)
             {
-                Some(&(_, _, allowed)) if n <= allowed => listed_and_long.push((rel.clone(), name)),
-                Some(&(_, _, allowed)) => problems.push(format!(
-                    "{rel}: {name} grew to {n} lines (listed at {allowed})"
-                )),
+                Some(&(_, _, allowed)) => {
+                    if n > allowed {
+                        problems.push(format!(
+                            "{rel}: {name} grew to {n} lines (listed at {allowed})"
+                        ));
+                    }
+                    listed_and_long.push((rel.clone(), name));
+                }
                 None => problems.push(format!(
                     "{rel}: {name} has {n} lines (at most {LONGEST_FUNCTION}): split it"
                 )),

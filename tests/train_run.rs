@@ -151,7 +151,7 @@ fn trains_end_to_end_above_a_psnr_bar() {
             "accepted {:?} / {:?} / {:?}",
             job.mm_per_unit, job.meshes, job.gt
         ),
-        Err(e) => e,
+        Err(e) => e.to_string(),
     };
     let job = || st2dgs_vk::jobs::eval::EvalRun {
         run: out.clone(),
@@ -188,7 +188,7 @@ fn trains_end_to_end_above_a_psnr_bar() {
 fn error_of(ctx: &st2dgs_vk::gpu::Context, run: &TrainRun) -> String {
     match train(ctx, run) {
         Ok(_) => panic!("expected an error"),
-        Err(e) => e,
+        Err(e) => e.to_string(),
     }
 }
 

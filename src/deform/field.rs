@@ -153,9 +153,9 @@ impl Field {
         config: &FieldConfig,
         surfels_per_invocation: u32,
     ) -> gpu::Result<Self> {
-        config.validate().map_err(|problem| GpuError::Reflection {
+        config.validate().map_err(|e| GpuError::Unsupported {
             kernel: "deform/forward".into(),
-            problem,
+            problem: e.to_string(),
         })?;
         let (w, f) = (config.width as usize, config.feature_width());
         let stride = (2 * w).max(w + f);
@@ -174,7 +174,7 @@ impl Field {
             }
             let need = backward_loop_iterations(config, group, spi);
             if need >= budget as u64 / 2 {
-                return Err(GpuError::Reflection {
+                return Err(GpuError::Unsupported {
                     kernel: "deform/backward".into(),
                     problem: format!(
                         "a field of width {} and {} features needs ~{need} loop iterations per invocation, over half the device's budget of {budget}",
@@ -301,21 +301,21 @@ impl Field {
             store_activations: activations.is_some() as u32,
             ..self.push(n, time)
         };
-        rec.begin_scope("field forward");
-        rec.run(
+        rec.pass(
+            "field forward",
             &self.forward,
             &[
-                &[params.planes.binding(), params.mlp.binding()][..],
-                &canonical.geometry_bindings(),
-                &deformed.geometry_bindings(),
-                &[activations.unwrap_or(&self.no_activations).binding()],
+                &[params.planes.bind("Planes"), params.mlp.bind("MlpChunk")][..],
+                &canonical.geometry_bindings(""),
+                &deformed.geometry_bindings("Out"),
+                &[activations
+                    .unwrap_or(&self.no_activations)
+                    .bind("Activations")],
             ]
             .concat(),
             &push,
             Grid::Groups((n as u64).div_ceil(WORKGROUP as u64 * self.forward_spi as u64)),
         )?;
-        rec.barrier();
-        rec.end_scope();
         Ok(())
     }
 
@@ -346,34 +346,31 @@ impl Field {
         self.check(v_params, &[("canonical", canonical)])?;
         let n = canonical.count;
         self.check_activations(activations, n)?;
-        rec.begin_scope("field backward");
         let bindings = [
             &[
-                params.planes.binding(),
-                params.mlp.binding(),
-                canonical.means.binding(),
-                canonical.opacity_logits.binding(),
+                params.planes.bind("Planes"),
+                params.mlp.bind("MlpChunk"),
+                canonical.means.bind("Means"),
+                canonical.opacity_logits.bind("OpacityLogits"),
             ][..],
-            &v_deformed.geometry_bindings(),
-            &v_canonical.geometry_bindings(),
+            &v_deformed.geometry_bindings("VOut"),
+            &v_canonical.geometry_bindings("V"),
             &[
-                v_params.planes.binding(),
-                v_params.mlp.binding(),
-                activations.binding(),
+                v_params.planes.bind("VPlanes"),
+                v_params.mlp.bind("VMlp"),
+                activations.bind("Activations"),
             ],
         ]
         .concat();
         let per_group = self.backward_group as u64 * self.backward_spi as u64;
         let groups = (n as u64).div_ceil(per_group);
-        rec.run(
+        rec.pass(
+            "field backward",
             &self.backward,
             &bindings,
             &self.push(n, time),
             Grid::Groups(groups),
-        )?;
-        rec.barrier();
-        rec.end_scope();
-        Ok(())
+        )
     }
 
     /// Records the plane regularisers: gradients ADDED to `v_params.planes`,
@@ -388,13 +385,13 @@ impl Field {
     ) -> gpu::Result<()> {
         let p = self.push(0, 0.0);
         let total = self.config.plane_floats();
-        rec.begin_scope("field regularisers");
-        rec.run(
+        rec.pass(
+            "field regularisers",
             &self.regularise,
             &[
-                params.planes.binding(),
-                v_params.planes.binding(),
-                loss.binding(),
+                params.planes.bind("Planes"),
+                v_params.planes.bind("VPlanes"),
+                loss.bind("Loss"),
             ],
             &RegularisePush {
                 spatial_res: p.spatial_res,
@@ -407,9 +404,6 @@ impl Field {
                 l1_weight: weights.time_l1,
             },
             Grid::Groups((total as u64).div_ceil(256)),
-        )?;
-        rec.barrier();
-        rec.end_scope();
-        Ok(())
+        )
     }
 }

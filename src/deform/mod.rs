@@ -17,6 +17,11 @@ pub use field::{
 };
 
 /// How the opacity term Θ changes a canonical opacity logit o (paper §3).
+/// A field shape the kernels do not support: what is wrong, naming the sizes.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UnsupportedField(pub String);
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OpacityMode {
     /// σ(o): no opacity deformation.
@@ -29,26 +34,8 @@ pub enum OpacityMode {
     Composition,
 }
 
+/// Named in configs and checkpoints by `train::config`'s `Named` table.
 impl OpacityMode {
-    pub fn parse(s: &str) -> Option<Self> {
-        Some(match s {
-            "none" => Self::None,
-            "addition" => Self::Addition,
-            "multiplication" => Self::Multiplication,
-            "composition" => Self::Composition,
-            _ => return None,
-        })
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::None => "none",
-            Self::Addition => "addition",
-            Self::Multiplication => "multiplication",
-            Self::Composition => "composition",
-        }
-    }
-
     /// The code glsl/include/field.glsl uses.
     pub fn code(self) -> u32 {
         self as u32
@@ -186,41 +173,43 @@ impl FieldConfig {
     }
 
     /// Checks the sizes the kernels support; names the bad field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), UnsupportedField> {
         if self.channels == 0 || self.multires.is_empty() || self.multires.len() > MAX_LEVELS {
-            return Err(format!(
+            return Err(UnsupportedField(format!(
                 "field needs channels > 0 and 1..={MAX_LEVELS} multires levels (got {} channels, {:?})",
                 self.channels, self.multires
-            ));
+            )));
         }
         if self.feature_width() > MAX_WIDTH as usize || self.width == 0 || self.width > MAX_WIDTH {
-            return Err(format!(
+            return Err(UnsupportedField(format!(
                 "field feature width (channels x levels = {}) and MLP width ({}) must be 1..={MAX_WIDTH}",
                 self.feature_width(),
                 self.width
-            ));
+            )));
         }
         if !self.width.is_multiple_of(4) || !self.channels.is_multiple_of(4) {
-            return Err(format!(
+            return Err(UnsupportedField(format!(
                 "field MLP width ({}) and channels ({}) must be multiples of 4",
                 self.width, self.channels
-            ));
+            )));
         }
         let mlp_floats = self.mlp_layout().len;
         if mlp_floats > MLP_CHUNKS * MLP_CHUNK_FLOATS {
-            return Err(format!(
+            return Err(UnsupportedField(format!(
                 "field MLP of {mlp_floats} floats exceeds the kernels' {MLP_CHUNKS} uniform blocks of {MLP_CHUNK_FLOATS}"
-            ));
+            )));
         }
         if self.spatial_resolution < 2 || self.time_resolution < 2 || self.multires.contains(&0) {
-            return Err(format!(
+            return Err(UnsupportedField(format!(
                 "plane resolutions must be at least 2 (spatial {} x {:?}, time {})",
                 self.spatial_resolution, self.multires, self.time_resolution
-            ));
+            )));
         }
         let (lo, hi) = self.aabb;
         if (0..3).any(|i| hi[i] <= lo[i] || !lo[i].is_finite() || !hi[i].is_finite()) {
-            return Err(format!("field box min {lo:?} must be below max {hi:?}"));
+            return Err(UnsupportedField(format!(
+                "field box min {lo:?} must be below max {hi:?}"
+            )));
         }
         Ok(())
     }

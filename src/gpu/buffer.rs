@@ -11,11 +11,26 @@ use gpu_allocator::MemoryLocation;
 use std::marker::PhantomData;
 use std::sync::Arc;
 
-/// A whole buffer as a descriptor binding (what `Recorder::run` binds).
+/// A whole buffer bound to the kernel block named `prefix` + `block` (what
+/// `Recorder::run` binds; it checks the name against the kernel's SPIR-V).
 #[derive(Clone, Copy, Debug)]
 pub struct Binding {
     pub(crate) buffer: vk::Buffer,
     pub(crate) bytes: u64,
+    pub(crate) prefix: &'static str,
+    pub(crate) block: &'static str,
+}
+
+impl Binding {
+    /// The same buffer for the block `prefix` + its block name (shared block
+    /// lists such as `SURFEL_GEOMETRY_OF` in glsl/include).
+    pub fn prefixed(self, prefix: &'static str) -> Self {
+        Self { prefix, ..self }
+    }
+
+    pub(crate) fn is(&self, block: &str) -> bool {
+        block.strip_prefix(self.prefix) == Some(self.block)
+    }
 }
 
 pub struct Buffer<T: Pod> {
@@ -146,10 +161,14 @@ impl<T: Pod> Buffer<T> {
         self.bytes
     }
 
-    pub fn binding(&self) -> Binding {
+    /// This buffer as the kernel's storage or uniform block `block` (its
+    /// GLSL block name).
+    pub fn bind(&self, block: &'static str) -> Binding {
         Binding {
             buffer: self.raw,
             bytes: self.bytes,
+            prefix: "",
+            block,
         }
     }
 

@@ -3,7 +3,7 @@
 use super::error::{GpuError, Result, VkContext};
 use ash::vk;
 use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
-use std::ffi::{c_void, CStr};
+use std::ffi::{c_char, c_void, CStr};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -138,6 +138,27 @@ impl DeviceInfo {
 const PUSH_DESCRIPTOR: &CStr = c"VK_KHR_push_descriptor";
 const ATOMIC_FLOAT: &CStr = c"VK_EXT_shader_atomic_float";
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// The validation layer and the instance extensions it needs, if installed.
+#[allow(clippy::type_complexity)]
+fn validation_layer(entry: &ash::Entry) -> Result<(Vec<*const c_char>, Vec<*const c_char>)> {
+    let available = unsafe { entry.enumerate_instance_layer_properties() }
+        .doing(|| "listing instance layers".into())?;
+    let has_layer = available
+        .iter()
+        .any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == VALIDATION_LAYER));
+    if !has_layer {
+        return Err(GpuError::NoValidationLayer);
+    }
+    let extensions = [
+        ash::ext::debug_utils::NAME,
+        ash::ext::validation_features::NAME,
+    ];
+    Ok((
+        vec![VALIDATION_LAYER.as_ptr()],
+        extensions.map(CStr::as_ptr).to_vec(),
+    ))
+}
 /// The largest uniform block a kernel declares (the field's MLP chunks,
 /// glsl/include/field.glsl); Vulkan guarantees only 16 KiB, most devices 64.
 pub const UNIFORM_BLOCK_BYTES: u32 = 64 * 1024;
@@ -194,24 +215,22 @@ impl Context {
             .application_name(app_name)
             .engine_name(app_name)
             .api_version(vk::API_VERSION_1_3);
-        let mut layers = Vec::new();
-        let mut extensions = Vec::new();
-        if options.validation {
-            let available = unsafe { entry.enumerate_instance_layer_properties() }
-                .doing(|| "listing instance layers".into())?;
-            let has_layer = available
-                .iter()
-                .any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == VALIDATION_LAYER));
-            if !has_layer {
-                return Err(GpuError::NoValidationLayer);
-            }
-            layers.push(VALIDATION_LAYER.as_ptr());
-            extensions.push(ash::ext::debug_utils::NAME.as_ptr());
-        }
-        let create = vk::InstanceCreateInfo::default()
+        let (layers, extensions) = if options.validation {
+            validation_layer(&entry)?
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        // Synchronization validation checks the recorder's barriers against
+        // every command's buffer accesses.
+        let sync = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+        let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&sync);
+        let mut create = vk::InstanceCreateInfo::default()
             .application_info(&app)
             .enabled_layer_names(&layers)
             .enabled_extension_names(&extensions);
+        if options.validation {
+            create = create.push_next(&mut features);
+        }
         let instance = unsafe { entry.create_instance(&create, None) }
             .doing(|| "creating the Vulkan instance".into())?;
 

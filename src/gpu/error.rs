@@ -51,6 +51,11 @@ pub enum GpuError {
     UnknownKernel(String),
     #[error("kernel {kernel}: {problem}")]
     Reflection { kernel: String, problem: String },
+    #[error("kernel {kernel}: {problem}")]
+    Bindings { kernel: String, problem: String },
+    /// A kernel configuration (sizes, items per invocation) it does not support.
+    #[error("kernel {kernel}: {problem}")]
+    Unsupported { kernel: String, problem: String },
     #[error("waiting for the GPU timed out after {0:?} (a hung kernel or a far too large job)")]
     Timeout(std::time::Duration),
     #[error("{0}")]

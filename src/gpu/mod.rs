@@ -16,4 +16,4 @@ pub use pipeline::{
 };
 pub use profiler::{chrome_trace, json_string, Profile, ScopeStats};
 pub use recorder::{split_groups, Grid, Recorder, ScopeTime};
-pub use reflect::{reflect_spirv, BindingKind, BufferBinding, Reflected};
+pub use reflect::{reflect_spirv, Access, BindingKind, BufferBinding, Reflected};

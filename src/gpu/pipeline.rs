@@ -4,7 +4,7 @@
 //! layout drift between Rust and GLSL fails at creation, never at dispatch.
 use super::context::{Context, Shared};
 use super::error::{GpuError, Result, VkContext};
-use super::reflect::{reflect_spirv, BindingKind, Reflected};
+use super::reflect::{reflect_spirv, BindingKind, BufferBinding, Reflected};
 use ash::vk;
 use std::marker::PhantomData;
 use std::sync::Arc;
@@ -129,7 +129,7 @@ pub struct Pipeline<P: ShaderStruct = ()> {
     pub(crate) raw: vk::Pipeline,
     pub(crate) layout: vk::PipelineLayout,
     set_layout: vk::DescriptorSetLayout,
-    pub(crate) bindings: Vec<BindingKind>,
+    pub(crate) bindings: Vec<BufferBinding>,
     pub(crate) workgroup_size: u32,
     _push: PhantomData<P>,
 }
@@ -270,7 +270,7 @@ impl<P: ShaderStruct> Pipeline<P> {
             raw,
             layout,
             set_layout,
-            bindings: reflected.buffers.iter().map(|b| b.kind).collect(),
+            bindings: reflected.buffers,
             workgroup_size: spec.workgroup_size,
             _push: PhantomData,
         })

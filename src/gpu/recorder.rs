@@ -1,13 +1,22 @@
 //! Command recording: one `Recorder` is one frame in flight, with its own
 //! command buffer, fence and timestamp query pool. Passes are recorded with
-//! `run`, separated by explicit `barrier`s, and the host waits once, in `submit`.
+//! `run` (or `pass`: `run` in a timing scope), and the host waits once, in
+//! `submit`.
+//!
+//! Barriers follow from what the commands declare: a dispatch reads and
+//! writes its bound buffers as the kernel's SPIR-V says (`readonly`,
+//! `writeonly`), an indirect dispatch reads its arguments, fills and copies
+//! write and read theirs. A command that reads what an earlier one wrote, or
+//! writes what an earlier one read or wrote, since the last barrier gets one
+//! (a global memory barrier) before it.
 use super::buffer::{Binding, Buffer};
 use super::context::{Context, Shared};
 use super::error::{GpuError, Result, VkContext};
 use super::pipeline::{Pipeline, ShaderStruct};
-use super::reflect::BindingKind;
+use super::reflect::{Access, BindingKind};
 use ash::vk;
 use bytemuck::Pod;
+use std::collections::HashSet;
 use std::sync::Arc;
 
 /// Timestamp queries per frame: two per scope.
@@ -44,6 +53,41 @@ pub fn split_groups(groups: u64, max: u32) -> Result<(u32, u32)> {
     Ok((groups.div_ceil(y) as u32, y as u32))
 }
 
+/// Each buffer must be bound under the block name the kernel declares there.
+fn check_bindings<P: ShaderStruct>(pipeline: &Pipeline<P>, buffers: &[Binding]) -> Result<()> {
+    let blocks = || {
+        let names: Vec<_> = pipeline.bindings.iter().map(|b| b.block.as_str()).collect();
+        names.join(", ")
+    };
+    let wrong = |problem: String| GpuError::Bindings {
+        kernel: pipeline.name.into(),
+        problem,
+    };
+    if buffers.len() != pipeline.bindings.len() {
+        return Err(wrong(format!(
+            "{} buffers bound, the kernel declares {} ({})",
+            buffers.len(),
+            pipeline.bindings.len(),
+            blocks()
+        )));
+    }
+    if let Some((i, (given, declared))) = buffers
+        .iter()
+        .zip(&pipeline.bindings)
+        .enumerate()
+        .find(|(_, (given, declared))| !given.is(&declared.block))
+    {
+        return Err(wrong(format!(
+            "binding {i} is block {}, the pass bound {}{} there (the kernel's blocks: {})",
+            declared.block,
+            given.prefix,
+            given.block,
+            blocks()
+        )));
+    }
+    Ok(())
+}
+
 pub struct Recorder {
     shared: Arc<Shared>,
     pool: vk::CommandPool,
@@ -55,6 +99,42 @@ pub struct Recorder {
     closed: Vec<(String, u32, u32)>,
     dropped_scopes: u32,
     in_flight: bool,
+    hazards: Hazards,
+}
+
+/// The buffers read and written since the last barrier.
+#[derive(Default)]
+struct Hazards {
+    read: HashSet<vk::Buffer>,
+    written: HashSet<vk::Buffer>,
+    /// Barriers recorded over the recorder's life.
+    barriers: u64,
+}
+
+impl Hazards {
+    fn conflicts(&self, accesses: &[(vk::Buffer, Access)]) -> bool {
+        accesses.iter().any(|&(b, a)| {
+            (a.reads() && self.written.contains(&b))
+                || (a.writes() && (self.written.contains(&b) || self.read.contains(&b)))
+        })
+    }
+
+    fn record(&mut self, accesses: &[(vk::Buffer, Access)]) {
+        for &(b, a) in accesses {
+            if a.reads() {
+                self.read.insert(b);
+            }
+            if a.writes() {
+                self.written.insert(b);
+            }
+        }
+    }
+
+    fn clear(&mut self) {
+        self.read.clear();
+        self.written.clear();
+        self.barriers += 1;
+    }
 }
 
 impl Recorder {
@@ -81,6 +161,7 @@ impl Recorder {
             closed: Vec::new(),
             dropped_scopes: 0,
             in_flight: false,
+            hazards: Hazards::default(),
         };
         rec.cmd = unsafe {
             device.allocate_command_buffers(
@@ -126,10 +207,41 @@ impl Recorder {
         self.open.clear();
         self.closed.clear();
         self.dropped_scopes = 0;
+        self.hazards.read.clear();
+        self.hazards.written.clear();
         Ok(())
     }
 
+    /// Records a barrier first when `accesses` conflict with earlier commands.
+    fn access(&mut self, accesses: &[(vk::Buffer, Access)]) {
+        if self.hazards.conflicts(accesses) {
+            self.barrier(false);
+        }
+        self.hazards.record(accesses);
+    }
+
+    /// Barriers recorded so far (a measure of how much the passes serialise).
+    pub fn barriers(&self) -> u64 {
+        self.hazards.barriers
+    }
+
+    /// `run` inside a timing scope named `scope`.
+    pub fn pass<P: ShaderStruct>(
+        &mut self,
+        scope: &str,
+        pipeline: &Pipeline<P>,
+        buffers: &[Binding],
+        push: &P,
+        grid: Grid,
+    ) -> Result<()> {
+        self.begin_scope(scope);
+        let result = self.run(pipeline, buffers, push, grid);
+        self.end_scope();
+        result
+    }
+
     /// Binds `pipeline` with `buffers` at bindings 0..n, pushes `push`, dispatches.
+    /// Each buffer must name the block the kernel declares at its binding.
     /// A buffer at an array of uniform blocks is viewed in consecutive
     /// block-sized chunks, one per element; elements past its end view its start.
     pub fn run<P: ShaderStruct>(
@@ -139,20 +251,20 @@ impl Recorder {
         push: &P,
         grid: Grid,
     ) -> Result<()> {
-        if buffers.len() != pipeline.bindings.len() {
-            return Err(GpuError::Reflection {
-                kernel: pipeline.name.into(),
-                problem: format!(
-                    "{} buffers bound, the kernel declares {}",
-                    buffers.len(),
-                    pipeline.bindings.len()
-                ),
-            });
+        check_bindings(pipeline, buffers)?;
+        let mut accesses: Vec<_> = buffers
+            .iter()
+            .zip(&pipeline.bindings)
+            .map(|(b, declared)| (b.buffer, declared.access))
+            .collect();
+        if let Grid::Indirect(args, _) = grid {
+            accesses.push((args.raw(), Access::Read));
         }
+        self.access(&accesses);
         let infos: Vec<(vk::DescriptorType, Vec<vk::DescriptorBufferInfo>)> = buffers
             .iter()
             .zip(&pipeline.bindings)
-            .map(|(b, kind)| match *kind {
+            .map(|(b, declared)| match declared.kind {
                 BindingKind::Storage => (
                     vk::DescriptorType::STORAGE_BUFFER,
                     vec![vk::DescriptorBufferInfo::default()
@@ -233,8 +345,15 @@ impl Recorder {
     }
 
     /// Makes every earlier compute or transfer write visible to every later
-    /// compute read/write, indirect-argument read and transfer.
-    pub fn barrier(&mut self) {
+    /// compute read/write, indirect-argument read and transfer (and with
+    /// `host`, to the host once the frame's fence has signalled).
+    fn barrier(&mut self, host: bool) {
+        self.hazards.clear();
+        let (host_stage, host_access) = if host {
+            (vk::PipelineStageFlags2::HOST, vk::AccessFlags2::HOST_READ)
+        } else {
+            (vk::PipelineStageFlags2::NONE, vk::AccessFlags2::NONE)
+        };
         let barrier = [vk::MemoryBarrier2::default()
             .src_stage_mask(
                 vk::PipelineStageFlags2::COMPUTE_SHADER | vk::PipelineStageFlags2::ALL_TRANSFER,
@@ -245,14 +364,16 @@ impl Recorder {
             .dst_stage_mask(
                 vk::PipelineStageFlags2::COMPUTE_SHADER
                     | vk::PipelineStageFlags2::DRAW_INDIRECT
-                    | vk::PipelineStageFlags2::ALL_TRANSFER,
+                    | vk::PipelineStageFlags2::ALL_TRANSFER
+                    | host_stage,
             )
             .dst_access_mask(
                 vk::AccessFlags2::SHADER_STORAGE_READ
                     | vk::AccessFlags2::SHADER_STORAGE_WRITE
                     | vk::AccessFlags2::INDIRECT_COMMAND_READ
                     | vk::AccessFlags2::TRANSFER_READ
-                    | vk::AccessFlags2::TRANSFER_WRITE,
+                    | vk::AccessFlags2::TRANSFER_WRITE
+                    | host_access,
             )];
         let info = vk::DependencyInfo::default().memory_barriers(&barrier);
         unsafe { self.device().cmd_pipeline_barrier2(self.cmd, &info) };
@@ -260,6 +381,7 @@ impl Recorder {
 
     /// Sets every u32 of `buffer` to `value`.
     pub fn fill<T: Pod>(&mut self, buffer: &Buffer<T>, value: u32) {
+        self.access(&[(buffer.raw(), Access::Write)]);
         unsafe {
             self.device()
                 .cmd_fill_buffer(self.cmd, buffer.raw(), 0, vk::WHOLE_SIZE, value)
@@ -273,6 +395,7 @@ impl Recorder {
             "fill_one: index {index} past {}",
             buffer.name()
         );
+        self.access(&[(buffer.raw(), Access::Write)]);
         unsafe {
             self.device()
                 .cmd_fill_buffer(self.cmd, buffer.raw(), 4 * index as u64, 4, value)
@@ -292,6 +415,7 @@ impl Recorder {
         if count == 0 {
             return;
         }
+        self.access(&[(src.raw(), Access::Read), (dst.raw(), Access::Write)]);
         let region = [vk::BufferCopy::default().size((count * std::mem::size_of::<T>()) as u64)];
         unsafe {
             self.device()
@@ -348,6 +472,9 @@ impl Recorder {
             "submit with open scope {:?}",
             self.open.last()
         );
+        if !self.hazards.written.is_empty() {
+            self.barrier(true);
+        }
         let device = self.shared.device.clone();
         unsafe { device.end_command_buffer(self.cmd) }
             .doing(|| "ending a command buffer".into())?;

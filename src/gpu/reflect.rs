@@ -31,6 +31,8 @@ mod decoration {
     pub const BLOCK: u32 = 2;
     pub const BUFFER_BLOCK: u32 = 3;
     pub const ARRAY_STRIDE: u32 = 6;
+    pub const NON_WRITABLE: u32 = 24;
+    pub const NON_READABLE: u32 = 25;
     pub const BINDING: u32 = 33;
     pub const DESCRIPTOR_SET: u32 = 34;
     pub const OFFSET: u32 = 35;
@@ -48,6 +50,27 @@ pub struct BufferBinding {
     /// The GLSL block name, e.g. "Keys".
     pub block: String,
     pub kind: BindingKind,
+    pub access: Access,
+}
+
+/// What a kernel may do to a buffer: GLSL `readonly` / `writeonly`
+/// (SPIR-V NonWritable / NonReadable on the variable or on every member of
+/// its block); uniform blocks are read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Access {
+    Read,
+    Write,
+    ReadWrite,
+}
+
+impl Access {
+    pub fn reads(self) -> bool {
+        self != Self::Write
+    }
+
+    pub fn writes(self) -> bool {
+        self != Self::Read
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -90,6 +113,58 @@ fn string_at(words: &[u32]) -> String {
     String::from_utf8_lossy(&bytes).into_owned()
 }
 
+/// A binding's access from whether the variable, or every member of its
+/// block, `has` the NonWritable / NonReadable decorations.
+fn access_of(kind: BindingKind, block: &str, has: impl Fn(u32) -> bool) -> Result<Access, String> {
+    if matches!(kind, BindingKind::Uniform { .. }) {
+        return Ok(Access::Read);
+    }
+    match (has(decoration::NON_WRITABLE), has(decoration::NON_READABLE)) {
+        (true, false) => Ok(Access::Read),
+        (false, true) => Ok(Access::Write),
+        (true, true) => Err(format!(
+            "storage block {block} is both readonly and writeonly"
+        )),
+        (false, false) => Ok(Access::ReadWrite),
+    }
+}
+
+/// The byte size of type `id` (runtime arrays count 0).
+fn type_size(
+    id: u32,
+    types: &HashMap<u32, Type>,
+    constants: &HashMap<u32, u32>,
+    decorations: &HashMap<(u32, u32), u32>,
+    offsets: &HashMap<(u32, u32), u32>,
+) -> Result<u32, String> {
+    let recurse = |t| type_size(t, types, constants, decorations, offsets);
+    match types
+        .get(&id)
+        .ok_or_else(|| format!("unknown type id {id}"))?
+    {
+        Type::Scalar(bytes) => Ok(*bytes),
+        Type::Vector(c, n) | Type::Matrix(c, n) => Ok(recurse(*c)? * n),
+        Type::Array(elem, len) => {
+            let len = constants.get(len).ok_or("array length is not a constant")?;
+            let stride = match decorations.get(&(id, decoration::ARRAY_STRIDE)) {
+                Some(s) => *s,
+                None => recurse(*elem)?,
+            };
+            Ok(stride * len)
+        }
+        Type::RuntimeArray => Ok(0),
+        Type::Struct(members) => {
+            let mut end = 0;
+            for (i, m) in members.iter().enumerate() {
+                let offset = offsets.get(&(id, i as u32)).copied().unwrap_or(0);
+                end = end.max(offset + recurse(*m)?);
+            }
+            Ok(end)
+        }
+        Type::Pointer(_) => Ok(8),
+    }
+}
+
 pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
     if words.len() < 5 || words[0] != MAGIC {
         return Err("not a SPIR-V module (bad magic number)".into());
@@ -98,6 +173,8 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
     let mut member_names: HashMap<(u32, u32), String> = HashMap::new();
     let mut decorations: HashMap<(u32, u32), u32> = HashMap::new();
     let mut member_offsets: HashMap<(u32, u32), u32> = HashMap::new();
+    // (struct, decoration) -> the members that carry it.
+    let mut member_flags: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
     let mut types: HashMap<u32, Type> = HashMap::new();
     let mut constants: HashMap<u32, u32> = HashMap::new();
     let mut variables: Vec<(u32, u32, u32)> = Vec::new(); // (pointer type, id, storage class)
@@ -122,6 +199,9 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
             }
             op::MEMBER_DECORATE if w.len() >= 4 && w[2] == decoration::OFFSET => {
                 member_offsets.insert((w[0], w[1]), w[3]);
+            }
+            op::MEMBER_DECORATE if w.len() >= 3 => {
+                member_flags.entry((w[0], w[2])).or_default().push(w[1]);
             }
             op::TYPE_BOOL if !w.is_empty() => {
                 types.insert(w[0], Type::Scalar(4));
@@ -156,43 +236,7 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
         at += count;
     }
 
-    let size_of = |id: u32| -> Result<u32, String> {
-        fn go(
-            id: u32,
-            types: &HashMap<u32, Type>,
-            constants: &HashMap<u32, u32>,
-            decorations: &HashMap<(u32, u32), u32>,
-            offsets: &HashMap<(u32, u32), u32>,
-        ) -> Result<u32, String> {
-            let recurse = |t| go(t, types, constants, decorations, offsets);
-            match types
-                .get(&id)
-                .ok_or_else(|| format!("unknown type id {id}"))?
-            {
-                Type::Scalar(bytes) => Ok(*bytes),
-                Type::Vector(c, n) | Type::Matrix(c, n) => Ok(recurse(*c)? * n),
-                Type::Array(elem, len) => {
-                    let len = constants.get(len).ok_or("array length is not a constant")?;
-                    let stride = match decorations.get(&(id, decoration::ARRAY_STRIDE)) {
-                        Some(s) => *s,
-                        None => recurse(*elem)?,
-                    };
-                    Ok(stride * len)
-                }
-                Type::RuntimeArray => Ok(0),
-                Type::Struct(members) => {
-                    let mut end = 0;
-                    for (i, m) in members.iter().enumerate() {
-                        let offset = offsets.get(&(id, i as u32)).copied().unwrap_or(0);
-                        end = end.max(offset + recurse(*m)?);
-                    }
-                    Ok(end)
-                }
-                Type::Pointer(_) => Ok(8),
-            }
-        }
-        go(id, &types, &constants, &decorations, &member_offsets)
-    };
+    let size_of = |id| type_size(id, &types, &constants, &decorations, &member_offsets);
 
     let mut out = Reflected::default();
     for (pointer, id, class) in variables {
@@ -236,6 +280,12 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
             None
         };
         if let Some(kind) = kind {
+            let access = access_of(kind, &block_name, |d| {
+                decorations.contains_key(&(id, d))
+                    || matches!(types.get(&block), Some(Type::Struct(members))
+                        if !members.is_empty()
+                            && member_flags.get(&(block, d)).map_or(0, Vec::len) >= members.len())
+            })?;
             if kind == BindingKind::Storage && count != 1 {
                 return Err(format!(
                     "storage block {block_name}: arrays of storage blocks are not used"
@@ -252,6 +302,7 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
                     .unwrap_or(0),
                 block: block_name,
                 kind,
+                access,
             });
         } else if class == storage::PUSH_CONSTANT {
             let Some(Type::Struct(members)) = types.get(&pointee).cloned() else {

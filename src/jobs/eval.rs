@@ -1,6 +1,8 @@
 //! `st2dgs-vk eval`: a run's PSNR and SSIM on its evaluation views, and
 //! the Chamfer distances of its meshes to ground truth, per frame.
-use crate::fsutil::write_atomic;
+use super::{options, JobError};
+use crate::fsutil::write_file;
+use crate::fsutil::FileError;
 use crate::gpu::Context;
 use crate::mesh::chamfer::{chamfer, Chamfer};
 use crate::mesh::TriMesh;
@@ -40,14 +42,17 @@ pub struct EvalReport {
     pub mean: Option<Chamfer>,
 }
 
-fn read_json(path: &Path) -> Result<Value, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    serde_json::from_str(&text).map_err(|e| format!("{}: not valid JSON: {e}", path.display()))
+fn read_json(path: &Path) -> Result<Value, JobError> {
+    let text = std::fs::read_to_string(path).map_err(FileError::at(path))?;
+    serde_json::from_str(&text).map_err(|source| JobError::Json {
+        path: path.into(),
+        source,
+    })
 }
 
-pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, String> {
+pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, JobError> {
     if let Some(mm) = job.mm_per_unit.filter(|mm| !(mm.is_finite() && *mm > 0.0)) {
-        return Err(format!(
+        return options(format!(
             "--mm-per-unit must be a positive number of millimetres, not {mm}"
         ));
     }
@@ -56,7 +61,7 @@ pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, String> {
     let mut model = run.saved.model(ctx)?;
     // Image metrics on the run's evaluation views.
     let views = run::load_views(&run.data, run.format, &run.config)?;
-    let background = run.config.background_colour(run.format)?;
+    let background = run.config.background_colour(run.format);
     let (psnr, ssim, per_view) = evaluate_views(
         &mut model,
         &views.test,
@@ -98,11 +103,10 @@ pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, String> {
             "points_per_mesh": job.points,
         },
     });
-    write_atomic(
+    write_file(
         &job.run.join("eval.json"),
         format!("{}\n", serde_json::to_string_pretty(&json).unwrap()).as_bytes(),
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     if !job.quiet {
         print_report(&report, job, &views, &gt_dir, &meshes_dir);
     }
@@ -111,19 +115,19 @@ pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, String> {
 
 /// Folders given explicitly must hold what they are for; the defaults may
 /// be absent (no meshes yet, no ground truth for real data).
-fn check_folders(job: &EvalRun) -> Result<(), String> {
+fn check_folders(job: &EvalRun) -> Result<(), JobError> {
     if let Some(dir) = job
         .meshes
         .as_ref()
         .filter(|d| !d.join("meshes.json").is_file())
     {
-        return Err(format!(
+        return options(format!(
             "{}: no meshes.json (`st2dgs-vk mesh` writes one)",
             dir.display()
         ));
     }
     if let Some(dir) = job.gt.as_ref().filter(|d| !d.join("frames.json").is_file()) {
-        return Err(format!(
+        return options(format!(
             "{}: no frames.json (ground truth as `st2dgs-vk synth` writes it under gt/)",
             dir.display()
         ));
@@ -136,35 +140,36 @@ fn frame_geometry(
     job: &EvalRun,
     gt_dir: &Path,
     meshes_dir: &Path,
-) -> Result<Vec<FrameGeometry>, String> {
+) -> Result<Vec<FrameGeometry>, JobError> {
     let mut frames = Vec::new();
     {
-        let gt = read_json(&gt_dir.join("frames.json"))?;
-        let gt_frames = gt["frames"].as_array().ok_or_else(|| {
-            format!(
-                "{}: no \"frames\" list",
-                gt_dir.join("frames.json").display()
-            )
-        })?;
-        let meshes = read_json(&meshes_dir.join("meshes.json"))?;
+        let (gt_path, meshes_path) = (gt_dir.join("frames.json"), meshes_dir.join("meshes.json"));
+        let bad = |path: &Path, problem| JobError::BadListing {
+            path: path.into(),
+            problem,
+        };
+        let gt = read_json(&gt_path)?;
+        let gt_frames = gt["frames"]
+            .as_array()
+            .ok_or_else(|| bad(&gt_path, "no \"frames\" list"))?;
+        let meshes = read_json(&meshes_path)?;
         let list = meshes
             .as_array()
-            .ok_or_else(|| format!("{}: not a list", meshes_dir.join("meshes.json").display()))?;
+            .ok_or_else(|| bad(&meshes_path, "not a list"))?;
         let mut rng = Pcg32::new(7);
         for m in list {
             let time = m["time"]
                 .as_f64()
-                .ok_or("meshes.json: an entry without time")?;
+                .ok_or_else(|| bad(&meshes_path, "an entry without time"))?;
             let file = m["file"]
                 .as_str()
-                .ok_or("meshes.json: an entry without file")?;
+                .ok_or_else(|| bad(&meshes_path, "an entry without file"))?;
             let nearest = gt_frames
                 .iter()
                 .filter_map(|f| Some((f["time"].as_f64()?, f["points"].as_str()?)))
                 .min_by(|a, b| (a.0 - time).abs().total_cmp(&(b.0 - time).abs()))
-                .ok_or("gt/frames.json lists no frames")?;
-            let (positions, triangles) =
-                crate::splat::ply::read_mesh(&meshes_dir.join(file)).map_err(|e| e.to_string())?;
+                .ok_or_else(|| bad(&gt_path, "lists no frames"))?;
+            let (positions, triangles) = crate::splat::ply::read_mesh(&meshes_dir.join(file))?;
             let mesh = TriMesh {
                 positions,
                 triangles,
@@ -177,8 +182,7 @@ fn frame_geometry(
             };
             // frames.json names files relative to the dataset root (gt/..).
             let root = gt_dir.parent().unwrap_or(gt_dir);
-            let (truth, _) =
-                crate::splat::ply::read_mesh(&root.join(nearest.1)).map_err(|e| e.to_string())?;
+            let (truth, _) = crate::splat::ply::read_mesh(&root.join(nearest.1))?;
             frames.push(FrameGeometry {
                 time,
                 chamfer: chamfer(&predicted, &truth),

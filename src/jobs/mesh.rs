@@ -1,8 +1,10 @@
 //! `st2dgs-vk mesh`: per-timestamp meshes of a training run, one PLY per
 //! timestamp in RUN/meshes with meshes.json.
+use super::{options, JobError};
 use crate::camera::Camera;
 use crate::data::{self, distinct_times, Format, Split, View};
-use crate::fsutil::write_atomic;
+use crate::fsutil::write_file;
+use crate::fsutil::FileError;
 use crate::gpu::Context;
 use crate::mesh::{mesh_at, FusionSettings};
 use crate::progress::Progress;
@@ -37,8 +39,8 @@ impl MeshRun {
 }
 
 /// The training cameras the run saw (scaled as in training), one per pose.
-pub(crate) fn training_cameras(run: &OpenRun) -> Result<(Vec<Camera>, Vec<View>), String> {
-    let mut views = data::load_views(&run.data, Split::Train).map_err(|e| e.to_string())?;
+pub(crate) fn training_cameras(run: &OpenRun) -> Result<(Vec<Camera>, Vec<View>), JobError> {
+    let mut views = data::load_views(&run.data, Split::Train)?;
     data::limit_side(&mut views, run.config.max_side);
     let mut cams: Vec<Camera> = Vec::new();
     if run.format == Format::DNerf {
@@ -55,9 +57,9 @@ pub(crate) fn training_cameras(run: &OpenRun) -> Result<(Vec<Camera>, Vec<View>)
     Ok((cams, views))
 }
 
-pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
+pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, JobError> {
     if job.fusion.resolution < 8 || job.fusion.resolution > 1024 {
-        return Err(format!("--resolution {}: 8..=1024", job.fusion.resolution));
+        return options(format!("--resolution {}: 8..=1024", job.fusion.resolution));
     }
     let run = OpenRun::open(&job.run, job.data.as_deref())?;
     let mut model = run.saved.model(ctx)?;
@@ -67,11 +69,11 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
         None => distinct_times(&views),
     };
     if let Some(t) = times.iter().find(|t| !(0.0..=1.0).contains(*t)) {
-        return Err(format!("--times: {t} is outside [0, 1]"));
+        return options(format!("--times: {t} is outside [0, 1]"));
     }
     let cameras = job.fusion.cameras(&cams);
     let out = job.out.clone().unwrap_or_else(|| job.run.join("meshes"));
-    std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(&out).map_err(FileError::at(&out))?;
     if !job.quiet {
         eprintln!(
             "meshing {} timestamps from {} views each ({} cameras{}), {} voxels on the longest side",
@@ -105,15 +107,14 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, String> {
         written.push(out.join(&name));
     }
     progress.finish();
-    write_atomic(
+    write_file(
         &out.join("meshes.json"),
         format!(
             "{}\n",
             serde_json::to_string_pretty(&Value::Array(list)).unwrap()
         )
         .as_bytes(),
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     if !job.quiet {
         println!("wrote {} meshes to {}", written.len(), out.display());
     }

@@ -5,3 +5,76 @@ pub mod mesh;
 pub mod profile;
 pub mod render;
 pub mod train;
+
+use crate::data::DataError;
+use crate::fsutil::FileError;
+use crate::gpu::GpuError;
+use crate::render::RenderError;
+use crate::run::checkpoint::CheckpointError;
+use crate::run::RunError;
+use crate::splat::ply::PlyError;
+use crate::synth::SynthError;
+use crate::train::{ConfigError, InitError, TrainError};
+use std::path::PathBuf;
+use thiserror::Error;
+
+/// Why a command stopped.
+#[derive(Debug, Error)]
+pub enum JobError {
+    /// Options that cannot work together or values out of range (the
+    /// message names the option).
+    #[error("{0}")]
+    Options(String),
+    #[error(
+        "{dir} already holds a run (checkpoint.bin): continue it with --resume or choose another --out"
+    )]
+    RunExists { dir: PathBuf },
+    #[error("{source}; the last checkpoint ({checkpoint}) is intact")]
+    StoppedTraining {
+        source: TrainError,
+        checkpoint: PathBuf,
+    },
+    #[error("{dir}: no {file} ({writer})")]
+    MissingListing {
+        dir: PathBuf,
+        file: &'static str,
+        writer: &'static str,
+    },
+    #[error("{path}: {problem}")]
+    BadListing {
+        path: PathBuf,
+        problem: &'static str,
+    },
+    #[error("{path}: not valid JSON: {source}")]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error(transparent)]
+    Run(#[from] RunError),
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Init(#[from] InitError),
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    #[error(transparent)]
+    Ply(#[from] PlyError),
+    #[error(transparent)]
+    Synth(#[from] SynthError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+}
+
+/// For `?` on an option check: `Err(JobError::Options(..))`.
+fn options<T>(message: impl Into<String>) -> Result<T, JobError> {
+    Err(JobError::Options(message.into()))
+}

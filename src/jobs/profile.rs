@@ -2,8 +2,10 @@
 //! run's checkpoint (its config, surfels and stage) or fresh from a dataset
 //! with a preset. Opacity resets are off and one densification runs at the
 //! last measured step, so every step but that one sees the same surfels.
+use super::{options, JobError};
 use crate::data::{self, distinct_times, Format, Views};
-use crate::fsutil::write_atomic;
+use crate::fsutil::write_file;
+use crate::fsutil::FileError;
 use crate::gpu::{chrome_trace, json_string, Context, Profile, ScopeTime};
 use crate::rng::Pcg32;
 use crate::run::{self, SavedRun};
@@ -25,13 +27,14 @@ pub struct ProfileRun {
     pub warmup: u64,
 }
 
-pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
+pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), JobError> {
     let (mut trainer, views) = prepare(ctx, p)?;
     let cameras: Vec<_> = views.train.iter().map(|v| v.camera.clone()).collect();
     let mut rng = Pcg32::new(1);
     let mut profile = Profile::default();
     let mut frames = Vec::new();
     let mut host_ms = Vec::new();
+    let mut barriers = 0;
     for i in 0..p.warmup + p.steps {
         let v = rng.below(cameras.len() as u32) as usize;
         let start = std::time::Instant::now();
@@ -41,26 +44,37 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), String> {
             time: views.train[v].time as f32,
             cache_key: v,
         };
-        trainer.step_batch(&[view]).map_err(|e| e.to_string())?;
+        let before = trainer.barriers();
+        trainer.step_batch(&[view])?;
         if i >= p.warmup {
+            barriers += trainer.barriers() - before;
             host_ms.push(start.elapsed().as_secs_f64() * 1e3);
             profile.add_frame(&trainer.last_times);
             frames.push(trainer.last_times.clone());
         }
     }
     let mean_host = host_ms.iter().sum::<f64>() / host_ms.len().max(1) as f64;
-    report(ctx, p, &trainer, &cameras, &profile, &frames, mean_host)
+    let barriers = barriers as f64 / p.steps.max(1) as f64;
+    report(
+        ctx,
+        p,
+        &trainer,
+        &cameras,
+        &profile,
+        &frames,
+        (mean_host, barriers),
+    )
 }
 
 /// The trainer to time (from the run's checkpoint, or fresh) and its views.
-fn prepare(ctx: &Context, p: &ProfileRun) -> Result<(Trainer, Views), String> {
+fn prepare(ctx: &Context, p: &ProfileRun) -> Result<(Trainer, Views), JobError> {
     let saved = p.run.as_deref().map(SavedRun::read).transpose()?;
     let data_dir = match (&p.data, &saved) {
         (given, Some(saved)) => saved.dataset(given.as_deref(), "--data")?,
         (Some(d), None) => d.clone(),
-        _ => return Err("give --run or --data".into()),
+        _ => return options("give --run or --data"),
     };
-    let format = data::detect_format(&data_dir).map_err(|e| e.to_string())?;
+    let format = data::detect_format(&data_dir)?;
     let config: TrainConfig = match &saved {
         Some(saved) => saved.config(format)?,
         None => run::resolve_config(
@@ -71,7 +85,7 @@ fn prepare(ctx: &Context, p: &ProfileRun) -> Result<(Trainer, Views), String> {
             ctx.info().is_gpu(),
         )?,
     };
-    let background = config.background_colour(format)?;
+    let background = config.background_colour(format);
     let views = run::load_views(&data_dir, format, &config)?;
     let cameras: Vec<_> = views.train.iter().map(|v| v.camera.clone()).collect();
     // One densification, at the last measured step, so its passes show.
@@ -83,29 +97,26 @@ fn prepare(ctx: &Context, p: &ProfileRun) -> Result<(Trainer, Views), String> {
     let mut trainer = match &saved {
         Some(saved) => {
             let c = &saved.checkpoint;
-            let mut t =
-                Trainer::restore(ctx, &cameras, &stage, &c.trainer).map_err(|e| e.to_string())?;
+            let mut t = Trainer::restore(ctx, &cameras, &stage, &c.trainer)?;
             t.iteration = 0;
             t
         }
         None => {
             let mut rng = Pcg32::new(config.seed);
             let (initial, _) = initial_surfels(
-                &config.init,
+                config.init,
                 config.random_points,
                 format,
                 Some(&data_dir),
                 &cameras,
                 &views.train_images,
                 &mut rng,
-            )
-            .map_err(|e| e.to_string())?;
-            let mut t = Trainer::new(ctx, &cameras, &initial, &stage).map_err(|e| e.to_string())?;
+            )?;
+            let mut t = Trainer::new(ctx, &cameras, &initial, &stage)?;
             if p.joint {
                 let times = distinct_times(&views.train).len();
                 let field = config.field(field_box(&initial), times, format == Format::DNerf);
-                t.enable_field(&field, config.seed)
-                    .map_err(|e| e.to_string())?;
+                t.enable_field(&field, config.seed)?;
             }
             t
         }
@@ -124,8 +135,8 @@ fn report(
     cameras: &[crate::camera::Camera],
     profile: &Profile,
     frames: &[Vec<ScopeTime>],
-    mean_host: f64,
-) -> Result<(), String> {
+    (mean_host, barriers): (f64, f64),
+) -> Result<(), JobError> {
     let cam = &cameras[0];
     let stage_name = if trainer.field.is_some() {
         "joint (field on)"
@@ -145,10 +156,11 @@ fn report(
     );
     print!("{}", profile.table());
     println!("host time per step (submit to results, incl. GPU): {mean_host:.1} ms");
+    println!("barriers per step (placed from the passes' declared accesses): {barriers:.1}");
     if let Some(out) = &p.out {
-        std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+        std::fs::create_dir_all(out).map_err(FileError::at(out))?;
         let json = format!(
-            "{{\"device\": {}, \"stage\": {}, \"steps\": {}, \"width\": {}, \"height\": {}, \"surfels\": {}, \"pairs\": {}, \"host_ms_mean\": {mean_host:.3}, \"gpu\": {}}}\n",
+            "{{\"device\": {}, \"stage\": {}, \"steps\": {}, \"width\": {}, \"height\": {}, \"surfels\": {}, \"pairs\": {}, \"host_ms_mean\": {mean_host:.3}, \"barriers_per_step\": {barriers:.2}, \"gpu\": {}}}\n",
             json_string(&ctx.info().name),
             json_string(stage_name),
             p.steps,
@@ -158,9 +170,8 @@ fn report(
             trainer.last_pairs,
             profile.to_json()
         );
-        write_atomic(&out.join("profile.json"), json.as_bytes()).map_err(|e| e.to_string())?;
-        write_atomic(&out.join("trace.json"), chrome_trace(frames).as_bytes())
-            .map_err(|e| e.to_string())?;
+        write_file(&out.join("profile.json"), json.as_bytes())?;
+        write_file(&out.join("trace.json"), chrome_trace(frames).as_bytes())?;
         println!(
             "wrote {} and {}",
             out.join("profile.json").display(),

@@ -1,6 +1,7 @@
 //! `st2dgs-vk render`: a trained run (at any time) or 2DGS surfels from a
 //! PLY, rendered for a camera file or views of a dataset, as RGB, alpha,
 //! normal and depth images; optionally a sequence (time sweep and/or orbit).
+use super::{options, JobError};
 use crate::camera::Camera;
 use crate::data::{self, Split};
 use crate::gpu::Context;
@@ -44,21 +45,21 @@ pub struct RenderJob {
 
 impl RenderJob {
     /// Refuses what cannot render, before any device work.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), JobError> {
         if self.sh_degree > 3 {
-            return Err(format!("--sh-degree {}: 0..=3", self.sh_degree));
+            return options(format!("--sh-degree {}: 0..=3", self.sh_degree));
         }
         if !(self.scale > 0.0 && self.scale <= 16.0) {
-            return Err(format!("--scale {}: in (0, 16]", self.scale));
+            return options(format!("--scale {}: in (0, 16]", self.scale));
         }
         if let Some(time) = self.time.filter(|t| !(0.0..=1.0).contains(t)) {
-            return Err(format!("--time {time}: in [0, 1]"));
+            return options(format!("--time {time}: in [0, 1]"));
         }
         if self.frames == 0 {
-            return Err("--frames 0: a sequence has at least 1 frame".into());
+            return options("--frames 0: a sequence has at least 1 frame");
         }
         if self.frames > 1 && !self.sweep && !self.orbit {
-            return Err(format!(
+            return options(format!(
                 "--frames {} needs --sweep and/or --orbit",
                 self.frames
             ));
@@ -74,16 +75,16 @@ struct Target {
     time: f64,
 }
 
-pub fn render(ctx: &Context, job: &RenderJob) -> Result<(), String> {
+pub fn render(ctx: &Context, job: &RenderJob) -> Result<(), JobError> {
     job.check()?;
     let saved = job.run.as_deref().map(SavedRun::read).transpose()?;
     let mut model = match (&saved, &job.splats) {
         (Some(saved), _) => saved.model(ctx)?,
         (None, Some(path)) => {
-            let surfels = ply::read(path).map_err(|e| e.to_string())?;
-            Model::new(ctx, &surfels, None, [0.0; 3]).map_err(|e| e.to_string())?
+            let surfels = ply::read(path)?;
+            Model::new(ctx, &surfels, None, [0.0; 3])?
         }
-        (None, None) => return Err("give --run or --splats".into()),
+        (None, None) => return options("give --run or --splats"),
     };
     if let Some(bg) = job.background {
         model.settings.background = bg;
@@ -121,7 +122,7 @@ pub fn render(ctx: &Context, job: &RenderJob) -> Result<(), String> {
 
 /// The cameras to render: the camera file, else the dataset's (or the
 /// run's dataset's) chosen views, each with its own time.
-fn targets(job: &RenderJob, saved: Option<&SavedRun>) -> Result<Vec<Target>, String> {
+fn targets(job: &RenderJob, saved: Option<&SavedRun>) -> Result<Vec<Target>, JobError> {
     // A run's own dataset gives the cameras when none are named.
     let run_data = match (saved, &job.camera, &job.dataset) {
         (Some(saved), None, None) => Some(saved.dataset(None, "--dataset")?),
@@ -130,11 +131,11 @@ fn targets(job: &RenderJob, saved: Option<&SavedRun>) -> Result<Vec<Target>, Str
     match (&job.camera, job.dataset.as_ref().or(run_data.as_ref())) {
         (Some(path), _) => Ok(vec![Target {
             prefix: String::new(),
-            camera: data::read_camera(path).map_err(|e| e.to_string())?,
+            camera: data::read_camera(path)?,
             time: 0.0,
         }]),
         (None, Some(dir)) => {
-            let all = data::load_views(dir, job.split).map_err(|e| e.to_string())?;
+            let all = data::load_views(dir, job.split)?;
             if let (Some(t), false) = (job.time, job.sweep) {
                 println!("every view renders at --time {t}, not at its own time");
             }
@@ -147,7 +148,7 @@ fn targets(job: &RenderJob, saved: Option<&SavedRun>) -> Result<Vec<Target>, Str
                 })
                 .collect())
         }
-        (None, None) => Err("give --camera or --dataset".into()),
+        (None, None) => options("give --camera or --dataset"),
     }
 }
 
@@ -158,9 +159,9 @@ fn render_one(
     view: &Camera,
     t: f64,
     name: &str,
-) -> Result<(), String> {
+) -> Result<(), JobError> {
     let start = std::time::Instant::now();
-    let maps = model.render(view, t as f32).map_err(|e| e.to_string())?;
+    let maps = model.render(view, t as f32)?;
     let ms = start.elapsed().as_secs_f64() * 1e3;
     let image = RenderedImage {
         width: view.width,
@@ -185,7 +186,7 @@ fn render_one(
 }
 
 /// "all" or comma-separated indices below `count`.
-fn pick_views(spec: &str, count: usize) -> Result<Vec<usize>, String> {
+fn pick_views(spec: &str, count: usize) -> Result<Vec<usize>, JobError> {
     if spec == "all" {
         return Ok((0..count).collect());
     }
@@ -194,9 +195,9 @@ fn pick_views(spec: &str, count: usize) -> Result<Vec<usize>, String> {
             let i: usize = x
                 .trim()
                 .parse()
-                .map_err(|_| format!("--views {spec:?}: indices or \"all\""))?;
+                .map_err(|_| JobError::Options(format!("--views {spec:?}: indices or \"all\"")))?;
             if i >= count {
-                return Err(format!(
+                return options(format!(
                     "--views: view {i} does not exist (the split has {count})"
                 ));
             }

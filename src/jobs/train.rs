@@ -6,9 +6,11 @@
 //! Stages (paper §3, NOTES §2): a canonical warm-up without deformation (all
 //! frames of monocular data, one timestamp of multi-view data), then joint
 //! training of surfels and deformation field on random (camera, time) views.
+use super::{options, JobError};
 use crate::camera::{rig_centre_and_up, Camera};
 use crate::data::{self, distinct_times, Views};
-use crate::fsutil::write_atomic;
+use crate::fsutil::write_file;
+use crate::fsutil::FileError;
 use crate::gpu::Context;
 use crate::metrics::evaluate_views;
 use crate::progress::{format_duration, Progress};
@@ -16,7 +18,7 @@ use crate::run::checkpoint::{self, Checkpoint};
 use crate::run::{self, RunRecord, SavedRun};
 use crate::splat::ply;
 use crate::train::session::Session;
-use crate::train::{TrainConfig, Trainer};
+use crate::train::{Named, TrainConfig, Trainer};
 use serde_json::{json, Value};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -54,9 +56,23 @@ pub struct RunSummary {
     pub interrupted: bool,
 }
 
+impl RunSummary {
+    /// A run stopped on request: no evaluation.
+    fn interrupted(session: &Session, elapsed: f64) -> Self {
+        Self {
+            test_psnr: f64::NAN,
+            test_ssim: f64::NAN,
+            surfels: session.trainer.state.count(),
+            iterations: session.iteration(),
+            wall_seconds: elapsed,
+            interrupted: true,
+        }
+    }
+}
+
 /// The built-in scene: the synthetic multi-view generator's `simple` preset
 /// (ground-truth surfaces included), written into the run folder.
-fn builtin_scene(out: &Path) -> Result<PathBuf, String> {
+fn builtin_scene(out: &Path) -> Result<PathBuf, JobError> {
     let dir = out.join("scene");
     if dir.join("train_meta.json").exists() {
         return Ok(dir);
@@ -72,7 +88,7 @@ fn builtin_scene(out: &Path) -> Result<PathBuf, String> {
         gt_points: 20_000,
         seed: 0,
     };
-    crate::synth::write_dataset(&dir, &options, &mut |_| {}).map_err(|e| e.to_string())?;
+    crate::synth::write_dataset(&dir, &options, &mut |_| {})?;
     Ok(dir)
 }
 
@@ -86,18 +102,17 @@ struct Setup {
 
 /// The checkpoint to continue (`--resume`), the dataset, the config (written
 /// to the run folder) and the views with their images.
-fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, String> {
+fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, JobError> {
     let resumed = if run.resume {
         if run.config_file.is_some() || !run.overrides.is_empty() || run.preset.is_some() {
-            return Err(
-                "--resume continues a run with its own config: drop --config, --preset and --set"
-                    .into(),
+            return options(
+                "--resume continues a run with its own config: drop --config, --preset and --set",
             );
         }
         Some(SavedRun::read(&run.out)?)
     } else {
         if run.out.join(run::CHECKPOINT).exists() {
-            return Err(format!(
+            return options(format!(
                 "{} already holds a run (checkpoint.bin): continue it with --resume or choose another --out",
                 run.out.display()
             ));
@@ -114,7 +129,7 @@ fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, String> {
             run::absolute_dataset(&builtin_scene(&run.out)?)?
         }
     };
-    let format = data::detect_format(&data).map_err(|e| e.to_string())?;
+    let format = data::detect_format(&data)?;
     let config = match &resumed {
         Some(saved) => saved.config(format)?,
         None => run::resolve_config(
@@ -125,18 +140,17 @@ fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, String> {
             ctx.info().is_gpu(),
         )?,
     };
-    write_atomic(
+    write_file(
         &run.out.join(run::CONFIG),
         run::config_text(&config).as_bytes(),
-    )
-    .map_err(|e| format!("{}: {e}", run.out.display()))?;
+    )?;
     let views = run::load_views(&data, format, &config)?;
     let cameras: Vec<Camera> = views.train.iter().map(|v| v.camera.clone()).collect();
     let record = RunRecord {
-        data_fingerprint: data::fingerprint(&data).map_err(|e| e.to_string())?,
+        data_fingerprint: data::fingerprint(&data)?,
         data,
         format,
-        background: config.background_colour(format)?,
+        background: config.background_colour(format),
         orbit: rig_centre_and_up(&cameras),
     };
     Ok(Setup {
@@ -148,7 +162,7 @@ fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, String> {
 }
 
 /// A fresh session, its initial surfels reported.
-fn new_session(ctx: &Context, setup: &Setup, quiet: bool) -> Result<Session, String> {
+fn new_session(ctx: &Context, setup: &Setup, quiet: bool) -> Result<Session, JobError> {
     let (config, views) = (&setup.config, &setup.views);
     let (session, method, count) = Session::new(
         ctx,
@@ -165,7 +179,7 @@ fn new_session(ctx: &Context, setup: &Setup, quiet: bool) -> Result<Session, Str
             views.train.len(),
             session.times().len(),
             views.test.len(),
-            config.preset
+            config.preset.name()
         );
     }
     Ok(session)
@@ -177,7 +191,7 @@ fn resume_session(
     setup: &Setup,
     c: &Checkpoint,
     path: &Path,
-) -> Result<(Session, u64), String> {
+) -> Result<(Session, u64), JobError> {
     let (state, done) =
         run::session_state(&c.meta, path, &setup.config, c.trainer.field.is_some())?;
     let session = Session::restore(
@@ -214,12 +228,12 @@ enum Stop {
     Interrupted,
 }
 
-pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
+pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, JobError> {
     let command_start = Instant::now();
     if run.pause_at == Some(0) {
-        return Err("--pause-at 0: iterations count from 1, so the run would never pause".into());
+        return options("--pause-at 0: iterations count from 1, so the run would never pause");
     }
-    std::fs::create_dir_all(&run.out).map_err(|e| format!("{}: {e}", run.out.display()))?;
+    std::fs::create_dir_all(&run.out).map_err(FileError::at(&run.out))?;
     let _lock = run::lock(&run.out)?;
     let setup = setup(ctx, run)?;
     let ckpt_path = run.out.join(run::CHECKPOINT);
@@ -243,7 +257,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         .pause_at
         .filter(|&n| n <= done_before || n > session.total())
     {
-        return Err(format!(
+        return options(format!(
             "--pause-at {n}: this run goes from iteration {} to {}, so it would never pause there",
             done_before + 1,
             session.total()
@@ -255,15 +269,18 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
         before,
         evaluating: 0.0,
     };
-    let save = |session: &Session, elapsed: f64| -> Result<(), String> {
+    let save = |session: &Session, elapsed: f64| -> Result<(), JobError> {
         let meta = setup.record.meta(
             &setup.config,
             &session.state(),
             session.iteration(),
             elapsed,
         );
-        let trainer = session.trainer.snapshot().map_err(|e| e.to_string())?;
-        checkpoint::write(&ckpt_path, &Checkpoint { meta, trainer })
+        let saved = Checkpoint {
+            meta,
+            trainer: session.trainer.snapshot()?,
+        };
+        Ok(checkpoint::write(&ckpt_path, &saved)?)
     };
     let stop = train_loop(ctx, run, &setup, &mut session, &mut clock, &save)?;
     let elapsed = clock.training_seconds();
@@ -275,14 +292,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, String> {
                 ckpt_path.display()
             );
         }
-        return Ok(RunSummary {
-            test_psnr: f64::NAN,
-            test_ssim: f64::NAN,
-            surfels: session.trainer.state.count(),
-            iterations: session.iteration(),
-            wall_seconds: elapsed,
-            interrupted: true,
-        });
+        return Ok(RunSummary::interrupted(&session, elapsed));
     }
     finish_run(
         ctx,
@@ -303,25 +313,25 @@ fn train_loop(
     setup: &Setup,
     session: &mut Session,
     clock: &mut Clock,
-    save: &dyn Fn(&Session, f64) -> Result<(), String>,
-) -> Result<Stop, String> {
+    save: &dyn Fn(&Session, f64) -> Result<(), JobError>,
+) -> Result<Stop, JobError> {
     let config = &setup.config;
     let log_path = run.out.join(run::LOG);
     let mut log = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(&log_path)
-        .map_err(|e| format!("{}: {e}", log_path.display()))?;
+        .map_err(FileError::at(&log_path))?;
     let mut progress = Progress::new(session.total(), session.iteration());
     crate::interrupt::install();
     let mut budget_noted = false;
     while !session.finished() {
-        let (iteration, stage, entry) = session.step().map_err(|e| {
+        let (iteration, stage, entry) = session.step().map_err(|source| {
             progress.finish();
-            format!(
-                "{e}; the last checkpoint ({}) is intact",
-                run.out.join(run::CHECKPOINT).display()
-            )
+            JobError::StoppedTraining {
+                source,
+                checkpoint: run.out.join(run::CHECKPOINT),
+            }
         })?;
         let elapsed = clock.training_seconds();
         writeln!(
@@ -329,7 +339,7 @@ fn train_loop(
             "{{\"iteration\": {iteration}, \"stage\": \"{stage}\", \"time\": {:.4}, \"loss\": {:.6}, \"photometric\": {:.6}, \"psnr\": {:.3}, \"surfels\": {}, \"step_ms\": {:.2}, \"elapsed_s\": {elapsed:.2}}}",
             entry.time, entry.loss, entry.photometric, entry.psnr, entry.surfels, entry.step_ms
         )
-        .map_err(|e| format!("{}: {e}", log_path.display()))?;
+        .map_err(FileError::at(&log_path))?;
         if !run.quiet {
             progress.update(
                 iteration,
@@ -403,11 +413,9 @@ fn evaluate_now(
     setup: &Setup,
     session: &Session,
     elapsed: f64,
-) -> Result<(), String> {
-    let snapshot = session.trainer.snapshot().map_err(|e| e.to_string())?;
-    let mut model = snapshot
-        .model(ctx, setup.record.background)
-        .map_err(|e| e.to_string())?;
+) -> Result<(), JobError> {
+    let snapshot = session.trainer.snapshot()?;
+    let mut model = snapshot.model(ctx, setup.record.background)?;
     let views = &setup.views;
     let (psnr, ssim, _) = evaluate_views(
         &mut model,
@@ -417,7 +425,13 @@ fn evaluate_now(
         None,
     )?;
     let path = run.out.join(run::EVALUATION_LOG);
-    run::append_evaluation(&path, session.iteration(), elapsed, psnr, ssim)
+    Ok(run::append_evaluation(
+        &path,
+        session.iteration(),
+        elapsed,
+        psnr,
+        ssim,
+    )?)
 }
 
 /// Final outputs: canonical surfels, test renders and metrics, exported frames.
@@ -429,11 +443,11 @@ fn finish_run(
     trainer: &Trainer,
     iterations: u64,
     train_seconds: f64,
-) -> Result<RunSummary, String> {
+) -> Result<RunSummary, JobError> {
     let (config, views, background) = (&setup.config, &setup.views, setup.record.background);
-    let snapshot = trainer.snapshot().map_err(|e| e.to_string())?;
-    ply::write(&run.out.join("surfels.ply"), &snapshot.surfels).map_err(|e| e.to_string())?;
-    let mut model = snapshot.model(ctx, background).map_err(|e| e.to_string())?;
+    let snapshot = trainer.snapshot()?;
+    ply::write(&run.out.join("surfels.ply"), &snapshot.surfels)?;
+    let mut model = snapshot.model(ctx, background)?;
     if !run.quiet {
         eprintln!("rendering {} evaluation views", views.test.len());
     }
@@ -467,29 +481,27 @@ fn finish_run(
         "configured_iterations": config.warmup_iterations + config.iterations,
         "surfels": snapshot.surfels.len(),
         "train_seconds": train_seconds,
-        "preset": config.preset,
+        "preset": config.preset.name(),
         "device": ctx.info().name,
     });
-    write_atomic(
+    write_file(
         &run.out.join("metrics.json"),
         format!("{}\n", serde_json::to_string_pretty(&metrics).unwrap()).as_bytes(),
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     if run.export_frames {
         let dir = run.out.join("frames");
-        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        std::fs::create_dir_all(&dir).map_err(FileError::at(&dir))?;
         let mut list = Vec::new();
         for (k, &t) in times.iter().enumerate() {
-            let s = model.surfels_at(t as f32).map_err(|e| e.to_string())?;
+            let s = model.surfels_at(t as f32)?;
             let name = format!("frame_{k:04}.ply");
-            ply::write(&dir.join(&name), &s).map_err(|e| e.to_string())?;
+            ply::write(&dir.join(&name), &s)?;
             list.push(json!({"file": name, "time": t}));
         }
-        write_atomic(
+        write_file(
             &dir.join("frames.json"),
             format!("{}\n", Value::Array(list)).as_bytes(),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
     }
     if !run.quiet {
         println!(

@@ -66,6 +66,22 @@ pub enum DepthSource {
     Expected,
 }
 
+/// Each buffer holds at least its count of floats for a view of `camera`'s size.
+fn check_sizes(camera: &Camera, need: &[(&Buffer<f32>, usize)]) -> gpu::Result<()> {
+    match need.iter().find(|(b, n)| b.len() < *n) {
+        Some((b, n)) => Err(GpuError::BufferSize {
+            name: b.name().into(),
+            problem: format!(
+                "{} floats, {n} needed for a {}x{} view",
+                b.len(),
+                camera.width,
+                camera.height
+            ),
+        }),
+        None => Ok(()),
+    }
+}
+
 struct Scratch {
     pixels: usize,
     stats: Buffer<f32>,
@@ -138,19 +154,7 @@ impl Losses {
             (v_maps, channel::OUTPUTS * pixels),
             (loss, slot::COUNT),
         ];
-        for (b, n) in need {
-            if b.len() < n {
-                return Err(GpuError::BufferSize {
-                    name: b.name().into(),
-                    problem: format!(
-                        "{} floats, {n} needed for a {}x{} view",
-                        b.len(),
-                        camera.width,
-                        camera.height
-                    ),
-                });
-            }
-        }
+        check_sizes(camera, &need)?;
         let base = LossPush {
             intrinsics: [
                 camera.fx as f32,
@@ -197,7 +201,7 @@ impl Losses {
             let strips = along.div_ceil(BLUR_STRIP) as usize * lines as usize;
             rec.run(
                 blur,
-                &[src.binding(), dst.binding()],
+                &[src.bind("Src"), dst.bind("Dst")],
                 &push,
                 groups(planes * strips),
             )
@@ -205,34 +209,36 @@ impl Losses {
         rec.begin_scope("losses");
         rec.run(
             prepare,
-            &[maps.binding(), target.binding(), s.stats.binding()],
+            &[
+                maps.bind("Maps"),
+                target.bind("Target"),
+                s.stats.bind("Stats"),
+            ],
             &base,
             groups(pixels),
         )?;
-        rec.barrier();
         blur_pass(rec, &s.stats, &s.blur_tmp, 15, 0)?;
-        rec.barrier();
         blur_pass(rec, &s.blur_tmp, &s.stats, 15, 1)?;
-        rec.barrier();
         rec.run(
             partials,
-            &[s.stats.binding(), s.partials.binding(), loss.binding()],
+            &[
+                s.stats.bind("Stats"),
+                s.partials.bind("Partials"),
+                loss.bind("Loss"),
+            ],
             &base,
             groups(pixels),
         )?;
-        rec.barrier();
         blur_pass(rec, &s.partials, &s.blur_tmp, 9, 0)?;
-        rec.barrier();
         blur_pass(rec, &s.blur_tmp, &s.partials, 9, 1)?;
-        rec.barrier();
         rec.run(
             photometric,
             &[
-                maps.binding(),
-                target.binding(),
-                s.partials.binding(),
-                v_maps.binding(),
-                loss.binding(),
+                maps.bind("Maps"),
+                target.bind("Target"),
+                s.partials.bind("Blurred"),
+                v_maps.bind("VMaps"),
+                loss.bind("Loss"),
             ],
             &base,
             groups(pixels),
@@ -240,23 +246,25 @@ impl Losses {
         rec.run(
             geometry,
             &[
-                maps.binding(),
-                target.binding(),
-                v_maps.binding(),
-                s.dpoints.binding(),
-                loss.binding(),
+                maps.bind("Maps"),
+                target.bind("Target"),
+                v_maps.bind("VMaps"),
+                s.dpoints.bind("DPoints"),
+                loss.bind("Loss"),
             ],
             &base,
             groups(pixels),
         )?;
-        rec.barrier();
         rec.run(
             depth_grad,
-            &[maps.binding(), s.dpoints.binding(), v_maps.binding()],
+            &[
+                maps.bind("Maps"),
+                s.dpoints.bind("DPoints"),
+                v_maps.bind("VMaps"),
+            ],
             &base,
             groups(pixels),
         )?;
-        rec.barrier();
         rec.end_scope();
         Ok(())
     }

@@ -6,7 +6,7 @@ use super::decimate::decimate;
 use super::extract::extract;
 use super::{TriMesh, TsdfVolume};
 use crate::camera::{rig_centre_and_up, Camera};
-use crate::gpu::{Context, Recorder};
+use crate::gpu::{self, Context, Recorder};
 use crate::model::Model;
 use crate::render::DepthKind;
 use crate::splat::Surfels;
@@ -151,24 +151,21 @@ pub fn mesh_at(
     time: f32,
     settings: &FusionSettings,
     mut on_view: impl FnMut(),
-) -> Result<(TriMesh, MeshSeconds), String> {
+) -> gpu::Result<(TriMesh, MeshSeconds)> {
     let start = std::time::Instant::now();
-    let surfels = model.surfels_at(time).map_err(|e| e.to_string())?;
+    let surfels = model.surfels_at(time)?;
     let Some((lo, hi, voxel)) = fusion_box(&surfels, settings.resolution) else {
         return Ok((TriMesh::default(), MeshSeconds::default()));
     };
-    let volume = TsdfVolume::new(ctx, lo, hi, voxel, settings.trunc_voxels * voxel)
-        .map_err(|e| e.to_string())?;
-    let mut rec = Recorder::new(ctx).map_err(|e| e.to_string())?;
+    let volume = TsdfVolume::new(ctx, lo, hi, voxel, settings.trunc_voxels * voxel)?;
+    let mut rec = Recorder::new(ctx)?;
     for cam in cameras {
-        let maps = model.render_on_gpu(cam, time).map_err(|e| e.to_string())?;
-        volume
-            .record_integrate(&mut rec, maps, cam, settings.depth)
-            .map_err(|e| e.to_string())?;
-        rec.submit().map_err(|e| e.to_string())?;
+        let maps = model.render_on_gpu(cam, time)?;
+        volume.record_integrate(&mut rec, maps, cam, settings.depth)?;
+        rec.submit()?;
         on_view();
     }
-    let grid = volume.download().map_err(|e| e.to_string())?;
+    let grid = volume.download()?;
     let fused = std::time::Instant::now();
     let mesh = extract(&grid).keep_largest_components(settings.keep_components);
     let extracted = std::time::Instant::now();

@@ -176,7 +176,7 @@ impl TriMesh {
 
     /// Binary little-endian PLY: vertices (x, y, z, nx, ny, nz, red, green,
     /// blue), faces (uchar count, int indices). Written atomically.
-    pub fn write_ply(&self, path: &Path) -> Result<(), String> {
+    pub fn write_ply(&self, path: &Path) -> Result<(), crate::fsutil::FileError> {
         let n = self.positions.len();
         let mut out = Vec::with_capacity(n * 27 + self.triangles.len() * 13 + 300);
         write!(
@@ -204,6 +204,6 @@ impl TriMesh {
                 out.extend_from_slice(&(*v as i32).to_le_bytes());
             }
         }
-        crate::fsutil::write_atomic(path, &out).map_err(|e| format!("{}: {e}", path.display()))
+        crate::fsutil::write_atomic(path, &out).map_err(crate::fsutil::FileError::at(path))
     }
 }

@@ -138,15 +138,14 @@ impl TsdfVolume {
         rec.run(
             &self.integrate,
             &[
-                maps.binding(),
-                self.tsdf.binding(),
-                self.weight.binding(),
-                self.colour.binding(),
+                maps.bind("Maps"),
+                self.tsdf.bind("Tsdf"),
+                self.weight.bind("Weight"),
+                self.colour.bind("Colour"),
             ],
             &push,
             Grid::Groups(groups),
         )?;
-        rec.barrier();
         Ok(())
     }
 

@@ -84,7 +84,8 @@ impl Adam {
         })
     }
 
-    /// Records one step of every group (no barriers between groups, one after).
+    /// Records one step of every group (the groups' buffers are disjoint, so
+    /// their dispatches need no barriers between them).
     pub fn record(&self, rec: &mut Recorder, groups: &mut [ParamGroup]) -> gpu::Result<()> {
         rec.begin_scope("adam");
         for g in groups.iter_mut() {
@@ -121,17 +122,16 @@ impl Adam {
             rec.run(
                 &self.kernel,
                 &[
-                    g.params.binding(),
-                    g.grads.binding(),
-                    g.state.m1.binding(),
-                    g.state.m2.binding(),
-                    mask.binding(),
+                    g.params.bind("Params"),
+                    g.grads.bind("Grads"),
+                    g.state.m1.bind("Moment1"),
+                    g.state.m2.bind("Moment2"),
+                    mask.bind("Mask"),
                 ],
                 &push,
                 Grid::Groups((n as u64).div_ceil(WORKGROUP as u64)),
             )?;
         }
-        rec.barrier();
         rec.end_scope();
         Ok(())
     }

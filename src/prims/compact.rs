@@ -42,15 +42,14 @@ impl Compact {
         check_capacity("compaction", self.capacity, &[flags, index_from_packed])?;
         self.grid.record(rec, count, WORKGROUP, 0, "compaction")?;
         rec.fill_one(kept, 0, 0); // stays 0 when there are no elements
-        rec.barrier();
         self.scan
             .record(rec, flags, &self.positions, Count::Gpu(self.grid.meta(), 4))?;
         let bindings = [
-            flags.binding(),
-            self.positions.binding(),
-            index_from_packed.binding(),
-            kept.binding(),
-            self.grid.meta().binding(),
+            flags.bind("Flags"),
+            self.positions.bind("Positions"),
+            index_from_packed.bind("Packed"),
+            kept.bind("OutCount"),
+            self.grid.meta().bind("Meta"),
         ];
         rec.run(
             &self.scatter,
@@ -58,7 +57,6 @@ impl Compact {
             &(),
             Grid::Indirect(self.grid.meta(), 0),
         )?;
-        rec.barrier();
         Ok(())
     }
 }

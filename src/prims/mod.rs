@@ -50,7 +50,6 @@ fn count_source<'a>(
                 });
             }
             rec.fill_one(slot, 0, n);
-            rec.barrier();
             Ok((slot, 0))
         }
         Count::Gpu(buffer, index) => {
@@ -114,7 +113,7 @@ impl GridFromCount {
             count_source(rec, count, &self.host_count, self.capacity, what)?;
         rec.run(
             &self.args,
-            &[count_buffer.binding(), self.meta.binding()],
+            &[count_buffer.bind("Count"), self.meta.bind("Out")],
             &DispatchArgsPush {
                 count_index,
                 max_count: self.capacity as u32,

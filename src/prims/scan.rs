@@ -96,7 +96,7 @@ impl Scan {
         let levels = self.level_sums.len() + 1;
         rec.run(
             &self.setup,
-            &[count_buffer.binding(), self.meta.binding()],
+            &[count_buffer.bind("Count"), self.meta.bind("Meta")],
             &ScanSetupPush {
                 count_index,
                 max_count: self.capacity as u32,
@@ -105,7 +105,6 @@ impl Scan {
             },
             Grid::Groups(1),
         )?;
-        rec.barrier();
         self.record_level(rec, 0, input, output)
     }
 
@@ -124,30 +123,32 @@ impl Scan {
         let Some(sums) = self.level_sums.get(level) else {
             // Top level: a single block, no offsets (meta stands in for them).
             let bindings = [
-                input.binding(),
-                output.binding(),
-                self.meta.binding(),
-                self.meta.binding(),
+                input.bind("Input"),
+                output.bind("Output"),
+                self.meta.bind("Offsets"),
+                self.meta.bind("Meta"),
             ];
             rec.run(&self.block_scan, &bindings, &push, grid)?;
-            rec.barrier();
             return Ok(());
         };
         rec.run(
             &self.reduce,
-            &[input.binding(), sums.binding(), self.meta.binding()],
+            &[
+                input.bind("Input"),
+                sums.bind("Sums"),
+                self.meta.bind("Meta"),
+            ],
             &ScanReducePush {
                 level: level as u32,
             },
             Grid::Indirect(&self.meta, (META_ARGS + 4 * level) as u32),
         )?;
-        rec.barrier();
         self.record_level(rec, level + 1, sums, sums)?;
         let bindings = [
-            input.binding(),
-            output.binding(),
-            sums.binding(),
-            self.meta.binding(),
+            input.bind("Input"),
+            output.bind("Output"),
+            sums.bind("Offsets"),
+            self.meta.bind("Meta"),
         ];
         rec.run(
             &self.block_scan,
@@ -158,7 +159,6 @@ impl Scan {
             },
             grid,
         )?;
-        rec.barrier();
         Ok(())
     }
 }

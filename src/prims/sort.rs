@@ -53,7 +53,7 @@ impl RadixSort {
         let items_ok =
             config.items_per_invocation >= 1 && 64 * config.items_per_invocation < 65_536;
         if !(RADIX as u32..=MAX_WORKGROUP).contains(&config.workgroup_size) || !items_ok {
-            return Err(GpuError::Reflection {
+            return Err(GpuError::Unsupported {
                 kernel: "prims/radix_scatter".into(),
                 problem: format!(
                     "workgroups of {}..={MAX_WORKGROUP} invocations with 1..=1023 items each, not {:?}",
@@ -104,7 +104,6 @@ impl RadixSort {
         }
         self.grid
             .record(rec, count, self.block as u32, RADIX as u32, "radix sort")?;
-        rec.barrier();
         let passes = key_bits.div_ceil(RADIX_BITS);
         let mut src = (keys, values);
         let mut dst = (&self.alt_keys, &self.alt_values);
@@ -115,19 +114,17 @@ impl RadixSort {
                 digit_mask: (1u32 << (key_bits - shift).min(RADIX_BITS)) - 1,
             };
             let grid = || Grid::Indirect(self.grid.meta(), 0);
-            rec.begin_scope("radix histogram");
-            rec.run(
+            rec.pass(
+                "radix histogram",
                 &self.histogram,
                 &[
-                    src.0.binding(),
-                    self.hist.binding(),
-                    self.grid.meta().binding(),
+                    src.0.bind("Keys"),
+                    self.hist.bind("Hist"),
+                    self.grid.meta().bind("Meta"),
                 ],
                 &push,
                 grid(),
             )?;
-            rec.barrier();
-            rec.end_scope();
             rec.begin_scope("radix scan");
             self.scan.record(
                 rec,
@@ -136,18 +133,15 @@ impl RadixSort {
                 Count::Gpu(self.grid.meta(), META_HIST_LEN),
             )?;
             rec.end_scope();
-            rec.begin_scope("radix scatter");
             let bindings = [
-                src.0.binding(),
-                src.1.binding(),
-                dst.0.binding(),
-                dst.1.binding(),
-                self.hist.binding(),
-                self.grid.meta().binding(),
+                src.0.bind("KeysIn"),
+                src.1.bind("ValuesIn"),
+                dst.0.bind("KeysOut"),
+                dst.1.bind("ValuesOut"),
+                self.hist.bind("Offsets"),
+                self.grid.meta().bind("Meta"),
             ];
-            rec.run(&self.scatter, &bindings, &push, grid())?;
-            rec.barrier();
-            rec.end_scope();
+            rec.pass("radix scatter", &self.scatter, &bindings, &push, grid())?;
             std::mem::swap(&mut src, &mut dst);
         }
         if passes % 2 == 1 {
@@ -155,7 +149,6 @@ impl RadixSort {
             // the GPU, so the whole capacity is copied back.
             rec.copy(&self.alt_keys, keys, self.capacity);
             rec.copy(&self.alt_values, values, self.capacity);
-            rec.barrier();
         }
         Ok(())
     }

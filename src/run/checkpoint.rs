@@ -7,11 +7,43 @@
 //! JSON, the arrays in header order, then (version 3) the FNV-1a 64 of all
 //! the bytes before it, so that a changed value is found, not trained on.
 use crate::deform::{FieldConfig, OpacityMode};
-use crate::fsutil::{fnv1a64, write_atomic, FNV_START};
+use crate::fsutil::{fnv1a64, write_atomic, FileError, FNV_START};
 use crate::splat::{ColorModel, Surfels};
-use crate::train::{AdamSnapshot, FieldSnapshot, TrainerSnapshot};
+use crate::train::{AdamSnapshot, FieldSnapshot, Setting, TrainerSnapshot};
 use serde_json::{json, Value};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+impl CheckpointError {
+    fn unusable(path: &Path) -> impl Fn(String) -> Self + '_ {
+        move |problem| Self::Unusable {
+            path: path.into(),
+            problem,
+        }
+    }
+}
+
+/// A checkpoint that cannot be written or read; each names the file.
+#[derive(Debug, Error)]
+pub enum CheckpointError {
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error("{path}: not a usable checkpoint: {problem}")]
+    Unusable { path: PathBuf, problem: String },
+    #[error("{path}: not written: {array}[{index}] is {value} (training diverged)")]
+    Diverged {
+        path: PathBuf,
+        array: String,
+        index: usize,
+        value: f32,
+    },
+    #[error("{path}: cannot write the checkpoint ({source}); {}", if *.previous_intact { "the previous checkpoint there is intact" } else { "there was no checkpoint before" })]
+    NotWritten {
+        path: PathBuf,
+        source: std::io::Error,
+        previous_intact: bool,
+    },
+}
 
 const MAGIC: &[u8] = b"ST2DGS-CHECKPOINT\n";
 /// 2: the MLP layout pads each head's output bias to 4 floats; 3: a
@@ -50,13 +82,14 @@ pub fn field_config_json(f: &FieldConfig) -> Value {
         "multires": f.multires,
         "time_resolution": f.time_resolution,
         "width": f.width,
-        "opacity_mode": f.opacity_mode.name(),
+        "opacity_mode": f.opacity_mode.to_json(),
         "aabb_min": f.aabb.0,
         "aabb_max": f.aabb.1,
     })
 }
 
-pub fn field_config_from_json(v: &Value) -> Result<FieldConfig, String> {
+/// The field's shape from a checkpoint header; the error says which entry is wrong.
+fn field_config_from_json(v: &Value) -> Result<FieldConfig, String> {
     let u = |k: &str| {
         v.get(k)
             .and_then(Value::as_u64)
@@ -88,9 +121,9 @@ pub fn field_config_from_json(v: &Value) -> Result<FieldConfig, String> {
         .collect::<Result<Vec<u32>, _>>()?;
     let mode = v
         .get("opacity_mode")
-        .and_then(Value::as_str)
-        .and_then(OpacityMode::parse)
-        .ok_or("field.opacity_mode is missing or unknown")?;
+        .map(OpacityMode::from_json)
+        .ok_or("field.opacity_mode is missing")?
+        .map_err(|e| format!("field.opacity_mode: {e}"))?;
     let config = FieldConfig {
         channels: u("channels")?,
         spatial_resolution: u("spatial_resolution")?,
@@ -100,7 +133,7 @@ pub fn field_config_from_json(v: &Value) -> Result<FieldConfig, String> {
         opacity_mode: mode,
         aabb: (vec3("aabb_min")?, vec3("aabb_max")?),
     };
-    config.validate()?;
+    config.validate().map_err(|e| e.to_string())?;
     Ok(config)
 }
 
@@ -133,16 +166,17 @@ fn arrays(s: &TrainerSnapshot) -> Vec<(String, &[f32])> {
 }
 
 /// Writes `checkpoint` to `path` atomically.
-pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<(), String> {
+pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<(), CheckpointError> {
     let s = &checkpoint.trainer;
     let list = arrays(s);
     for (name, data) in &list {
-        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-            return Err(format!(
-                "{}: not written: {name}[{i}] is {} (training diverged)",
-                path.display(),
-                data[i]
-            ));
+        if let Some(index) = data.iter().position(|v| !v.is_finite()) {
+            return Err(CheckpointError::Diverged {
+                path: path.into(),
+                array: name.clone(),
+                index,
+                value: data[index],
+            });
         }
     }
     let header = json!({
@@ -172,23 +206,17 @@ pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<(), String> {
     }
     let checksum = fnv1a64(FNV_START, &bytes);
     bytes.extend_from_slice(&checksum.to_le_bytes());
-    write_atomic(path, &bytes).map_err(|e| {
-        let before = if path.is_file() {
-            "the previous checkpoint there is intact"
-        } else {
-            "there was no checkpoint before"
-        };
-        format!(
-            "{}: cannot write the checkpoint ({e}); {before}",
-            path.display()
-        )
+    write_atomic(path, &bytes).map_err(|source| CheckpointError::NotWritten {
+        path: path.into(),
+        source,
+        previous_intact: path.is_file(),
     })
 }
 
 /// Reads a checkpoint written by `write`.
-pub fn read(path: &Path) -> Result<Checkpoint, String> {
-    let file = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let bad = |problem: String| format!("{}: not a usable checkpoint: {problem}", path.display());
+pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
+    let file = std::fs::read(path).map_err(FileError::at(path))?;
+    let bad = CheckpointError::unusable(path);
     if !file.starts_with(MAGIC) {
         return Err(bad("wrong magic bytes".into()));
     }
@@ -221,7 +249,7 @@ pub fn read(path: &Path) -> Result<Checkpoint, String> {
         }
     };
     let mut at = MAGIC.len();
-    let take = |at: &mut usize, n: usize| -> Result<&[u8], String> {
+    let take = |at: &mut usize, n: usize| -> Result<&[u8], CheckpointError> {
         let end = at.checked_add(n).filter(|&e| e <= bytes.len());
         let end = end.ok_or_else(|| bad(format!("truncated at byte {at}")))?;
         let s = &bytes[*at..end];
@@ -240,7 +268,7 @@ pub fn read(path: &Path) -> Result<Checkpoint, String> {
         Some("rgb") => ColorModel::Rgb,
         _ => return Err(bad("header.color_model".into())),
     };
-    let u64_list = |v: &Value, what: &str| -> Result<Vec<u64>, String> {
+    let u64_list = |v: &Value, what: &str| -> Result<Vec<u64>, CheckpointError> {
         v.as_array()
             .and_then(|a| a.iter().map(Value::as_u64).collect::<Option<Vec<_>>>())
             .ok_or_else(|| bad(format!("header.{what}")))
@@ -252,7 +280,7 @@ pub fn read(path: &Path) -> Result<Checkpoint, String> {
     let field = match &header["field"] {
         Value::Null => None,
         f => Some((
-            field_config_from_json(&f["config"]).map_err(bad)?,
+            field_config_from_json(&f["config"]).map_err(&bad)?,
             u64_list(&f["adam_steps"], "field.adam_steps")?,
         )),
     };
@@ -281,7 +309,7 @@ pub fn read(path: &Path) -> Result<Checkpoint, String> {
             bytes.len() - at
         )));
     }
-    let mut get = |name: &str, len: usize| -> Result<Vec<f32>, String> {
+    let mut get = |name: &str, len: usize| -> Result<Vec<f32>, CheckpointError> {
         let v = data
             .remove(name)
             .ok_or_else(|| bad(format!("array {name} is missing")))?;

@@ -5,16 +5,84 @@
 //! the C ABI.
 pub mod checkpoint;
 
-use crate::data::{self, Format, Views};
+use crate::data::{self, DataError, Format, Views};
 use crate::fsutil::write_atomic;
-use crate::gpu::{json_string, Context};
+use crate::gpu::{json_string, Context, GpuError};
 use crate::model::Model;
 use crate::train::session::SessionState;
-use crate::train::{TrainConfig, CONFIG_KEYS};
-use checkpoint::Checkpoint;
+use crate::train::{ConfigError, TrainConfig, CONFIG_KEYS};
+use checkpoint::{Checkpoint, CheckpointError};
 use serde_json::{json, Value};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// What can go wrong with a run folder or the dataset it names.
+#[derive(Debug, Error)]
+pub enum RunError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: not valid JSON: {source}")]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error("{checkpoint}: the checkpoint names no dataset")]
+    NoDatasetRecorded { checkpoint: PathBuf },
+    #[error(
+        "{checkpoint}: the run's dataset {recorded} is not there any more; if it moved, give \
+         its new place with {flag}"
+    )]
+    DatasetGone {
+        checkpoint: PathBuf,
+        recorded: PathBuf,
+        flag: String,
+    },
+    #[error(
+        "{given}: not the dataset the run in {run} trained on ({recorded}): their camera files differ"
+    )]
+    NotTheDataset {
+        given: PathBuf,
+        run: PathBuf,
+        recorded: PathBuf,
+    },
+    #[error(
+        "{recorded}: the run's dataset changed since training (its camera files differ); give \
+         the original with {flag}"
+    )]
+    DatasetChanged { recorded: PathBuf, flag: String },
+    #[error(
+        "{dir}: another st2dgs-vk train is using this run folder ({LOCK} is locked); wait for it \
+         to finish or stop it first"
+    )]
+    Locked { dir: PathBuf },
+    #[error("{path}: meta.{field} {problem}")]
+    Meta {
+        path: PathBuf,
+        field: &'static str,
+        problem: &'static str,
+    },
+}
+
+impl RunError {
+    pub fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Self + '_ {
+        move |source| Self::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}
 
 pub const CHECKPOINT: &str = "checkpoint.bin";
 pub const CONFIG: &str = "config.json";
@@ -29,14 +97,15 @@ pub fn resolve_config(
     overrides: &[String],
     format: Format,
     gpu_device: bool,
-) -> Result<TrainConfig, String> {
+) -> Result<TrainConfig, RunError> {
     let default_preset = if gpu_device { "paper" } else { "quick" };
     let mut config = match file {
         Some(path) => {
-            let text =
-                std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-            let value: Value = serde_json::from_str(&text)
-                .map_err(|e| format!("{}: not valid JSON: {e}", path.display()))?;
+            let text = std::fs::read_to_string(path).map_err(RunError::io(path))?;
+            let value: Value = serde_json::from_str(&text).map_err(|source| RunError::Json {
+                path: path.into(),
+                source,
+            })?;
             let mut value = value;
             if let (Some(p), Some(obj)) = (preset, value.as_object_mut()) {
                 obj.insert("preset".into(), Value::String(p.into()));
@@ -63,9 +132,9 @@ pub fn config_text(config: &TrainConfig) -> String {
 }
 
 /// A dataset folder as an absolute path, as a run records it.
-pub fn absolute_dataset(dir: &Path) -> Result<PathBuf, String> {
-    data::detect_format(dir).map_err(|e| e.to_string())?;
-    std::fs::canonicalize(dir).map_err(|e| format!("{}: {e}", dir.display()))
+pub fn absolute_dataset(dir: &Path) -> Result<PathBuf, RunError> {
+    data::detect_format(dir)?;
+    std::fs::canonicalize(dir).map_err(RunError::io(dir))
 }
 
 /// The dataset of the run whose checkpoint (at `checkpoint`) holds `meta`:
@@ -77,36 +146,38 @@ pub fn run_dataset(
     checkpoint: &Path,
     given: Option<&Path>,
     flag: &str,
-) -> Result<PathBuf, String> {
-    let recorded = meta["data"]
-        .as_str()
-        .map(PathBuf::from)
-        .ok_or_else(|| format!("{}: the checkpoint names no dataset", checkpoint.display()))?;
+) -> Result<PathBuf, RunError> {
+    let recorded =
+        meta["data"]
+            .as_str()
+            .map(PathBuf::from)
+            .ok_or_else(|| RunError::NoDatasetRecorded {
+                checkpoint: checkpoint.into(),
+            })?;
     let dir = match given {
         Some(d) => absolute_dataset(d)?,
         None if recorded.is_dir() => recorded.clone(),
         None => {
-            return Err(format!(
-                "{}: the run's dataset {} is not there any more; if it moved, give its new place with {flag}",
-                checkpoint.display(),
-                recorded.display()
-            ))
+            return Err(RunError::DatasetGone {
+                checkpoint: checkpoint.into(),
+                recorded,
+                flag: flag.into(),
+            })
         }
     };
     // Runs from before fingerprints were recorded are taken on trust.
     if let Some(expected) = meta["data_fingerprint"].as_str() {
-        if data::fingerprint(&dir).map_err(|e| e.to_string())? != expected {
+        if data::fingerprint(&dir)? != expected {
             return Err(match given {
-                Some(d) => format!(
-                    "{}: not the dataset the run in {} trained on ({}): their camera files differ",
-                    d.display(),
-                    checkpoint.parent().unwrap_or(checkpoint).display(),
-                    recorded.display()
-                ),
-                None => format!(
-                    "{}: the run's dataset changed since training (its camera files differ); give the original with {flag}",
-                    recorded.display()
-                ),
+                Some(d) => RunError::NotTheDataset {
+                    given: d.into(),
+                    run: checkpoint.parent().unwrap_or(checkpoint).into(),
+                    recorded,
+                },
+                None => RunError::DatasetChanged {
+                    recorded,
+                    flag: flag.into(),
+                },
             });
         }
     }
@@ -120,21 +191,21 @@ pub fn append_evaluation(
     elapsed: f64,
     psnr: f64,
     ssim: f64,
-) -> Result<(), String> {
+) -> Result<(), RunError> {
     let mut file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
         .open(path)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(RunError::io(path))?;
     writeln!(
         file,
         "{{\"iteration\": {iteration}, \"elapsed_s\": {elapsed:.2}, \"test_psnr\": {psnr:.4}, \"test_ssim\": {ssim:.5}}}"
     )
-    .map_err(|e| format!("{}: {e}", path.display()))
+    .map_err(RunError::io(path))
 }
 
 /// Keeps the log's lines up to `iteration` (a resumed run rewrites the rest).
-pub fn truncate_log(path: &Path, iteration: u64) -> Result<(), String> {
+pub fn truncate_log(path: &Path, iteration: u64) -> Result<(), RunError> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(());
     };
@@ -148,28 +219,25 @@ pub fn truncate_log(path: &Path, iteration: u64) -> Result<(), String> {
         })
         .map(|l| format!("{l}\n"))
         .collect();
-    write_atomic(path, kept.as_bytes()).map_err(|e| format!("{}: {e}", path.display()))
+    write_atomic(path, kept.as_bytes()).map_err(RunError::io(path))
 }
 
 /// Holds `dir/train.lock` for the life of the returned file: a second trainer
 /// on the same folder (a `--resume` while the first still runs) would
 /// overwrite its checkpoint and log. The OS drops the lock when the process
 /// ends, crashes included, so it never goes stale.
-pub fn lock(dir: &Path) -> Result<std::fs::File, String> {
+pub fn lock(dir: &Path) -> Result<std::fs::File, RunError> {
     let path = dir.join(LOCK);
     let file = std::fs::OpenOptions::new()
         .create(true)
         .truncate(false)
         .write(true)
         .open(&path)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(RunError::io(&path))?;
     match file.try_lock() {
         Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => Err(format!(
-            "{}: another st2dgs-vk train is using this run folder ({LOCK} is locked); wait for it to finish or stop it first",
-            dir.display()
-        )),
-        Err(std::fs::TryLockError::Error(e)) => Err(format!("{}: {e}", path.display())),
+        Err(std::fs::TryLockError::WouldBlock) => Err(RunError::Locked { dir: dir.into() }),
+        Err(std::fs::TryLockError::Error(e)) => Err(RunError::io(&path)(e)),
     }
 }
 
@@ -180,7 +248,7 @@ pub struct SavedRun {
 }
 
 impl SavedRun {
-    pub fn read(dir: &Path) -> Result<Self, String> {
+    pub fn read(dir: &Path) -> Result<Self, RunError> {
         Ok(Self {
             dir: dir.to_path_buf(),
             checkpoint: checkpoint::read(&dir.join(CHECKPOINT))?,
@@ -193,19 +261,19 @@ impl SavedRun {
 
     /// The run's dataset: `given` (a moved copy, named by option `flag`)
     /// or where it trained; see `run_dataset`.
-    pub fn dataset(&self, given: Option<&Path>, flag: &str) -> Result<PathBuf, String> {
+    pub fn dataset(&self, given: Option<&Path>, flag: &str) -> Result<PathBuf, RunError> {
         run_dataset(self.meta(), &self.dir.join(CHECKPOINT), given, flag)
     }
 
     /// The run's config, read as `format`'s defaults complete it.
-    pub fn config(&self, format: Format) -> Result<TrainConfig, String> {
+    pub fn config(&self, format: Format) -> Result<TrainConfig, RunError> {
         let path = self.dir.join(CHECKPOINT);
-        TrainConfig::from_json(
+        Ok(TrainConfig::from_json(
             &self.meta()["config"],
             "quick",
             format,
             &path.display().to_string(),
-        )
+        )?)
     }
 
     pub fn background(&self) -> [f32; 3] {
@@ -230,11 +298,8 @@ impl SavedRun {
     }
 
     /// The trained model on the GPU.
-    pub fn model(&self, ctx: &Context) -> Result<Model, String> {
-        self.checkpoint
-            .trainer
-            .model(ctx, self.background())
-            .map_err(|e| e.to_string())
+    pub fn model(&self, ctx: &Context) -> Result<Model, RunError> {
+        Ok(self.checkpoint.trainer.model(ctx, self.background())?)
     }
 }
 
@@ -248,10 +313,10 @@ pub struct OpenRun {
 
 impl OpenRun {
     /// The run in `dir` and its dataset (`data`: where it moved to).
-    pub fn open(dir: &Path, data: Option<&Path>) -> Result<Self, String> {
+    pub fn open(dir: &Path, data: Option<&Path>) -> Result<Self, RunError> {
         let saved = SavedRun::read(dir)?;
         let data = saved.dataset(data, "--data")?;
-        let format = data::detect_format(&data).map_err(|e| e.to_string())?;
+        let format = data::detect_format(&data)?;
         let config = saved.config(format)?;
         Ok(Self {
             saved,
@@ -309,8 +374,12 @@ pub fn session_state(
     path: &Path,
     config: &TrainConfig,
     has_field: bool,
-) -> Result<(SessionState, u64), String> {
-    let field_error = |field: &str, what: &str| format!("{}: meta.{field} {what}", path.display());
+) -> Result<(SessionState, u64), RunError> {
+    let field_error = |field: &'static str, problem: &'static str| RunError::Meta {
+        path: path.into(),
+        field,
+        problem,
+    };
     let decimal = |v: &Value| v.as_str().and_then(|s| s.parse::<u64>().ok());
     let rng = match meta["rng"].as_array() {
         None => return Err(field_error("rng", "is missing")),
@@ -373,13 +442,13 @@ pub fn session_state(
 
 /// A run's views and images: the split its `holdout` gives; a static fit of
 /// multi-view data (`iterations` 0) is scored at the timestamp it fits.
-pub fn load_views(dir: &Path, format: Format, config: &TrainConfig) -> Result<Views, String> {
-    let mut split = data::split_views(dir, format, config.holdout).map_err(|e| e.to_string())?;
+pub fn load_views(dir: &Path, format: Format, config: &TrainConfig) -> Result<Views, DataError> {
+    let mut split = data::split_views(dir, format, config.holdout)?;
     if format != Format::DNerf && config.iterations == 0 {
         let times = data::distinct_times(&split.train);
         if let Some(&t) = times.get(config.warmup_index(times.len())) {
-            split.evaluate_at(t, dir).map_err(|e| e.to_string())?;
+            split.evaluate_at(t, dir)?;
         }
     }
-    split.load(config.max_side).map_err(|e| e.to_string())
+    split.load(config.max_side)
 }

@@ -165,8 +165,16 @@ pub struct SurfelSet<'a> {
 impl SurfelSet<'_> {
     /// Means, quats, log-scales and opacity logits, in the order
     /// `glsl/include/surfel_buffers.glsl` declares them.
-    pub fn geometry_bindings(&self) -> [Binding; 4] {
-        [self.means, self.quats, self.log_scales, self.opacity_logits].map(Buffer::binding)
+    /// The geometry buffers as the blocks `prefix`Means .. `prefix`OpacityLogits
+    /// (glsl/include/surfel_buffers.glsl).
+    pub fn geometry_bindings(&self, prefix: &'static str) -> [Binding; 4] {
+        [
+            self.means.bind("Means"),
+            self.quats.bind("Quats"),
+            self.log_scales.bind("LogScales"),
+            self.opacity_logits.bind("OpacityLogits"),
+        ]
+        .map(|b| b.prefixed(prefix))
     }
 }
 
@@ -285,7 +293,7 @@ impl Rasterizer {
     /// (the sums run in another order).
     pub fn with_backward_pixels(ctx: &Context, pixels: u32) -> gpu::Result<Self> {
         if !(pixels.is_power_of_two() && pixels <= TILE) {
-            return Err(gpu::GpuError::Reflection {
+            return Err(gpu::GpuError::Unsupported {
                 kernel: "raster/backward".into(),
                 problem: format!("{pixels} pixels per invocation: a power of two up to {TILE}"),
             });
@@ -464,22 +472,20 @@ impl Rasterizer {
         let s = self.surfels.as_ref().unwrap();
         let p = &self.pairs;
         let img = self.image.as_ref().unwrap();
-        rec.begin_scope("raster forward");
-        rec.run(
+        rec.pass(
+            "raster forward",
             &self.forward,
             &[
-                s.projected.binding(),
-                p.surfel_from_entry.binding(),
-                img.ranges.binding(),
-                img.maps.binding(),
-                img.contributors.binding(),
-                self.counts.binding(),
+                s.projected.bind("In"),
+                p.surfel_from_entry.bind("EntrySurfels"),
+                img.ranges.bind("Ranges"),
+                img.maps.bind("Maps"),
+                img.contributors.bind("Contributors"),
+                self.counts.bind("Counts"),
             ],
             &raster,
             Grid::Groups((tiles_x * tiles_y) as u64),
         )?;
-        rec.barrier();
-        rec.end_scope();
         Ok(record)
     }
 
@@ -500,21 +506,20 @@ impl Rasterizer {
         rec.run(
             &self.preprocess,
             &[
-                &surfels.geometry_bindings()[..],
+                &surfels.geometry_bindings("")[..],
                 &[
-                    surfels.colors.binding(),
-                    s.projected.binding(),
-                    s.tiles_touched.binding(),
-                    s.depth_keys.binding(),
-                    s.surfel_ids.binding(),
-                    s.covers.binding(),
+                    surfels.colors.bind("Colors"),
+                    s.projected.bind("Out"),
+                    s.tiles_touched.bind("TilesTouched"),
+                    s.depth_keys.bind("DepthKeys"),
+                    s.surfel_ids.bind("SurfelIds"),
+                    s.covers.bind("Covers"),
                 ],
             ]
             .concat(),
             pre,
             Grid::Groups(groups),
         )?;
-        rec.barrier();
         rec.end_scope();
 
         rec.begin_scope("depth sort");
@@ -545,16 +550,15 @@ impl Rasterizer {
         rec.run(
             &self.gather,
             &[
-                s.surfel_ids.binding(),
-                s.tiles_touched.binding(),
-                s.touched_sorted.binding(),
+                s.surfel_ids.bind("SurfelIds"),
+                s.tiles_touched.bind("TilesTouched"),
+                s.touched_sorted.bind("TouchedSorted"),
             ],
             &GatherPush {
                 count: count as u32,
             },
             Grid::Groups(groups),
         )?;
-        rec.barrier();
         s.scan.record(
             rec,
             &s.touched_sorted,
@@ -564,13 +568,13 @@ impl Rasterizer {
         rec.run(
             &self.emit,
             &[
-                s.surfel_ids.binding(),
-                s.touched_sorted.binding(),
-                s.offsets.binding(),
-                s.covers.binding(),
-                p.tile_keys.binding(),
-                p.surfel_from_entry.binding(),
-                self.counts.binding(),
+                s.surfel_ids.bind("SurfelIds"),
+                s.touched_sorted.bind("TouchedSorted"),
+                s.offsets.bind("Offsets"),
+                s.covers.bind("Covers"),
+                p.tile_keys.bind("TileKeys"),
+                p.surfel_from_entry.bind("EntrySurfels"),
+                self.counts.bind("Counts"),
             ],
             &EmitPush {
                 count: count as u32,
@@ -580,7 +584,6 @@ impl Rasterizer {
             },
             Grid::Groups(groups),
         )?;
-        rec.barrier();
         rec.end_scope();
 
         Ok(())
@@ -616,18 +619,16 @@ impl Rasterizer {
             0,
             "tile ranges",
         )?;
-        rec.barrier();
         rec.run(
             &self.ranges,
             &[
-                p.tile_keys.binding(),
-                img.ranges.binding(),
-                p.grid.meta().binding(),
+                p.tile_keys.bind("TileKeys"),
+                img.ranges.bind("Ranges"),
+                p.grid.meta().bind("Meta"),
             ],
             &(),
             Grid::Indirect(p.grid.meta(), 0),
         )?;
-        rec.barrier();
         rec.end_scope();
 
         Ok(())
@@ -675,44 +676,41 @@ impl Rasterizer {
         let p = &self.pairs;
         rec.begin_scope("raster backward");
         rec.fill(&s.v_projected, 0);
-        rec.barrier();
         rec.run(
             &self.backward,
             &[
-                s.projected.binding(),
-                p.surfel_from_entry.binding(),
-                img.ranges.binding(),
-                img.maps.binding(),
-                img.contributors.binding(),
-                v_maps.binding(),
-                s.v_projected.binding(),
+                s.projected.bind("In"),
+                p.surfel_from_entry.bind("EntrySurfels"),
+                img.ranges.bind("Ranges"),
+                img.maps.bind("Maps"),
+                img.contributors.bind("Contributors"),
+                v_maps.bind("Cotangents"),
+                s.v_projected.bind("VProjected"),
             ],
             &raster,
             Grid::Groups((raster.tiles_x * raster.tiles_y) as u64),
         )?;
-        rec.barrier();
         rec.end_scope();
         rec.begin_scope("preprocess backward");
         rec.run(
             &self.preprocess_backward,
             &[
                 &[
-                    surfels.means.binding(),
-                    surfels.quats.binding(),
-                    surfels.log_scales.binding(),
-                    surfels.colors.binding(),
-                    s.projected.binding(),
-                    s.tiles_touched.binding(),
-                    s.v_projected.binding(),
+                    surfels.means.bind("Means"),
+                    surfels.quats.bind("Quats"),
+                    surfels.log_scales.bind("LogScales"),
+                    surfels.colors.bind("Colors"),
+                    s.projected.bind("In"),
+                    s.tiles_touched.bind("TilesTouched"),
+                    s.v_projected.bind("VProjected"),
                 ][..],
-                &grads.geometry_bindings(),
-                &[grads.colors.binding(), stats.binding()],
+                &grads.geometry_bindings("V"),
+                &[grads.colors.bind("VColors"), stats.bind("Stats")],
             ]
             .concat(),
             &pre,
             Grid::Groups((count as u64).div_ceil(WORKGROUP as u64)),
         )?;
-        rec.barrier();
         rec.end_scope();
         Ok(())
     }

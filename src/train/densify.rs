@@ -204,11 +204,11 @@ impl Densifier {
             rec.run(
                 &self.gather,
                 &[
-                    old.binding(),
-                    new.binding(),
-                    sources.binding(),
-                    kinds.binding(),
-                    self.new_count.binding(),
+                    old.bind("Old"),
+                    new.bind("New"),
+                    sources.bind("Sources"),
+                    kinds.bind("Kinds"),
+                    self.new_count.bind("NewCount"),
                 ],
                 &GatherPush {
                     per: per as u32,
@@ -223,18 +223,17 @@ impl Densifier {
             gather(rec, &state.adam[k].m1, &next.adam[k].m1, pers[k], true)?;
             gather(rec, &state.adam[k].m2, &next.adam[k].m2, pers[k], true)?;
         }
-        rec.barrier();
         rec.run(
             &self.split,
             &[
-                p.means.binding(),
-                p.quats.binding(),
-                p.log_scales.binding(),
-                next.params.means.binding(),
-                next.params.log_scales.binding(),
-                sources.binding(),
-                kinds.binding(),
-                self.new_count.binding(),
+                p.means.bind("OldMeans"),
+                p.quats.bind("OldQuats"),
+                p.log_scales.bind("OldLogScales"),
+                next.params.means.bind("NewMeans"),
+                next.params.log_scales.bind("NewLogScales"),
+                sources.bind("Sources"),
+                kinds.bind("Kinds"),
+                self.new_count.bind("NewCount"),
             ],
             &SplitPush {
                 seed,
@@ -242,7 +241,6 @@ impl Densifier {
             },
             groups(m),
         )?;
-        rec.barrier();
         rec.end_scope();
         self.last_times.extend(rec.submit()?);
         Ok(next)
@@ -265,27 +263,26 @@ impl Densifier {
         rec.run(
             &self.classify,
             &[
-                p.log_scales.binding(),
-                p.opacity_logits.binding(),
-                state.stats.binding(),
-                self.out_counts.binding(),
-                self.actions.binding(),
+                p.log_scales.bind("LogScales"),
+                p.opacity_logits.bind("OpacityLogits"),
+                state.stats.bind("Stats"),
+                self.out_counts.bind("OutCounts"),
+                self.actions.bind("Actions"),
             ],
             push,
             groups(n),
         )?;
-        rec.barrier();
         self.scan
             .record(rec, &self.out_counts, &self.offsets, Count::Host(n as u32))?;
         rec.run(
             &self.expand,
             &[
-                self.actions.binding(),
-                self.out_counts.binding(),
-                self.offsets.binding(),
-                sources.binding(),
-                kinds.binding(),
-                self.new_count.binding(),
+                self.actions.bind("Actions"),
+                self.out_counts.bind("OutCounts"),
+                self.offsets.bind("Offsets"),
+                sources.bind("Sources"),
+                kinds.bind("Kinds"),
+                self.new_count.bind("NewCount"),
             ],
             &ExpandPush { count: n as u32 },
             groups(n),
@@ -308,9 +305,9 @@ impl Densifier {
         rec.run(
             &self.reset,
             &[
-                state.params.opacity_logits.binding(),
-                o.m1.binding(),
-                o.m2.binding(),
+                state.params.opacity_logits.bind("OpacityLogits"),
+                o.m1.bind("Moment1"),
+                o.m2.bind("Moment2"),
             ],
             &ResetPush {
                 count: n as u32,
@@ -318,7 +315,6 @@ impl Densifier {
             },
             groups(n),
         )?;
-        rec.barrier();
         Ok(())
     }
 }

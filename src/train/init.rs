@@ -2,6 +2,7 @@
 //! distance to the 3 nearest neighbours), random points in a box, or a visual
 //! hull carved from foreground masks when a dataset has neither.
 use super::camera_extent;
+use super::{Init, Named};
 use crate::camera::Camera;
 use crate::data::{point_cloud, DataError, Format, TargetImage};
 use crate::rng::Pcg32;
@@ -300,7 +301,7 @@ fn pixel_offset(c: &Camera, img: &TargetImage, p: DVec3) -> Option<usize> {
 
 /// The initial surfels: `config.init` resolved against what the data offers.
 pub fn initial_surfels(
-    method: &str,
+    method: Init,
     random_points: usize,
     format: Format,
     dir: Option<&Path>,
@@ -314,31 +315,24 @@ pub fn initial_surfels(
     };
     let masks = images.iter().all(|i| i.has_mask) && cameras.len() >= 3;
     let method = match method {
-        "auto" if cloud.is_some() => "points",
-        "auto" if masks && format == Format::Panoptic => "hull",
-        "auto" => "random",
-        "points" => "points",
-        "hull" => "hull",
-        "random" => "random",
-        other => {
-            return Err(InitError::Invalid(format!(
-                "init {other:?}: auto, points, hull or random"
-            )))
-        }
+        Init::Auto if cloud.is_some() => Init::Points,
+        Init::Auto if masks && format == Format::Panoptic => Init::Hull,
+        Init::Auto => Init::Random,
+        chosen => chosen,
     };
     let surfels = match method {
-        "points" => {
+        Init::Points => {
             let pts = cloud.ok_or_else(|| {
                 InitError::Invalid("init points: the dataset has no init_pt_cld.npz".into())
             })?;
             init_from_points(&pts, rng)?
         }
-        "hull" => {
+        Init::Hull => {
             // Monocular video sees each pose once: keep what at least half the views call foreground.
             let min_foreground = if format == Format::DNerf { 0.5 } else { 1.0 };
             visual_hull(cameras, images, 96, 3, min_foreground, rng)?.0
         }
-        _ => {
+        Init::Random | Init::Auto => {
             // D-NeRF's box (NOTES §2), else the region every camera looks at.
             let (lo, hi) = if format == Format::DNerf {
                 ([-1.3; 3], [1.3; 3])
@@ -349,7 +343,7 @@ pub fn initial_surfels(
             random_init(random_points, lo, hi, rng)?
         }
     };
-    Ok((surfels, method))
+    Ok((surfels, method.name()))
 }
 
 /// The field's box: the canonical surfel centres' 1st..99th percentiles per

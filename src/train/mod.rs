@@ -3,17 +3,23 @@
 //! runs the stages (`Session`: warm-up, then joint training with the field).
 mod config;
 mod densify;
+mod error;
 mod init;
 pub mod session;
+mod setting;
 mod state;
 mod trainer;
 
-pub use config::{TrainConfig, KEYS as CONFIG_KEYS};
+pub use config::{
+    Background, ConfigError, Init, Preset, TrainConfig, WarmupFrame, KEYS as CONFIG_KEYS,
+};
 pub use densify::{
     ClassifyPush, Densifier, DensifySettings, ExpandPush, GatherPush as DensifyGatherPush,
     ResetPush, SplitPush,
 };
+pub use error::TrainError;
 pub use init::{field_box, init_from_points, initial_surfels, random_init, visual_hull, InitError};
+pub use setting::{BadValue, Named, Setting};
 pub use state::SurfelState;
 pub use trainer::{
     camera_extent, AdamSnapshot, FieldSnapshot, FieldStage, StaticConfig, StepLog, StepView,

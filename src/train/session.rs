@@ -2,7 +2,10 @@
 //! joint training with the field), the view sampler and the trainer,
 //! stepped one iteration at a time. `train` (run.rs) drives it with logs and
 //! checkpoints; the C ABI drives it directly.
-use super::{field_box, initial_surfels, StepLog, StepView, TrainConfig, Trainer, TrainerSnapshot};
+use super::{
+    field_box, initial_surfels, Init, StepLog, StepView, TrainConfig, TrainError, Trainer,
+    TrainerSnapshot,
+};
 use crate::camera::Camera;
 use crate::data::{distinct_times, Format, TargetImage, View};
 use crate::gpu::Context;
@@ -60,16 +63,14 @@ fn stages(
     views: &[View],
     times: &[f64],
     monocular: bool,
-) -> Result<[Stage; 2], String> {
+) -> Result<[Stage; 2], TrainError> {
     let warmup_time = if monocular {
         None
     } else {
         let index = config.warmup_index(times.len());
-        Some(*times.get(index).ok_or_else(|| {
-            format!(
-                "warmup_frame {index}: the dataset has {} timestamps",
-                times.len()
-            )
+        Some(*times.get(index).ok_or(TrainError::NoSuchWarmupFrame {
+            index,
+            timestamps: times.len(),
         })?)
     };
     let warmup: Vec<usize> = match warmup_time {
@@ -156,18 +157,18 @@ fn check_fits_device(
     config: &TrainConfig,
     timestamps: usize,
     monocular: bool,
-) -> Result<(), String> {
+) -> Result<(), TrainError> {
     let range = ctx.info().max_storage_buffer_range;
-    let too_big = |what: &str, bytes: u64| {
-        format!(
-            "{what} need {bytes} bytes in one buffer; the device's largest ({}, maxStorageBufferRange) holds {range}",
-            ctx.info().name
-        )
+    let too_big = |what: String, bytes: u64| TrainError::TooLargeForDevice {
+        what,
+        bytes,
+        device: ctx.info().name.clone(),
+        range,
     };
     let colours = config.random_points as u64 * 4 * crate::splat::SH_FLOATS as u64;
     if colours > range {
         return Err(too_big(
-            &format!("random_points {}: their colours", config.random_points),
+            format!("random_points {}: their colours", config.random_points),
             colours,
         ));
     }
@@ -176,7 +177,7 @@ fn check_fits_device(
     let planes = field.plane_floats() as u64 * 4;
     if planes > range {
         return Err(too_big(
-            &format!(
+            format!(
                 "field_resolution {}, field_channels {}, field_multires {:?}: the feature planes",
                 config.field_resolution, config.field_channels, config.field_multires
             ),
@@ -203,7 +204,7 @@ impl Parts {
         format: Format,
         views: Vec<View>,
         images: Vec<TargetImage>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, TrainError> {
         let monocular = format == Format::DNerf;
         let times = distinct_times(&views);
         let stages = stages(config, &views, &times, monocular)?;
@@ -259,9 +260,9 @@ impl Session {
         dir: Option<&Path>,
         views: Vec<View>,
         images: Vec<TargetImage>,
-    ) -> Result<(Self, &'static str, usize), String> {
+    ) -> Result<(Self, &'static str, usize), TrainError> {
         if views.is_empty() || views.len() != images.len() {
-            return Err("a training session needs views with one image each".into());
+            return Err(TrainError::NoImages);
         }
         let parts = Parts::new(config, format, views, images)?;
         let (times, monocular) = (parts.times.len(), parts.monocular);
@@ -273,24 +274,22 @@ impl Session {
         // A multi-view point cloud is of the first timestamp (Dynamic 3D
         // Gaussians' layout): `auto` takes it only when the warm-up fits that.
         let first_frame = config.warmup_index(times) == 0;
-        let cloud_dir = dir.filter(|_| monocular || first_frame || config.init != "auto");
+        let cloud_dir = dir.filter(|_| monocular || first_frame || config.init != Init::Auto);
         let (initial, method) = initial_surfels(
-            &config.init,
+            config.init,
             config.random_points,
             format,
             cloud_dir,
             &warm_cams,
             &warm_imgs,
             &mut rng,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let trainer = Trainer::new(
             ctx,
             &parts.cameras,
             &initial,
             &config.stage(config.warmup_iterations, background, false),
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let count = initial.len();
         Ok((
             parts.session(trainer, config, background, 0, rng),
@@ -310,7 +309,7 @@ impl Session {
         images: Vec<TargetImage>,
         snapshot: &TrainerSnapshot,
         state: &SessionState,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, TrainError> {
         let mut parts = Parts::new(config, format, views, images)?;
         for (stage, &iterations) in parts.stages.iter_mut().zip(&state.stage_iterations) {
             stage.iterations = iterations;
@@ -322,8 +321,7 @@ impl Session {
             &parts.cameras,
             &config.stage(iterations, background, stage >= 1),
             snapshot,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         let rng = Pcg32::from_parts(state.rng);
         Ok(parts.session(trainer, config, background, stage, rng))
     }
@@ -414,10 +412,10 @@ impl Session {
 
     /// One optimiser step (entering the joint stage when the warm-up is
     /// done): the total iteration, the stage's name and the step's log.
-    pub fn step(&mut self) -> Result<(u64, &'static str, StepLog), String> {
+    pub fn step(&mut self) -> Result<(u64, &'static str, StepLog), TrainError> {
         loop {
             if self.finished() {
-                return Err("the session has finished its iterations".into());
+                return Err(TrainError::Finished);
             }
             let stage = &self.stages[self.stage];
             if self.trainer.iteration < stage.iterations
@@ -430,21 +428,14 @@ impl Session {
                 self.stage = 1;
                 if self.stages[1].iterations > 0 {
                     // The field over the warm-up's surfels.
-                    let surfels = self
-                        .trainer
-                        .state
-                        .params
-                        .download()
-                        .map_err(|e| e.to_string())?;
+                    let surfels = self.trainer.state.params.download()?;
                     let field =
                         self.config
                             .field(field_box(&surfels), self.times.len(), self.monocular);
                     self.trainer.config =
                         self.config
                             .stage(self.stages[1].iterations, self.background, true);
-                    self.trainer
-                        .enable_field(&field, self.config.seed)
-                        .map_err(|e| e.to_string())?;
+                    self.trainer.enable_field(&field, self.config.seed)?;
                 }
             } else {
                 self.stage = 2;
@@ -497,8 +488,11 @@ impl Session {
             .collect();
         let name = stage.name;
         let result = self.trainer.step_batch(&step_views);
-        let entry = result
-            .map_err(|e| format!("{name} stage, overall iteration {}: {e}", self.iteration()))?;
+        let entry = result.map_err(|source| TrainError::Step {
+            stage: name,
+            iteration: self.iteration(),
+            source: Box::new(source),
+        })?;
         if self.recent_ms.len() == BUDGET_WINDOW {
             self.recent_ms.pop_front();
         }

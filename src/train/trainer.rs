@@ -3,7 +3,7 @@
 //! backward (→ field backward, plane regularisers) → fused Adam, then
 //! densification and opacity resets on schedule. All on the GPU with one
 //! host wait per step.
-use super::{Densifier, DensifySettings, SurfelState};
+use super::{Densifier, DensifySettings, SurfelState, TrainError};
 use crate::camera::Camera;
 use crate::data::TargetImage;
 use crate::deform::{
@@ -144,7 +144,31 @@ pub struct Trainer {
     pub surfel_growth: bool,
 }
 
+impl StaticConfig {
+    /// The loss weights at iteration `it`: the regularisers off before their
+    /// starts, the mask weight decayed when asked.
+    fn weights_at(&self, it: u64) -> LossWeights {
+        let mut weights = self.weights;
+        let started = |fraction: f32| it as f64 >= fraction as f64 * self.iterations as f64;
+        if !started(self.distortion_start) {
+            weights.distortion = 0.0;
+        }
+        if !started(self.normal_start) {
+            weights.normal = 0.0;
+        }
+        if self.mask_decay {
+            weights.mask *= 1.0 - (it as f32 / self.iterations.max(1) as f32);
+        }
+        weights
+    }
+}
+
 impl Trainer {
+    /// Barriers the trainer's recorder has placed so far.
+    pub fn barriers(&self) -> u64 {
+        self.rec.barriers()
+    }
+
     pub fn new(
         ctx: &Context,
         cameras: &[Camera],
@@ -239,23 +263,13 @@ impl Trainer {
     /// One optimiser step on the summed gradients of `views`: each view is
     /// rendered and differentiated in its own submit, the last one also runs
     /// Adam (one host wait per view).
-    pub fn step_batch(&mut self, views: &[StepView]) -> gpu::Result<StepLog> {
+    pub fn step_batch(&mut self, views: &[StepView]) -> Result<StepLog, TrainError> {
         assert!(!views.is_empty(), "a step needs at least one view");
         let start = std::time::Instant::now();
         self.iteration += 1;
         let it = self.iteration;
         let c = self.config.clone();
-        let mut weights = c.weights;
-        let started = |fraction: f32| it as f64 >= fraction as f64 * c.iterations as f64;
-        if !started(c.distortion_start) {
-            weights.distortion = 0.0;
-        }
-        if !started(c.normal_start) {
-            weights.normal = 0.0;
-        }
-        if c.mask_decay {
-            weights.mask *= 1.0 - (it as f32 / c.iterations.max(1) as f32);
-        }
+        let weights = c.weights_at(it);
         let settings = RenderSettings {
             background: c.background,
             sh_degree: ((it - 1) / c.sh_degree_every.max(1)).min(3) as u32,
@@ -297,9 +311,11 @@ impl Trainer {
         let n = views.len() as f64;
         let (loss, photometric, mse) = (loss / n + reg, photometric / n, mse / n);
         if !loss.is_finite() {
-            return Err(gpu::GpuError::DeviceLimit(format!(
-                "the loss became {loss} at iteration {it} (photometric {photometric}): training diverged"
-            )));
+            return Err(TrainError::Diverged {
+                loss,
+                iteration: it,
+                photometric,
+            });
         }
         let extent = self.extent;
         if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
@@ -369,7 +385,6 @@ impl Trainer {
         let (render_set, grad_set) = match &self.field {
             Some(f) => {
                 f.v_deformed.record_zero(rec);
-                rec.barrier();
                 f.field.record_forward(
                     rec,
                     &f.params,
@@ -389,10 +404,7 @@ impl Trainer {
                     },
                 )
             }
-            None => {
-                rec.barrier();
-                (canonical, self.state.grads.set())
-            }
+            None => (canonical, self.state.grads.set()),
         };
         let forward = self
             .raster
@@ -427,7 +439,6 @@ impl Trainer {
                 view.time,
             )?;
         }
-        rec.barrier();
         Ok(())
     }
 
