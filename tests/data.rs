@@ -126,7 +126,7 @@ fn bad_datasets_fail_naming_file_and_field() {
     std::fs::write(&file, "{\"camera_angle_x\": 0.7, \"frames\": [").unwrap();
     let e = error(&dir);
     assert!(
-        e.contains("transforms_train.json") && e.contains("malformed JSON"),
+        e.contains("transforms_train.json") && e.contains("not valid JSON"),
         "{e}"
     );
     std::fs::write(

@@ -218,15 +218,15 @@ fn profiler_scopes_nest_and_report() {
     );
 }
 
+/// A kernel with five storage blocks: Flags, Positions, Packed, OutCount, Meta.
+fn compact_scatter(ctx: &Context) -> Pipeline {
+    Pipeline::new(ctx, "prims/compact_scatter", &Specialization::workgroup(64)).unwrap()
+}
+
 #[test]
 fn wrong_bindings_are_errors_not_dispatches() {
     let ctx = common::context();
-    let p = Pipeline::<()>::new(
-        &ctx,
-        "prims/compact_scatter",
-        &Specialization::workgroup(64),
-    )
-    .unwrap();
+    let p = compact_scatter(&ctx);
     let b = Buffer::<u32>::new(&ctx, "b", 4).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
     let err = rec
@@ -270,12 +270,7 @@ fn wrong_bindings_are_errors_not_dispatches() {
 fn barriers_follow_the_declared_accesses() {
     let ctx = common::context();
     // Flags, Positions and Meta are readonly; Packed and OutCount writeonly.
-    let p = Pipeline::<()>::new(
-        &ctx,
-        "prims/compact_scatter",
-        &Specialization::workgroup(64),
-    )
-    .unwrap();
+    let p = compact_scatter(&ctx);
     let buffers: Vec<_> = (0..7)
         .map(|i| Buffer::<u32>::new(&ctx, &format!("b{i}"), 4).unwrap())
         .collect();

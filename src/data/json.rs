@@ -4,6 +4,7 @@ use glam::DMat4;
 use serde_json::Value;
 use std::path::Path;
 
+/// A JSON file (datasets, config files, mesh and frame listings).
 pub fn read(path: &Path) -> Result<Value, DataError> {
     let text = std::fs::read_to_string(path).map_err(|source| DataError::Io {
         path: path.into(),
@@ -11,7 +12,7 @@ pub fn read(path: &Path) -> Result<Value, DataError> {
     })?;
     serde_json::from_str(&text).map_err(|e| DataError::Invalid {
         path: path.into(),
-        problem: format!("malformed JSON: {e}"),
+        problem: format!("not valid JSON: {e}"),
     })
 }
 

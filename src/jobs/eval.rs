@@ -2,14 +2,13 @@
 //! the Chamfer distances of its meshes to ground truth, per frame.
 use super::{options, JobError};
 use crate::fsutil::write_file;
-use crate::fsutil::FileError;
 use crate::gpu::Context;
 use crate::mesh::chamfer::{chamfer, Chamfer};
 use crate::mesh::TriMesh;
 use crate::metrics::evaluate_views;
 use crate::rng::Pcg32;
 use crate::run::{self, OpenRun};
-use serde_json::{json, Value};
+use serde_json::json;
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Debug)]
@@ -40,14 +39,6 @@ pub struct EvalReport {
     pub ssim: f64,
     pub frames: Vec<FrameGeometry>,
     pub mean: Option<Chamfer>,
-}
-
-fn read_json(path: &Path) -> Result<Value, JobError> {
-    let text = std::fs::read_to_string(path).map_err(FileError::at(path))?;
-    serde_json::from_str(&text).map_err(|source| JobError::Json {
-        path: path.into(),
-        source,
-    })
 }
 
 pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, JobError> {
@@ -148,11 +139,11 @@ fn frame_geometry(
             path: path.into(),
             problem,
         };
-        let gt = read_json(&gt_path)?;
+        let gt = crate::data::json::read(&gt_path)?;
         let gt_frames = gt["frames"]
             .as_array()
             .ok_or_else(|| bad(&gt_path, "no \"frames\" list"))?;
-        let meshes = read_json(&meshes_path)?;
+        let meshes = crate::data::json::read(&meshes_path)?;
         let list = meshes
             .as_array()
             .ok_or_else(|| bad(&meshes_path, "not a list"))?;

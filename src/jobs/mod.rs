@@ -45,11 +45,6 @@ pub enum JobError {
         path: PathBuf,
         problem: &'static str,
     },
-    #[error("{path}: not valid JSON: {source}")]
-    Json {
-        path: PathBuf,
-        source: serde_json::Error,
-    },
     #[error(transparent)]
     File(#[from] FileError),
     #[error(transparent)]

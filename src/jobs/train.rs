@@ -147,7 +147,14 @@ fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, JobError> {
     let views = run::load_views(&data, format, &config)?;
     let cameras: Vec<Camera> = views.train.iter().map(|v| v.camera.clone()).collect();
     let record = RunRecord {
-        data_fingerprint: data::fingerprint(&data)?,
+        // A resumed run's dataset was checked against the recorded fingerprint.
+        data_fingerprint: match resumed
+            .as_ref()
+            .and_then(|r| r.meta()["data_fingerprint"].as_str())
+        {
+            Some(checked) => checked.to_string(),
+            None => data::fingerprint(&data)?,
+        },
         data,
         format,
         background: config.background_colour(format),

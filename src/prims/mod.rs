@@ -100,7 +100,7 @@ impl GridFromCount {
         &self.meta
     }
 
-    /// Records the pass (no trailing barrier).
+    /// Records the pass.
     pub fn record(
         &self,
         rec: &mut Recorder,

@@ -82,7 +82,7 @@ impl Scan {
     }
 
     /// Records output[i] = sum of input[..i] for i < count. `output` may be
-    /// `input` (in place). Leaves a barrier after the last pass.
+    /// `input` (in place).
     pub fn record(
         &self,
         rec: &mut Recorder,

@@ -83,7 +83,7 @@ impl RadixSort {
     }
 
     /// Records an in-place stable sort of the first `count` (key, value) pairs
-    /// by the low `key_bits` bits of the key. Leaves a barrier after the last pass.
+    /// by the low `key_bits` bits of the key.
     pub fn record(
         &self,
         rec: &mut Recorder,

@@ -25,11 +25,6 @@ pub enum RunError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}: not valid JSON: {source}")]
-    Json {
-        path: PathBuf,
-        source: serde_json::Error,
-    },
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
@@ -101,12 +96,7 @@ pub fn resolve_config(
     let default_preset = if gpu_device { "paper" } else { "quick" };
     let mut config = match file {
         Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(RunError::io(path))?;
-            let value: Value = serde_json::from_str(&text).map_err(|source| RunError::Json {
-                path: path.into(),
-                source,
-            })?;
-            let mut value = value;
+            let mut value = data::json::read(path)?;
             if let (Some(p), Some(obj)) = (preset, value.as_object_mut()) {
                 obj.insert("preset".into(), Value::String(p.into()));
             }
