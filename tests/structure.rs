@@ -193,20 +193,8 @@ const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
     ("run/checkpoint.rs", "read", 164),
     ("synth/scene.rs", "preset", 158),
     ("loss/mod.rs", "record", 132),
-    ("gpu/pipeline.rs", "new", 140),
     ("train/densify.rs", "densify", 127),
     ("train/init.rs", "visual_hull", 124),
-    ("gpu/context.rs", "new", 119),
-    ("gpu/context.rs", "describe", 113),
-    ("mesh/extract.rs", "cube", 107),
-    ("splat/ply.rs", "read_header", 100),
-    ("gpu/recorder.rs", "run", 99),
-    ("train/trainer.rs", "step_batch", 89),
-    ("train/session.rs", "step", 87),
-    ("synth/export.rs", "write_panoptic", 91),
-    ("jobs/train.rs", "finish_run", 87),
-    ("data/panoptic.rs", "load_panoptic", 83),
-    ("splat/ply.rs", "read_surfels", 81),
 ];
 
 /// (name, lines) of every function with a body in `text` (rustfmt layout:

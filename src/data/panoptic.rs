@@ -7,6 +7,19 @@ use crate::camera::Camera;
 use serde_json::Value;
 use std::path::Path;
 
+/// A camera from its intrinsics `k` and row-major world-to-camera `w2c`.
+fn camera_of(width: u32, height: u32, k: &[[f64; 3]; 3], w2c: &[[f64; 4]; 4]) -> Camera {
+    Camera {
+        width,
+        height,
+        fx: k[0][0],
+        fy: k[1][1],
+        cx: k[0][2],
+        cy: k[1][2],
+        world_to_camera: glam::DMat4::from_cols_array_2d(w2c).transpose(),
+    }
+}
+
 pub fn load_panoptic(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
     let path = dir.join(match split {
         Split::Train => "train_meta.json",
@@ -67,15 +80,7 @@ pub fn load_panoptic(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
             let w2c = json::matrix::<4>(&w_t[c]).ok_or_else(|| bad("w2c (4x4)"))?;
             let name = n_t[c].as_str().ok_or_else(|| bad("fn"))?;
             let id = i_t[c].as_u64().ok_or_else(|| bad("cam_id"))? as usize;
-            let camera = Camera {
-                width,
-                height,
-                fx: k[0][0],
-                fy: k[1][1],
-                cx: k[0][2],
-                cy: k[1][2],
-                world_to_camera: glam::DMat4::from_cols_array_2d(&w2c).transpose(),
-            };
+            let camera = camera_of(width, height, &k, &w2c);
             check_camera(&camera, &path, &what)?;
             let mask = dir.join("seg").join(Path::new(name).with_extension("png"));
             views.push(View {

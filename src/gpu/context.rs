@@ -139,6 +139,86 @@ const PUSH_DESCRIPTOR: &CStr = c"VK_KHR_push_descriptor";
 const ATOMIC_FLOAT: &CStr = c"VK_EXT_shader_atomic_float";
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
+/// The logical device with the one compute queue and the features the
+/// kernels need.
+fn create_device(
+    instance: &ash::Instance,
+    physical: vk::PhysicalDevice,
+    queue_family: u32,
+    name: &str,
+) -> Result<ash::Device> {
+    let priorities = [1.0f32];
+    let queue_info = [vk::DeviceQueueCreateInfo::default()
+        .queue_family_index(queue_family)
+        .queue_priorities(&priorities)];
+    let device_extensions = [PUSH_DESCRIPTOR.as_ptr(), ATOMIC_FLOAT.as_ptr()];
+    let mut atomic_float = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default()
+        .shader_buffer_float32_atomic_add(true);
+    let mut vk13 = vk::PhysicalDeviceVulkan13Features::default().synchronization2(true);
+    let mut vk12 = vk::PhysicalDeviceVulkan12Features::default();
+    let core_features =
+        vk::PhysicalDeviceFeatures::default().shader_uniform_buffer_array_dynamic_indexing(true);
+    let device_create = vk::DeviceCreateInfo::default()
+        .queue_create_infos(&queue_info)
+        .enabled_features(&core_features)
+        .enabled_extension_names(&device_extensions)
+        .push_next(&mut atomic_float)
+        .push_next(&mut vk13)
+        .push_next(&mut vk12);
+    unsafe { instance.create_device(physical, &device_create, None) }
+        .doing(|| format!("creating the logical device on {name}"))
+}
+
+/// The messenger that appends validation errors and warnings to `log`.
+fn debug_messenger(
+    entry: &ash::Entry,
+    instance: &ash::Instance,
+    log: *mut Mutex<Vec<String>>,
+) -> Result<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)> {
+    let loader = ash::ext::debug_utils::Instance::new(entry, instance);
+    let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+        .message_severity(
+            vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
+        )
+        .message_type(
+            vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL,
+        )
+        .pfn_user_callback(Some(on_validation_message))
+        .user_data(log as *mut c_void);
+    let messenger = unsafe { loader.create_debug_utils_messenger(&info, None) }
+        .doing(|| "creating the debug messenger".into())?;
+    Ok((loader, messenger))
+}
+
+/// The Vulkan 1.3 instance, with the validation layer (and its
+/// synchronization checks) when asked.
+fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+    let app_name = c"st2dgs-vk";
+    let app = vk::ApplicationInfo::default()
+        .application_name(app_name)
+        .engine_name(app_name)
+        .api_version(vk::API_VERSION_1_3);
+    let (layers, extensions) = if validation {
+        validation_layer(entry)?
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    // Synchronization validation checks the recorder's barriers against
+    // every command's buffer accesses.
+    let sync = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
+    let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&sync);
+    let mut create = vk::InstanceCreateInfo::default()
+        .application_info(&app)
+        .enabled_layer_names(&layers)
+        .enabled_extension_names(&extensions);
+    if validation {
+        create = create.push_next(&mut features);
+    }
+    unsafe { entry.create_instance(&create, None) }.doing(|| "creating the Vulkan instance".into())
+}
+
 /// The validation layer and the instance extensions it needs, if installed.
 #[allow(clippy::type_complexity)]
 fn validation_layer(entry: &ash::Entry) -> Result<(Vec<*const c_char>, Vec<*const c_char>)> {
@@ -210,47 +290,11 @@ unsafe extern "system" fn on_validation_message(
 impl Context {
     pub fn new(options: &ContextOptions) -> Result<Self> {
         let entry = unsafe { ash::Entry::load() }.map_err(|e| GpuError::Loader(e.to_string()))?;
-        let app_name = c"st2dgs-vk";
-        let app = vk::ApplicationInfo::default()
-            .application_name(app_name)
-            .engine_name(app_name)
-            .api_version(vk::API_VERSION_1_3);
-        let (layers, extensions) = if options.validation {
-            validation_layer(&entry)?
-        } else {
-            (Vec::new(), Vec::new())
-        };
-        // Synchronization validation checks the recorder's barriers against
-        // every command's buffer accesses.
-        let sync = [vk::ValidationFeatureEnableEXT::SYNCHRONIZATION_VALIDATION];
-        let mut features = vk::ValidationFeaturesEXT::default().enabled_validation_features(&sync);
-        let mut create = vk::InstanceCreateInfo::default()
-            .application_info(&app)
-            .enabled_layer_names(&layers)
-            .enabled_extension_names(&extensions);
-        if options.validation {
-            create = create.push_next(&mut features);
-        }
-        let instance = unsafe { entry.create_instance(&create, None) }
-            .doing(|| "creating the Vulkan instance".into())?;
+        let instance = create_instance(&entry, options.validation)?;
 
         let validation_log = Box::into_raw(Box::new(Mutex::new(Vec::new())));
         let debug = if options.validation {
-            let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
-            let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-                .message_severity(
-                    vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
-                        | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
-                )
-                .message_type(
-                    vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-                        | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL,
-                )
-                .pfn_user_callback(Some(on_validation_message))
-                .user_data(validation_log as *mut c_void);
-            let messenger = unsafe { loader.create_debug_utils_messenger(&info, None) }
-                .doing(|| "creating the debug messenger".into())?;
-            Some((loader, messenger))
+            Some(debug_messenger(&entry, &instance, validation_log)?)
         } else {
             None
         };
@@ -272,26 +316,7 @@ impl Context {
             }
         };
 
-        let priorities = [1.0f32];
-        let queue_info = [vk::DeviceQueueCreateInfo::default()
-            .queue_family_index(queue_family)
-            .queue_priorities(&priorities)];
-        let device_extensions = [PUSH_DESCRIPTOR.as_ptr(), ATOMIC_FLOAT.as_ptr()];
-        let mut atomic_float = vk::PhysicalDeviceShaderAtomicFloatFeaturesEXT::default()
-            .shader_buffer_float32_atomic_add(true);
-        let mut vk13 = vk::PhysicalDeviceVulkan13Features::default().synchronization2(true);
-        let mut vk12 = vk::PhysicalDeviceVulkan12Features::default();
-        let core_features = vk::PhysicalDeviceFeatures::default()
-            .shader_uniform_buffer_array_dynamic_indexing(true);
-        let device_create = vk::DeviceCreateInfo::default()
-            .queue_create_infos(&queue_info)
-            .enabled_features(&core_features)
-            .enabled_extension_names(&device_extensions)
-            .push_next(&mut atomic_float)
-            .push_next(&mut vk13)
-            .push_next(&mut vk12);
-        let device = unsafe { instance.create_device(physical, &device_create, None) }
-            .doing(|| format!("creating the logical device on {}", info.name))?;
+        let device = create_device(&instance, physical, queue_family, &info.name)?;
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
         let push_descriptor = ash::khr::push_descriptor::Device::new(&instance, &device);
         let allocator = Allocator::new(&AllocatorCreateDesc {
@@ -452,36 +477,15 @@ fn choose_device(
     Err(GpuError::NoCapableDevice(reasons.join("\n")))
 }
 
-fn describe(
+/// Every required feature and whether device `pd` has it.
+fn feature_checks(
     instance: &ash::Instance,
     pd: vk::PhysicalDevice,
-    index: usize,
-) -> (DeviceInfo, Option<u32>) {
-    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
-    let mut driver = vk::PhysicalDeviceDriverProperties::default();
-    let mut vk11 = vk::PhysicalDeviceVulkan11Properties::default();
-    let mut props2 = vk::PhysicalDeviceProperties2::default()
-        .push_next(&mut subgroup)
-        .push_next(&mut driver)
-        .push_next(&mut vk11);
-    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
-    let props = props2.properties;
-    let name = props
-        .device_name_as_c_str()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let driver_name = format!(
-        "{} {}",
-        driver
-            .driver_name_as_c_str()
-            .map(|s| s.to_string_lossy())
-            .unwrap_or_default(),
-        driver
-            .driver_info_as_c_str()
-            .map(|s| s.to_string_lossy())
-            .unwrap_or_default()
-    );
-
+    props: &vk::PhysicalDeviceProperties,
+    subgroup: &vk::PhysicalDeviceSubgroupProperties,
+    family: Option<u32>,
+    timestamp_bits: u32,
+) -> Vec<(&'static str, bool)> {
     let extensions =
         unsafe { instance.enumerate_device_extension_properties(pd) }.unwrap_or_default();
     let has_ext = |want: &CStr| {
@@ -500,20 +504,11 @@ fn describe(
         .shader_uniform_buffer_array_dynamic_indexing
         == vk::TRUE;
 
-    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
-    let family = families
-        .iter()
-        .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
-        .map(|i| i as u32);
-    let timestamp_bits = family
-        .map(|f| families[f as usize].timestamp_valid_bits)
-        .unwrap_or(0);
-
     let ops = subgroup.supported_operations;
     let in_compute = subgroup
         .supported_stages
         .contains(vk::ShaderStageFlags::COMPUTE);
-    let features = vec![
+    vec![
         ("Vulkan 1.3", props.api_version >= vk::API_VERSION_1_3),
         ("compute queue", family.is_some()),
         ("synchronization2", vk13.synchronization2 == vk::TRUE),
@@ -544,7 +539,49 @@ fn describe(
             "uniform block arrays, dynamically indexed, 64 KiB per block",
             uniform_arrays && props.limits.max_uniform_buffer_range >= UNIFORM_BLOCK_BYTES,
         ),
-    ];
+    ]
+}
+
+fn describe(
+    instance: &ash::Instance,
+    pd: vk::PhysicalDevice,
+    index: usize,
+) -> (DeviceInfo, Option<u32>) {
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut driver = vk::PhysicalDeviceDriverProperties::default();
+    let mut vk11 = vk::PhysicalDeviceVulkan11Properties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default()
+        .push_next(&mut subgroup)
+        .push_next(&mut driver)
+        .push_next(&mut vk11);
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let props = props2.properties;
+    let name = props
+        .device_name_as_c_str()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let driver_name = format!(
+        "{} {}",
+        driver
+            .driver_name_as_c_str()
+            .map(|s| s.to_string_lossy())
+            .unwrap_or_default(),
+        driver
+            .driver_info_as_c_str()
+            .map(|s| s.to_string_lossy())
+            .unwrap_or_default()
+    );
+
+    let families = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    let family = families
+        .iter()
+        .position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE))
+        .map(|i| i as u32);
+    let timestamp_bits = family
+        .map(|f| families[f as usize].timestamp_valid_bits)
+        .unwrap_or(0);
+
+    let features = feature_checks(instance, pd, &props, &subgroup, family, timestamp_bits);
     let limits = props.limits;
     let info = DeviceInfo {
         index,

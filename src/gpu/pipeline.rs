@@ -2,7 +2,7 @@
 //! layouts and push-constant ranges come from spirv-reflect, and the push
 //! constant block is checked member by member against the host struct, so a
 //! layout drift between Rust and GLSL fails at creation, never at dispatch.
-use super::context::{Context, Shared};
+use super::context::{Context, DeviceInfo, Shared};
 use super::error::{GpuError, Result, VkContext};
 use super::reflect::{reflect_spirv, BindingKind, BufferBinding, Reflected};
 use ash::vk;
@@ -123,6 +123,97 @@ pub fn check_layout<P: ShaderStruct>(kernel: &str, reflected: &Reflected) -> Res
     Ok(())
 }
 
+/// The specialization and the kernel's uniform blocks fit the kernel and the device.
+fn check_specialization(
+    name: &str,
+    reflected: &Reflected,
+    spec: &Specialization,
+    limits: &DeviceInfo,
+) -> Result<()> {
+    if let Some((id, _)) = spec
+        .constants
+        .iter()
+        .find(|(id, _)| !reflected.spec_ids.contains(id))
+    {
+        return Err(GpuError::Reflection {
+            kernel: name.into(),
+            problem: format!(
+                "specialization constant {id} is not declared (declared: {:?})",
+                reflected.spec_ids
+            ),
+        });
+    }
+    if spec.workgroup_size == 0 || spec.workgroup_size > limits.max_workgroup_invocations {
+        return Err(GpuError::Reflection {
+            kernel: name.into(),
+            problem: format!(
+                "workgroup size {} outside 1..={}",
+                spec.workgroup_size, limits.max_workgroup_invocations
+            ),
+        });
+    }
+    for b in &reflected.buffers {
+        if let BindingKind::Uniform { block_bytes, .. } = b.kind {
+            if block_bytes as u64 > limits.max_uniform_buffer_range {
+                return Err(GpuError::Reflection {
+                    kernel: name.into(),
+                    problem: format!(
+                        "uniform block {} of {block_bytes} bytes exceeds the device's {}",
+                        b.block, limits.max_uniform_buffer_range
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The push-descriptor set layout of the kernel's buffers and the pipeline
+/// layout with its push-constant range.
+fn create_layouts(
+    device: &ash::Device,
+    reflected: &Reflected,
+    what: &dyn Fn(&str) -> String,
+) -> Result<(vk::DescriptorSetLayout, vk::PipelineLayout)> {
+    let binding_infos: Vec<_> = reflected
+        .buffers
+        .iter()
+        .map(|b| {
+            let (ty, count) = match b.kind {
+                BindingKind::Storage => (vk::DescriptorType::STORAGE_BUFFER, 1),
+                BindingKind::Uniform { count, .. } => (vk::DescriptorType::UNIFORM_BUFFER, count),
+            };
+            vk::DescriptorSetLayoutBinding::default()
+                .binding(b.binding)
+                .descriptor_type(ty)
+                .descriptor_count(count)
+                .stage_flags(vk::ShaderStageFlags::COMPUTE)
+        })
+        .collect();
+    let set_info = vk::DescriptorSetLayoutCreateInfo::default()
+        .flags(vk::DescriptorSetLayoutCreateFlags::PUSH_DESCRIPTOR_KHR)
+        .bindings(&binding_infos);
+    let set_layout = unsafe { device.create_descriptor_set_layout(&set_info, None) }
+        .doing(|| what("descriptor set layout"))?;
+    let ranges = [vk::PushConstantRange::default()
+        .stage_flags(vk::ShaderStageFlags::COMPUTE)
+        .size(reflected.push_size)];
+    let set_layouts = [set_layout];
+    let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
+    if reflected.push_size > 0 {
+        layout_info = layout_info.push_constant_ranges(&ranges);
+    }
+    let layout = unsafe { device.create_pipeline_layout(&layout_info, None) }
+        .doing(|| what("pipeline layout"));
+    match layout {
+        Ok(layout) => Ok((set_layout, layout)),
+        Err(e) => {
+            unsafe { device.destroy_descriptor_set_layout(set_layout, None) };
+            Err(e)
+        }
+    }
+}
+
 pub struct Pipeline<P: ShaderStruct = ()> {
     shared: Arc<Shared>,
     pub(crate) name: &'static str,
@@ -139,85 +230,12 @@ impl<P: ShaderStruct> Pipeline<P> {
         let kernel = kernel(kernel_name)?;
         let reflected = reflect(kernel)?;
         check_layout::<P>(kernel.name, &reflected)?;
-        if let Some((id, _)) = spec
-            .constants
-            .iter()
-            .find(|(id, _)| !reflected.spec_ids.contains(id))
-        {
-            return Err(GpuError::Reflection {
-                kernel: kernel.name.into(),
-                problem: format!(
-                    "specialization constant {id} is not declared (declared: {:?})",
-                    reflected.spec_ids
-                ),
-            });
-        }
-        let limits = &ctx.shared.info;
-        if spec.workgroup_size == 0 || spec.workgroup_size > limits.max_workgroup_invocations {
-            return Err(GpuError::Reflection {
-                kernel: kernel.name.into(),
-                problem: format!(
-                    "workgroup size {} outside 1..={}",
-                    spec.workgroup_size, limits.max_workgroup_invocations
-                ),
-            });
-        }
+        check_specialization(kernel.name, &reflected, spec, &ctx.shared.info)?;
         let shared = ctx.shared.clone();
         let device = &shared.device;
         let what = |step: &str| format!("creating pipeline {}: {step}", kernel.name);
 
-        for b in &reflected.buffers {
-            if let BindingKind::Uniform { block_bytes, .. } = b.kind {
-                if block_bytes as u64 > limits.max_uniform_buffer_range {
-                    return Err(GpuError::Reflection {
-                        kernel: kernel.name.into(),
-                        problem: format!(
-                            "uniform block {} of {block_bytes} bytes exceeds the device's {}",
-                            b.block, limits.max_uniform_buffer_range
-                        ),
-                    });
-                }
-            }
-        }
-        let binding_infos: Vec<_> = reflected
-            .buffers
-            .iter()
-            .map(|b| {
-                let (ty, count) = match b.kind {
-                    BindingKind::Storage => (vk::DescriptorType::STORAGE_BUFFER, 1),
-                    BindingKind::Uniform { count, .. } => {
-                        (vk::DescriptorType::UNIFORM_BUFFER, count)
-                    }
-                };
-                vk::DescriptorSetLayoutBinding::default()
-                    .binding(b.binding)
-                    .descriptor_type(ty)
-                    .descriptor_count(count)
-                    .stage_flags(vk::ShaderStageFlags::COMPUTE)
-            })
-            .collect();
-        let set_info = vk::DescriptorSetLayoutCreateInfo::default()
-            .flags(vk::DescriptorSetLayoutCreateFlags::PUSH_DESCRIPTOR_KHR)
-            .bindings(&binding_infos);
-        let set_layout = unsafe { device.create_descriptor_set_layout(&set_info, None) }
-            .doing(|| what("descriptor set layout"))?;
-        let ranges = [vk::PushConstantRange::default()
-            .stage_flags(vk::ShaderStageFlags::COMPUTE)
-            .size(reflected.push_size)];
-        let set_layouts = [set_layout];
-        let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
-        if reflected.push_size > 0 {
-            layout_info = layout_info.push_constant_ranges(&ranges);
-        }
-        let layout = unsafe { device.create_pipeline_layout(&layout_info, None) }
-            .doing(|| what("pipeline layout"));
-        let layout = match layout {
-            Ok(l) => l,
-            Err(e) => {
-                unsafe { device.destroy_descriptor_set_layout(set_layout, None) };
-                return Err(e);
-            }
-        };
+        let (set_layout, layout) = create_layouts(device, &reflected, &what)?;
 
         let words = spirv_words(kernel)?;
         let module = unsafe {

@@ -88,6 +88,41 @@ fn check_bindings<P: ShaderStruct>(pipeline: &Pipeline<P>, buffers: &[Binding]) 
     Ok(())
 }
 
+/// Each buffer's descriptor: a whole storage buffer, or for an array of
+/// uniform blocks consecutive block-sized chunks (elements past its end view
+/// its start).
+fn descriptor_infos<P: ShaderStruct>(
+    pipeline: &Pipeline<P>,
+    buffers: &[Binding],
+) -> Vec<(vk::DescriptorType, Vec<vk::DescriptorBufferInfo>)> {
+    buffers
+        .iter()
+        .zip(&pipeline.bindings)
+        .map(|(b, declared)| match declared.kind {
+            BindingKind::Storage => (
+                vk::DescriptorType::STORAGE_BUFFER,
+                vec![vk::DescriptorBufferInfo::default()
+                    .buffer(b.buffer)
+                    .offset(0)
+                    .range(b.bytes)],
+            ),
+            BindingKind::Uniform { count, block_bytes } => {
+                let block = block_bytes as u64;
+                let chunks = (0..count as u64)
+                    .map(|j| {
+                        let offset = if j * block < b.bytes { j * block } else { 0 };
+                        vk::DescriptorBufferInfo::default()
+                            .buffer(b.buffer)
+                            .offset(offset)
+                            .range(block.min(b.bytes - offset))
+                    })
+                    .collect();
+                (vk::DescriptorType::UNIFORM_BUFFER, chunks)
+            }
+        })
+        .collect()
+}
+
 pub struct Recorder {
     shared: Arc<Shared>,
     pool: vk::CommandPool,
@@ -261,32 +296,7 @@ impl Recorder {
             accesses.push((args.raw(), Access::Read));
         }
         self.access(&accesses);
-        let infos: Vec<(vk::DescriptorType, Vec<vk::DescriptorBufferInfo>)> = buffers
-            .iter()
-            .zip(&pipeline.bindings)
-            .map(|(b, declared)| match declared.kind {
-                BindingKind::Storage => (
-                    vk::DescriptorType::STORAGE_BUFFER,
-                    vec![vk::DescriptorBufferInfo::default()
-                        .buffer(b.buffer)
-                        .offset(0)
-                        .range(b.bytes)],
-                ),
-                BindingKind::Uniform { count, block_bytes } => {
-                    let block = block_bytes as u64;
-                    let chunks = (0..count as u64)
-                        .map(|j| {
-                            let offset = if j * block < b.bytes { j * block } else { 0 };
-                            vk::DescriptorBufferInfo::default()
-                                .buffer(b.buffer)
-                                .offset(offset)
-                                .range(block.min(b.bytes - offset))
-                        })
-                        .collect();
-                    (vk::DescriptorType::UNIFORM_BUFFER, chunks)
-                }
-            })
-            .collect();
+        let infos = descriptor_infos(pipeline, buffers);
         let writes: Vec<_> = infos
             .iter()
             .enumerate()

@@ -442,6 +442,28 @@ fn evaluate_now(
 }
 
 /// Final outputs: canonical surfels, test renders and metrics, exported frames.
+/// The deformed surfels of every training timestamp as 2DGS PLY, listed in
+/// `dir/frames.json`.
+fn export_frames(
+    model: &mut crate::model::Model,
+    times: &[f64],
+    dir: &Path,
+) -> Result<(), JobError> {
+    std::fs::create_dir_all(dir).map_err(FileError::at(dir))?;
+    let mut list = Vec::new();
+    for (k, &t) in times.iter().enumerate() {
+        let s = model.surfels_at(t as f32)?;
+        let name = format!("frame_{k:04}.ply");
+        ply::write(&dir.join(&name), &s)?;
+        list.push(json!({"file": name, "time": t}));
+    }
+    write_file(
+        &dir.join("frames.json"),
+        format!("{}\n", Value::Array(list)).as_bytes(),
+    )?;
+    Ok(())
+}
+
 fn finish_run(
     ctx: &Context,
     run: &TrainRun,
@@ -496,19 +518,7 @@ fn finish_run(
         format!("{}\n", serde_json::to_string_pretty(&metrics).unwrap()).as_bytes(),
     )?;
     if run.export_frames {
-        let dir = run.out.join("frames");
-        std::fs::create_dir_all(&dir).map_err(FileError::at(&dir))?;
-        let mut list = Vec::new();
-        for (k, &t) in times.iter().enumerate() {
-            let s = model.surfels_at(t as f32)?;
-            let name = format!("frame_{k:04}.ply");
-            ply::write(&dir.join(&name), &s)?;
-            list.push(json!({"file": name, "time": t}));
-        }
-        write_file(
-            &dir.join("frames.json"),
-            format!("{}\n", Value::Array(list)).as_bytes(),
-        )?;
+        export_frames(&mut model, times, &run.out.join("frames"))?;
     }
     if !run.quiet {
         println!(

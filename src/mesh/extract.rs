@@ -109,22 +109,10 @@ fn edge_slot(a: u8, b: u8) -> usize {
     3 * lo as usize + (hi ^ lo).trailing_zeros() as usize
 }
 
-fn cube(grid: &TsdfGrid, i: u32, j: u32, k: u32, out: &mut Slab) {
-    let mut idx = [0u32; 8];
-    let mut f = [0f32; 8];
-    let mut inside = 0;
-    for c in 0..8u32 {
-        let v = grid.index(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1));
-        if grid.weight[v] <= 0.0 {
-            return;
-        }
-        idx[c as usize] = v as u32;
-        f[c as usize] = grid.tsdf[v];
-        inside += (f[c as usize] < 0.0) as u32;
-    }
-    if inside == 0 || inside == 8 {
-        return;
-    }
+/// The crossings' polygons for corner values `f`: `next[e]` is the
+/// crossing (edge slot) that follows crossing `e`, `u8::MAX` where edge `e`
+/// is not crossed.
+fn polygon_links(f: &[f32; 8]) -> [u8; 24] {
     // next[e]: the crossing that follows crossing e on its polygon. Walking
     // a face counter-clockwise from outside, an edge where the walk enters
     // the inside starts a segment and the edge where it leaves ends it, so
@@ -171,6 +159,26 @@ fn cube(grid: &TsdfGrid, i: u32, j: u32, k: u32, out: &mut Slab) {
             }
         }
     }
+    next
+}
+
+fn cube(grid: &TsdfGrid, i: u32, j: u32, k: u32, out: &mut Slab) {
+    let mut idx = [0u32; 8];
+    let mut f = [0f32; 8];
+    let mut inside = 0;
+    for c in 0..8u32 {
+        let v = grid.index(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1));
+        if grid.weight[v] <= 0.0 {
+            return;
+        }
+        idx[c as usize] = v as u32;
+        f[c as usize] = grid.tsdf[v];
+        inside += (f[c as usize] < 0.0) as u32;
+    }
+    if inside == 0 || inside == 8 {
+        return;
+    }
+    let next = polygon_links(&f);
     let grid_edge = |slot: usize| {
         let (lo, axis) = (slot / 3, slot % 3);
         let (a, b) = (idx[lo], idx[lo | (1 << axis)]);

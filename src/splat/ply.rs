@@ -158,42 +158,56 @@ fn split_header<'a>(bytes: &'a [u8], path: &Path) -> Result<(Header, &'a [u8]), 
 /// Longest header line read (comments included).
 const MAX_HEADER_LINE: usize = 4096;
 
+/// Header line `number` into `line`; false at the end of the file. Read as
+/// bytes first: a binary file read as PLY is "not a PLY file", not an I/O
+/// error about UTF-8.
+fn read_header_line(
+    r: &mut impl BufRead,
+    raw: &mut Vec<u8>,
+    line: &mut String,
+    number: usize,
+    path: &Path,
+) -> Result<bool, PlyError> {
+    let fail = |problem: String| PlyError::Format {
+        path: path.into(),
+        problem,
+    };
+    raw.clear();
+    line.clear();
+    let n = r
+        .take(MAX_HEADER_LINE as u64)
+        .read_until(b'\n', raw)
+        .map_err(|source| PlyError::Io {
+            path: path.into(),
+            source,
+        })?;
+    if n == 0 {
+        return Ok(false);
+    }
+    match std::str::from_utf8(raw) {
+        Ok(text) if n < MAX_HEADER_LINE || raw.ends_with(b"\n") => {
+            line.push_str(text);
+            Ok(true)
+        }
+        _ if number == 1 => Err(fail("not a PLY file (no 'ply' magic line)".into())),
+        Ok(_) => Err(fail(format!(
+            "header line {number} is over {MAX_HEADER_LINE} bytes"
+        ))),
+        Err(_) => Err(fail(format!("header line {number} is not text"))),
+    }
+}
+
 fn read_header(r: &mut impl BufRead, path: &Path) -> Result<Header, PlyError> {
     let fail = |problem: String| PlyError::Format {
         path: path.into(),
         problem,
     };
-    let io = |source| PlyError::Io {
-        path: path.into(),
-        source,
-    };
     let mut line = String::new();
     let mut raw = Vec::new();
     let mut number = 0;
-    // Header lines as bytes first: a binary file read as PLY is "not a
-    // PLY file", not an I/O error about UTF-8.
-    let mut next = |line: &mut String| -> Result<bool, PlyError> {
-        raw.clear();
-        line.clear();
+    let mut next = |line: &mut String| {
         number += 1;
-        let n = (&mut *r)
-            .take(MAX_HEADER_LINE as u64)
-            .read_until(b'\n', &mut raw)
-            .map_err(io)?;
-        if n == 0 {
-            return Ok(false);
-        }
-        match std::str::from_utf8(&raw) {
-            Ok(text) if n < MAX_HEADER_LINE || raw.ends_with(b"\n") => {
-                line.push_str(text);
-                Ok(true)
-            }
-            _ if number == 1 => Err(fail("not a PLY file (no 'ply' magic line)".into())),
-            Ok(_) => Err(fail(format!(
-                "header line {number} is over {MAX_HEADER_LINE} bytes"
-            ))),
-            Err(_) => Err(fail(format!("header line {number} is not text"))),
-        }
+        read_header_line(&mut *r, &mut raw, line, number, path)
     };
     if !next(&mut line)? || line.trim_end() != "ply" {
         return Err(fail("not a PLY file (no 'ply' magic line)".into()));
@@ -274,26 +288,32 @@ pub fn read_from(r: &mut impl Read, path: &Path) -> Result<Surfels, PlyError> {
     read_surfels(&bytes, path)
 }
 
+/// The vertex element: its property names, values (row-major) and count.
+fn read_vertices(bytes: &[u8], path: &Path) -> Result<(Vec<String>, Vec<f64>, usize), PlyError> {
+    let fail = |problem: &str| PlyError::Format {
+        path: path.into(),
+        problem: problem.into(),
+    };
+    let (header, mut r) = split_header(bytes, path)?;
+    for e in &header.elements {
+        let values = read_element(&mut r, e, header.encoding, path)?;
+        if e.name == "vertex" {
+            if e.list.is_some() {
+                return Err(fail("the vertex element has a list property; surfel files have scalar properties only"));
+            }
+            let names = e.properties.iter().map(|(n, _)| n.clone()).collect();
+            return Ok((names, values, e.count)); // later elements (faces, ...) do not matter
+        }
+    }
+    Err(fail("no vertex element"))
+}
+
 fn read_surfels(bytes: &[u8], path: &Path) -> Result<Surfels, PlyError> {
     let fail = |problem: String| PlyError::Format {
         path: path.into(),
         problem,
     };
-    let (header, mut r) = split_header(bytes, path)?;
-    let r = &mut r;
-    let mut rows: Option<(Vec<String>, Vec<f64>, usize)> = None;
-    for e in &header.elements {
-        let values = read_element(r, e, header.encoding, path)?;
-        if e.name == "vertex" {
-            if e.list.is_some() {
-                return Err(fail("the vertex element has a list property; surfel files have scalar properties only".into()));
-            }
-            let names = e.properties.iter().map(|(n, _)| n.clone()).collect();
-            rows = Some((names, values, e.count));
-            break; // later elements (faces, ...) do not matter
-        }
-    }
-    let (names, values, count) = rows.ok_or_else(|| fail("no vertex element".into()))?;
+    let (names, values, count) = read_vertices(bytes, path)?;
     let stride = names.len();
     let column = |name: &str| -> Result<usize, PlyError> {
         names

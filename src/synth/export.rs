@@ -307,7 +307,14 @@ fn write_panoptic(
         write_file(&out.join(meta_name), json.as_bytes())?;
         files += 1;
     }
-    // Initial point cloud: surface samples at t = 0 with their texture colour, seg = 1.
+    let cloud = initial_point_cloud(scene, opts, rng);
+    write_file(&out.join("init_pt_cld.npz"), &npz_f32("data", &cloud, 7))?;
+    Ok(files + 1)
+}
+
+/// Panoptic's initial point cloud: surface samples at t = 0 with their
+/// texture colour and seg = 1, seven floats a point.
+fn initial_point_cloud(scene: &Scene, opts: &SynthOptions, rng: &mut Pcg32) -> Vec<f32> {
     let mut data = Vec::new();
     let per_object = (opts.gt_points / scene.objects.len().max(1)).max(1);
     let visible: Vec<_> = scene.objects.iter().filter(|o| o.visible(0.0)).collect();
@@ -321,8 +328,7 @@ fn write_panoptic(
             data.extend([p.x, p.y, p.z, c.x, c.y, c.z, 1.0].map(|v| v as f32));
         }
     }
-    write_file(&out.join("init_pt_cld.npz"), &npz_f32("data", &data, 7))?;
-    Ok(files + 1)
+    data
 }
 
 fn jpeg(path: &Path, frame: &Frame) -> Result<(), SynthError> {

@@ -410,9 +410,9 @@ impl Session {
         &self.times
     }
 
-    /// One optimiser step (entering the joint stage when the warm-up is
-    /// done): the total iteration, the stage's name and the step's log.
-    pub fn step(&mut self) -> Result<(u64, &'static str, StepLog), TrainError> {
+    /// Moves on to the next stage while the current one is done (the field
+    /// starts over the warm-up's surfels); an error once all are.
+    fn enter_due_stage(&mut self) -> Result<(), TrainError> {
         loop {
             if self.finished() {
                 return Err(TrainError::Finished);
@@ -441,6 +441,13 @@ impl Session {
                 self.stage = 2;
             }
         }
+        Ok(())
+    }
+
+    /// One optimiser step (entering the joint stage when the warm-up is
+    /// done): the total iteration, the stage's name and the step's log.
+    pub fn step(&mut self) -> Result<(u64, &'static str, StepLog), TrainError> {
+        self.enter_due_stage()?;
         let stage = &self.stages[self.stage];
         let window = self.time_window();
         let views: Vec<usize> = match window {

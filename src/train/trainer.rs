@@ -260,6 +260,37 @@ impl Trainer {
         Ok(())
     }
 
+    /// Densification and the opacity reset at iteration `it`, when their
+    /// schedules fall on it.
+    fn densify_when_due(&mut self, it: u64, c: &StaticConfig) -> Result<(), TrainError> {
+        let extent = self.extent;
+        if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
+            let screen = it > c.opacity_reset_every;
+            let max_surfels = self.max_surfels();
+            self.state = self.densifier.densify(
+                &mut self.rec,
+                &self.state,
+                extent as f32,
+                &c.densify,
+                screen,
+                it as u32,
+                max_surfels,
+            )?;
+            self.last_times.append(&mut self.densifier.last_times);
+            self.resize_field_buffers()?;
+        }
+        if c.opacity_reset_every > 0
+            && it.is_multiple_of(c.opacity_reset_every)
+            && it <= c.densify_until
+            && it < c.iterations
+        {
+            self.densifier
+                .record_opacity_reset(&mut self.rec, &self.state, 0.01)?;
+            self.rec.submit()?;
+        }
+        Ok(())
+    }
+
     /// One optimiser step on the summed gradients of `views`: each view is
     /// rendered and differentiated in its own submit, the last one also runs
     /// Adam (one host wait per view).
@@ -317,31 +348,7 @@ impl Trainer {
                 photometric,
             });
         }
-        let extent = self.extent;
-        if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
-            let screen = it > c.opacity_reset_every;
-            let max_surfels = self.max_surfels();
-            self.state = self.densifier.densify(
-                &mut self.rec,
-                &self.state,
-                extent as f32,
-                &c.densify,
-                screen,
-                it as u32,
-                max_surfels,
-            )?;
-            self.last_times.append(&mut self.densifier.last_times);
-            self.resize_field_buffers()?;
-        }
-        if c.opacity_reset_every > 0
-            && it.is_multiple_of(c.opacity_reset_every)
-            && it <= c.densify_until
-            && it < c.iterations
-        {
-            self.densifier
-                .record_opacity_reset(&mut self.rec, &self.state, 0.01)?;
-            self.rec.submit()?;
-        }
+        self.densify_when_due(it, &c)?;
         Ok(StepLog {
             iteration: it,
             loss,
