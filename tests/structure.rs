@@ -182,20 +182,9 @@ fn the_c_abi_is_a_leaf_and_only_it_takes_the_jobs() {
 }
 
 /// Functions of more than this many lines (signature to closing brace).
+/// The CPU reference twins of kernels (`src/reference/`) are exempt: they
+/// follow the kernels line by line.
 const LONGEST_FUNCTION: usize = 80;
-
-/// Functions still longer than `LONGEST_FUNCTION`, with their length today:
-/// each may shrink (then lower or remove its entry), none may grow, and no
-/// other function may pass the limit. The CPU reference twins of kernels
-/// (`src/reference/`) are exempt: they follow the kernels line by line.
-const LONG_FUNCTIONS: &[(&str, &str, usize)] = &[
-    ("gpu/reflect.rs", "reflect_spirv", 164),
-    ("run/checkpoint.rs", "read", 164),
-    ("synth/scene.rs", "preset", 158),
-    ("loss/mod.rs", "record", 132),
-    ("train/densify.rs", "densify", 127),
-    ("train/init.rs", "visual_hull", 124),
-];
 
 /// (name, lines) of every function with a body in `text` (rustfmt layout:
 /// the body closes with a `}` at the signature's indentation).
@@ -237,38 +226,16 @@ fn function_lengths(text: &str) -> Vec<(String, usize)> {
 #[test]
 fn functions_stay_short() {
     let mut problems = Vec::new();
-    let mut listed_and_long = Vec::new();
     for (rel, text) in sources() {
         if rel.starts_with("reference/") {
             continue;
         }
         for (name, n) in function_lengths(&text) {
-            if n <= LONGEST_FUNCTION {
-                continue;
-            }
-            match LONG_FUNCTIONS
-                .iter()
-                .find(|(file, f, _)| *file == rel && *f == name)
-            {
-                Some(&(_, _, allowed)) => {
-                    if n > allowed {
-                        problems.push(format!(
-                            "{rel}: {name} grew to {n} lines (listed at {allowed})"
-                        ));
-                    }
-                    listed_and_long.push((rel.clone(), name));
-                }
-                None => problems.push(format!(
+            if n > LONGEST_FUNCTION {
+                problems.push(format!(
                     "{rel}: {name} has {n} lines (at most {LONGEST_FUNCTION}): split it"
-                )),
+                ));
             }
-        }
-    }
-    for (file, name, _) in LONG_FUNCTIONS {
-        if !listed_and_long.iter().any(|(f, n)| f == file && n == name) {
-            problems.push(format!(
-                "{file}: {name} is listed as long but is not (any more): remove its entry"
-            ));
         }
     }
     assert!(problems.is_empty(), "{}", problems.join("\n"));

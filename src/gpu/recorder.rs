@@ -23,6 +23,7 @@ use std::sync::Arc;
 const MAX_QUERIES: u32 = 1024;
 
 /// How many workgroups a pass gets.
+#[derive(Clone, Copy)]
 pub enum Grid<'a> {
     /// A 1D count, split over x and y when it exceeds the per-dimension limit.
     Groups(u64),

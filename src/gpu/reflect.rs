@@ -165,43 +165,62 @@ fn type_size(
     }
 }
 
-pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
-    if words.len() < 5 || words[0] != MAGIC {
-        return Err("not a SPIR-V module (bad magic number)".into());
-    }
-    let mut names: HashMap<u32, String> = HashMap::new();
-    let mut member_names: HashMap<(u32, u32), String> = HashMap::new();
-    let mut decorations: HashMap<(u32, u32), u32> = HashMap::new();
-    let mut member_offsets: HashMap<(u32, u32), u32> = HashMap::new();
-    // (struct, decoration) -> the members that carry it.
-    let mut member_flags: HashMap<(u32, u32), Vec<u32>> = HashMap::new();
-    let mut types: HashMap<u32, Type> = HashMap::new();
-    let mut constants: HashMap<u32, u32> = HashMap::new();
-    let mut variables: Vec<(u32, u32, u32)> = Vec::new(); // (pointer type, id, storage class)
+/// The instructions of a module that reflection reads, by id.
+#[derive(Default)]
+struct Module {
+    names: HashMap<u32, String>,
+    member_names: HashMap<(u32, u32), String>,
+    decorations: HashMap<(u32, u32), u32>,
+    member_offsets: HashMap<(u32, u32), u32>,
+    /// (struct, decoration) -> the members that carry it.
+    member_flags: HashMap<(u32, u32), Vec<u32>>,
+    types: HashMap<u32, Type>,
+    constants: HashMap<u32, u32>,
+    /// (pointer type, id, storage class)
+    variables: Vec<(u32, u32, u32)>,
+}
 
-    let mut at = 5;
-    while at < words.len() {
-        let count = (words[at] >> 16) as usize;
-        let opcode = words[at] & 0xffff;
-        if count == 0 || at + count > words.len() {
-            return Err(format!("truncated instruction at word {at}"));
+impl Module {
+    fn parse(words: &[u32]) -> Result<Self, String> {
+        if words.len() < 5 || words[0] != MAGIC {
+            return Err("not a SPIR-V module (bad magic number)".into());
         }
-        let w = &words[at + 1..at + count];
+        let mut m = Self::default();
+        let mut at = 5;
+        while at < words.len() {
+            let count = (words[at] >> 16) as usize;
+            let opcode = words[at] & 0xffff;
+            if count == 0 || at + count > words.len() {
+                return Err(format!("truncated instruction at word {at}"));
+            }
+            m.read(opcode, &words[at + 1..at + count]);
+            at += count;
+        }
+        Ok(m)
+    }
+
+    /// One instruction's operands `w`.
+    fn read(&mut self, opcode: u32, w: &[u32]) {
+        let types = &mut self.types;
         match opcode {
             op::NAME if !w.is_empty() => {
-                names.insert(w[0], string_at(&w[1..]));
+                self.names.insert(w[0], string_at(&w[1..]));
             }
             op::MEMBER_NAME if w.len() >= 2 => {
-                member_names.insert((w[0], w[1]), string_at(&w[2..]));
+                self.member_names.insert((w[0], w[1]), string_at(&w[2..]));
             }
             op::DECORATE if w.len() >= 2 => {
-                decorations.insert((w[0], w[1]), w.get(2).copied().unwrap_or(0));
+                self.decorations
+                    .insert((w[0], w[1]), w.get(2).copied().unwrap_or(0));
             }
             op::MEMBER_DECORATE if w.len() >= 4 && w[2] == decoration::OFFSET => {
-                member_offsets.insert((w[0], w[1]), w[3]);
+                self.member_offsets.insert((w[0], w[1]), w[3]);
             }
             op::MEMBER_DECORATE if w.len() >= 3 => {
-                member_flags.entry((w[0], w[2])).or_default().push(w[1]);
+                self.member_flags
+                    .entry((w[0], w[2]))
+                    .or_default()
+                    .push(w[1]);
             }
             op::TYPE_BOOL if !w.is_empty() => {
                 types.insert(w[0], Type::Scalar(4));
@@ -228,18 +247,101 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
                 types.insert(w[0], Type::Pointer(w[2]));
             }
             op::CONSTANT if w.len() >= 3 => {
-                constants.insert(w[1], w[2]);
+                self.constants.insert(w[1], w[2]);
             }
-            op::VARIABLE if w.len() >= 3 => variables.push((w[0], w[1], w[2])),
+            op::VARIABLE if w.len() >= 3 => self.variables.push((w[0], w[1], w[2])),
             _ => {}
         }
-        at += count;
     }
 
-    let size_of = |id| type_size(id, &types, &constants, &decorations, &member_offsets);
+    fn size_of(&self, id: u32) -> Result<u32, String> {
+        type_size(
+            id,
+            &self.types,
+            &self.constants,
+            &self.decorations,
+            &self.member_offsets,
+        )
+    }
 
+    /// Variable `id` (of type `pointee`, storage class `class`) as a buffer
+    /// binding, or None when it is not a buffer.
+    fn buffer_binding(
+        &self,
+        id: u32,
+        pointee: u32,
+        class: u32,
+    ) -> Result<Option<BufferBinding>, String> {
+        let (types, decorations) = (&self.types, &self.decorations);
+        // An array of blocks decorates its element type.
+        let (block, count) = match types.get(&pointee) {
+            Some(Type::Array(elem, len)) => (
+                *elem,
+                *self
+                    .constants
+                    .get(len)
+                    .ok_or("block array length is not a constant")?,
+            ),
+            _ => (pointee, 1),
+        };
+        let block_name = self.names.get(&block).cloned().unwrap_or_default();
+        let kind = if class == storage::STORAGE_BUFFER
+            || (class == storage::UNIFORM
+                && decorations.contains_key(&(block, decoration::BUFFER_BLOCK)))
+        {
+            BindingKind::Storage
+        } else if class == storage::UNIFORM && decorations.contains_key(&(block, decoration::BLOCK))
+        {
+            BindingKind::Uniform {
+                count,
+                block_bytes: self.size_of(block)?,
+            }
+        } else {
+            return Ok(None);
+        };
+        let access = access_of(kind, &block_name, |d| {
+            decorations.contains_key(&(id, d))
+                || matches!(types.get(&block), Some(Type::Struct(members))
+                    if !members.is_empty()
+                        && self.member_flags.get(&(block, d)).map_or(0, Vec::len) >= members.len())
+        })?;
+        if kind == BindingKind::Storage && count != 1 {
+            return Err(format!(
+                "storage block {block_name}: arrays of storage blocks are not used"
+            ));
+        }
+        let decoration = |d| decorations.get(&(id, d)).copied().unwrap_or(0);
+        Ok(Some(BufferBinding {
+            set: decoration(decoration::DESCRIPTOR_SET),
+            binding: decoration(decoration::BINDING),
+            block: block_name,
+            kind,
+            access,
+        }))
+    }
+
+    /// The push-constant block `pointee`: its size and members.
+    fn push_constants(&self, pointee: u32, out: &mut Reflected) -> Result<(), String> {
+        let Some(Type::Struct(members)) = self.types.get(&pointee) else {
+            return Err("push constant variable is not a struct".into());
+        };
+        out.push_size = self.size_of(pointee)?;
+        for (i, m) in members.iter().enumerate() {
+            let key = (pointee, i as u32);
+            out.push_fields.push((
+                self.member_names.get(&key).cloned().unwrap_or_default(),
+                self.member_offsets.get(&key).copied().unwrap_or(0),
+                self.size_of(*m)?,
+            ));
+        }
+        Ok(())
+    }
+}
+
+pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
+    let module = Module::parse(words)?;
     let mut out = Reflected::default();
-    for (pointer, id, class) in variables {
+    for &(pointer, id, class) in &module.variables {
         // Only buffers and push constants are interface; shared and private
         // arrays may be sized by specialization constants.
         if ![
@@ -251,76 +353,18 @@ pub fn reflect_spirv(words: &[u32]) -> Result<Reflected, String> {
         {
             continue;
         }
-        let Some(Type::Pointer(pointee)) = types.get(&pointer).cloned() else {
+        let Some(&Type::Pointer(pointee)) = module.types.get(&pointer) else {
             continue;
         };
-        // An array of blocks decorates its element type.
-        let (block, count) = match types.get(&pointee) {
-            Some(Type::Array(elem, len)) => (
-                *elem,
-                *constants
-                    .get(len)
-                    .ok_or("block array length is not a constant")?,
-            ),
-            _ => (pointee, 1),
-        };
-        let block_name = names.get(&block).cloned().unwrap_or_default();
-        let kind = if class == storage::STORAGE_BUFFER
-            || (class == storage::UNIFORM
-                && decorations.contains_key(&(block, decoration::BUFFER_BLOCK)))
-        {
-            Some(BindingKind::Storage)
-        } else if class == storage::UNIFORM && decorations.contains_key(&(block, decoration::BLOCK))
-        {
-            Some(BindingKind::Uniform {
-                count,
-                block_bytes: size_of(block)?,
-            })
-        } else {
-            None
-        };
-        if let Some(kind) = kind {
-            let access = access_of(kind, &block_name, |d| {
-                decorations.contains_key(&(id, d))
-                    || matches!(types.get(&block), Some(Type::Struct(members))
-                        if !members.is_empty()
-                            && member_flags.get(&(block, d)).map_or(0, Vec::len) >= members.len())
-            })?;
-            if kind == BindingKind::Storage && count != 1 {
-                return Err(format!(
-                    "storage block {block_name}: arrays of storage blocks are not used"
-                ));
-            }
-            out.buffers.push(BufferBinding {
-                set: decorations
-                    .get(&(id, decoration::DESCRIPTOR_SET))
-                    .copied()
-                    .unwrap_or(0),
-                binding: decorations
-                    .get(&(id, decoration::BINDING))
-                    .copied()
-                    .unwrap_or(0),
-                block: block_name,
-                kind,
-                access,
-            });
+        if let Some(binding) = module.buffer_binding(id, pointee, class)? {
+            out.buffers.push(binding);
         } else if class == storage::PUSH_CONSTANT {
-            let Some(Type::Struct(members)) = types.get(&pointee).cloned() else {
-                return Err("push constant variable is not a struct".into());
-            };
-            out.push_size = size_of(pointee)?;
-            for (i, m) in members.iter().enumerate() {
-                let key = (pointee, i as u32);
-                out.push_fields.push((
-                    member_names.get(&key).cloned().unwrap_or_default(),
-                    member_offsets.get(&key).copied().unwrap_or(0),
-                    size_of(*m)?,
-                ));
-            }
+            module.push_constants(pointee, &mut out)?;
         }
     }
     out.buffers.sort_by_key(|b| (b.set, b.binding));
-    out.spec_ids = decorations
+    out.spec_ids = module
+        .decorations
         .iter()
         .filter(|((_, d), _)| *d == decoration::SPEC_ID)
         .map(|(_, v)| *v)

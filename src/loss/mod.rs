@@ -66,6 +66,34 @@ pub enum DepthSource {
     Expected,
 }
 
+/// Workgroups for one invocation per item.
+fn groups(n: usize) -> Grid<'static> {
+    Grid::Groups((n as u64).div_ceil(WORKGROUP as u64))
+}
+
+impl LossPush {
+    fn new(camera: &Camera, weights: LossWeights, depth: DepthSource) -> Self {
+        Self {
+            intrinsics: [
+                camera.fx as f32,
+                camera.fy as f32,
+                camera.cx as f32,
+                camera.cy as f32,
+            ],
+            width: camera.width,
+            height: camera.height,
+            planes: 0,
+            direction: 0,
+            ssim_weight: weights.ssim,
+            normal_weight: weights.normal,
+            mask_weight: weights.mask,
+            distortion_weight: weights.distortion,
+            median_depth: (depth == DepthSource::Median) as u32,
+            use_mask: (weights.mask != 0.0) as u32,
+        }
+    }
+}
+
 /// Each buffer holds at least its count of floats for a view of `camera`'s size.
 fn check_sizes(camera: &Camera, need: &[(&Buffer<f32>, usize)]) -> gpu::Result<()> {
     match need.iter().find(|(b, n)| b.len() < *n) {
@@ -131,6 +159,73 @@ impl Losses {
         Ok(())
     }
 
+    /// The SSIM statistics of `maps` against `target`, blurred (15 planes),
+    /// their partials (ADDING the SSIM loss to `loss`), blurred (9 planes).
+    fn record_ssim(
+        &self,
+        rec: &mut Recorder,
+        base: &LossPush,
+        maps: &Buffer<f32>,
+        target: &Buffer<f32>,
+        loss: &Buffer<f32>,
+        s: &Scratch,
+    ) -> gpu::Result<()> {
+        let per_pixel = groups((base.width * base.height) as usize);
+        rec.run(
+            &self.prepare,
+            &[
+                maps.bind("Maps"),
+                target.bind("Target"),
+                s.stats.bind("Stats"),
+            ],
+            base,
+            per_pixel,
+        )?;
+        self.record_blur(rec, base, &s.stats, &s.blur_tmp, 15, 0)?;
+        self.record_blur(rec, base, &s.blur_tmp, &s.stats, 15, 1)?;
+        rec.run(
+            &self.partials,
+            &[
+                s.stats.bind("Stats"),
+                s.partials.bind("Partials"),
+                loss.bind("Loss"),
+            ],
+            base,
+            per_pixel,
+        )?;
+        self.record_blur(rec, base, &s.partials, &s.blur_tmp, 9, 0)?;
+        self.record_blur(rec, base, &s.blur_tmp, &s.partials, 9, 1)
+    }
+
+    /// The separable Gaussian blur of `planes` planes along x (`direction`
+    /// 0) or y (1), in strips of `BLUR_STRIP` pixels.
+    fn record_blur(
+        &self,
+        rec: &mut Recorder,
+        base: &LossPush,
+        src: &Buffer<f32>,
+        dst: &Buffer<f32>,
+        planes: usize,
+        direction: u32,
+    ) -> gpu::Result<()> {
+        let push = LossPush {
+            planes: planes as u32,
+            direction,
+            ..*base
+        };
+        let (along, lines) = match direction {
+            0 => (base.width, base.height),
+            _ => (base.height, base.width),
+        };
+        let strips = along.div_ceil(BLUR_STRIP) as usize * lines as usize;
+        rec.run(
+            &self.blur,
+            &[src.bind("Src"), dst.bind("Dst")],
+            &push,
+            groups(planes * strips),
+        )
+    }
+
     /// Records every loss of one rendered view. `maps` are the rasterizer's
     /// planes, `target` holds RGB and the mask (4 planes), `v_maps` receives
     /// dL/d(plane) for the first `channel::OUTPUTS` planes and `loss` (at
@@ -155,84 +250,14 @@ impl Losses {
             (loss, slot::COUNT),
         ];
         check_sizes(camera, &need)?;
-        let base = LossPush {
-            intrinsics: [
-                camera.fx as f32,
-                camera.fy as f32,
-                camera.cx as f32,
-                camera.cy as f32,
-            ],
-            width: camera.width,
-            height: camera.height,
-            planes: 0,
-            direction: 0,
-            ssim_weight: weights.ssim,
-            normal_weight: weights.normal,
-            mask_weight: weights.mask,
-            distortion_weight: weights.distortion,
-            median_depth: (depth == DepthSource::Median) as u32,
-            use_mask: (weights.mask != 0.0) as u32,
-        };
-        let groups = |n: usize| Grid::Groups((n as u64).div_ceil(WORKGROUP as u64));
+        let base = LossPush::new(camera, weights, depth);
         self.scratch(pixels)?;
         let s = self.scratch.as_ref().unwrap();
-        let (prepare, blur, partials, photometric, geometry, depth_grad) = (
-            &self.prepare,
-            &self.blur,
-            &self.partials,
-            &self.photometric,
-            &self.geometry,
-            &self.depth_grad,
-        );
-        let blur_pass = |rec: &mut Recorder,
-                         src: &Buffer<f32>,
-                         dst: &Buffer<f32>,
-                         planes: usize,
-                         direction: u32| {
-            let push = LossPush {
-                planes: planes as u32,
-                direction,
-                ..base
-            };
-            let (along, lines) = match direction {
-                0 => (camera.width, camera.height),
-                _ => (camera.height, camera.width),
-            };
-            let strips = along.div_ceil(BLUR_STRIP) as usize * lines as usize;
-            rec.run(
-                blur,
-                &[src.bind("Src"), dst.bind("Dst")],
-                &push,
-                groups(planes * strips),
-            )
-        };
         rec.begin_scope("losses");
+        self.record_ssim(rec, &base, maps, target, loss, s)?;
+        let per_pixel = groups(pixels);
         rec.run(
-            prepare,
-            &[
-                maps.bind("Maps"),
-                target.bind("Target"),
-                s.stats.bind("Stats"),
-            ],
-            &base,
-            groups(pixels),
-        )?;
-        blur_pass(rec, &s.stats, &s.blur_tmp, 15, 0)?;
-        blur_pass(rec, &s.blur_tmp, &s.stats, 15, 1)?;
-        rec.run(
-            partials,
-            &[
-                s.stats.bind("Stats"),
-                s.partials.bind("Partials"),
-                loss.bind("Loss"),
-            ],
-            &base,
-            groups(pixels),
-        )?;
-        blur_pass(rec, &s.partials, &s.blur_tmp, 9, 0)?;
-        blur_pass(rec, &s.blur_tmp, &s.partials, 9, 1)?;
-        rec.run(
-            photometric,
+            &self.photometric,
             &[
                 maps.bind("Maps"),
                 target.bind("Target"),
@@ -241,10 +266,10 @@ impl Losses {
                 loss.bind("Loss"),
             ],
             &base,
-            groups(pixels),
+            per_pixel,
         )?;
         rec.run(
-            geometry,
+            &self.geometry,
             &[
                 maps.bind("Maps"),
                 target.bind("Target"),
@@ -253,17 +278,17 @@ impl Losses {
                 loss.bind("Loss"),
             ],
             &base,
-            groups(pixels),
+            per_pixel,
         )?;
         rec.run(
-            depth_grad,
+            &self.depth_grad,
             &[
                 maps.bind("Maps"),
                 s.dpoints.bind("DPoints"),
                 v_maps.bind("VMaps"),
             ],
             &base,
-            groups(pixels),
+            per_pixel,
         )?;
         rec.end_scope();
         Ok(())

@@ -213,10 +213,12 @@ pub fn write(path: &Path, checkpoint: &Checkpoint) -> Result<(), CheckpointError
     })
 }
 
-/// Reads a checkpoint written by `write`.
-pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
-    let file = std::fs::read(path).map_err(FileError::at(path))?;
-    let bad = CheckpointError::unusable(path);
+/// The bytes the checksum covers (all of a version 2 file), after checking
+/// the magic, the version and the checksum.
+fn checked_body<'a>(
+    file: &'a [u8],
+    bad: &dyn Fn(String) -> CheckpointError,
+) -> Result<&'a [u8], CheckpointError> {
     if !file.starts_with(MAGIC) {
         return Err(bad("wrong magic bytes".into()));
     }
@@ -225,7 +227,7 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
         .get(version_at)
         .map(|b| u32::from_le_bytes(b.try_into().unwrap()))
         .ok_or_else(|| bad(format!("truncated at byte {}", MAGIC.len())))?;
-    let bytes = match version {
+    match version {
         VERSION => {
             let body = file
                 .len()
@@ -239,26 +241,124 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
                         .into(),
                 ));
             }
-            &file[..body]
+            Ok(&file[..body])
         }
-        UNCHECKED_VERSION => &file[..],
-        _ => {
+        UNCHECKED_VERSION => Ok(file),
+        _ => Err(bad(format!(
+            "version {version}, this build reads {UNCHECKED_VERSION} and {VERSION}"
+        ))),
+    }
+}
+
+/// The next `n` bytes at `at`, which moves past them.
+fn take<'a>(
+    bytes: &'a [u8],
+    at: &mut usize,
+    n: usize,
+    bad: &dyn Fn(String) -> CheckpointError,
+) -> Result<&'a [u8], CheckpointError> {
+    let end = at.checked_add(n).filter(|&e| e <= bytes.len());
+    let end = end.ok_or_else(|| bad(format!("truncated at byte {at}")))?;
+    let s = &bytes[*at..end];
+    *at = end;
+    Ok(s)
+}
+
+/// The arrays the header lists, read from `at` to the end of `bytes`, every
+/// value finite.
+fn read_arrays(
+    bytes: &[u8],
+    mut at: usize,
+    listed: &[Value],
+    bad: &dyn Fn(String) -> CheckpointError,
+) -> Result<Arrays, CheckpointError> {
+    let mut data = std::collections::HashMap::new();
+    for entry in listed {
+        let (name, len) = match entry.as_array().map(|a| a.as_slice()) {
+            Some([Value::String(n), l]) => (n.clone(), l.as_u64().unwrap_or(u64::MAX) as usize),
+            _ => return Err(bad(format!("header.arrays entry {entry}"))),
+        };
+        let raw = take(bytes, &mut at, len.saturating_mul(4), bad)?;
+        let values: Vec<f32> = raw
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("array {name} holds a non-finite value at {i}")));
+        }
+        data.insert(name, values);
+    }
+    if at != bytes.len() {
+        return Err(bad(format!(
+            "{} bytes after the last array",
+            bytes.len() - at
+        )));
+    }
+    Ok(Arrays { data })
+}
+
+/// A checkpoint's arrays by name.
+struct Arrays {
+    data: std::collections::HashMap<String, Vec<f32>>,
+}
+
+impl Arrays {
+    /// Array `name`, which must hold `len` floats.
+    fn take(
+        &mut self,
+        name: &str,
+        len: usize,
+        bad: &dyn Fn(String) -> CheckpointError,
+    ) -> Result<Vec<f32>, CheckpointError> {
+        let v = self
+            .data
+            .remove(name)
+            .ok_or_else(|| bad(format!("array {name} is missing")))?;
+        if v.len() != len {
             return Err(bad(format!(
-                "version {version}, this build reads {UNCHECKED_VERSION} and {VERSION}"
-            )))
+                "array {name} has {} floats, {len} expected",
+                v.len()
+            )));
         }
-    };
-    let mut at = MAGIC.len();
-    let take = |at: &mut usize, n: usize| -> Result<&[u8], CheckpointError> {
-        let end = at.checked_add(n).filter(|&e| e <= bytes.len());
-        let end = end.ok_or_else(|| bad(format!("truncated at byte {at}")))?;
-        let s = &bytes[*at..end];
-        *at = end;
-        Ok(s)
-    };
-    take(&mut at, 4)?;
-    let header_len = u64::from_le_bytes(take(&mut at, 8)?.try_into().unwrap()) as usize;
-    let header: Value = serde_json::from_slice(take(&mut at, header_len)?)
+        Ok(v)
+    }
+}
+
+/// The field's arrays and Adam state for its `config`.
+fn field_snapshot(
+    config: FieldConfig,
+    steps: &[u64],
+    arrays: &mut Arrays,
+    bad: &dyn Fn(String) -> CheckpointError,
+) -> Result<FieldSnapshot, CheckpointError> {
+    let (planes, mlp) = (config.plane_floats(), config.mlp_layout().len);
+    let mut get = |name: &str, len: usize| arrays.take(name, len, bad);
+    Ok(FieldSnapshot {
+        planes: get("field.planes", planes)?,
+        mlp: get("field.mlp", mlp)?,
+        adam_planes: AdamSnapshot {
+            m1: get("field.adam_planes.m1", planes)?,
+            m2: get("field.adam_planes.m2", planes)?,
+            step: *steps.first().unwrap_or(&0),
+        },
+        adam_mlp: AdamSnapshot {
+            m1: get("field.adam_mlp.m1", mlp)?,
+            m2: get("field.adam_mlp.m2", mlp)?,
+            step: *steps.get(1).unwrap_or(&0),
+        },
+        config,
+    })
+}
+
+/// Reads a checkpoint written by `write`.
+pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
+    let file = std::fs::read(path).map_err(FileError::at(path))?;
+    let bad = CheckpointError::unusable(path);
+    let bytes = checked_body(&file, &bad)?;
+    let mut at = MAGIC.len() + 4;
+    let header_len =
+        u64::from_le_bytes(take(bytes, &mut at, 8, &bad)?.try_into().unwrap()) as usize;
+    let header: Value = serde_json::from_slice(take(bytes, &mut at, header_len, &bad)?)
         .map_err(|e| bad(format!("header: {e}")))?;
     let count = header["surfels"]
         .as_u64()
@@ -287,40 +387,8 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
     let listed = header["arrays"]
         .as_array()
         .ok_or_else(|| bad("header.arrays".into()))?;
-    let mut data = std::collections::HashMap::new();
-    for entry in listed {
-        let (name, len) = match entry.as_array().map(|a| a.as_slice()) {
-            Some([Value::String(n), l]) => (n.clone(), l.as_u64().unwrap_or(u64::MAX) as usize),
-            _ => return Err(bad(format!("header.arrays entry {entry}"))),
-        };
-        let raw = take(&mut at, len.saturating_mul(4))?;
-        let values: Vec<f32> = raw
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-            .collect();
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-            return Err(bad(format!("array {name} holds a non-finite value at {i}")));
-        }
-        data.insert(name, values);
-    }
-    if at != bytes.len() {
-        return Err(bad(format!(
-            "{} bytes after the last array",
-            bytes.len() - at
-        )));
-    }
-    let mut get = |name: &str, len: usize| -> Result<Vec<f32>, CheckpointError> {
-        let v = data
-            .remove(name)
-            .ok_or_else(|| bad(format!("array {name} is missing")))?;
-        if v.len() != len {
-            return Err(bad(format!(
-                "array {name} has {} floats, {len} expected",
-                v.len()
-            )));
-        }
-        Ok(v)
-    };
+    let mut arrays = read_arrays(bytes, at, listed, &bad)?;
+    let mut get = |name: &str, len: usize| arrays.take(name, len, &bad);
     let stride = color_model.stride();
     let surfels = Surfels {
         means: get("means", 3 * count)?,
@@ -342,24 +410,7 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
     let stats = get("stats", crate::splat::STATS_FLOATS * count)?;
     let field = match field {
         None => None,
-        Some((config, steps)) => {
-            let (planes, mlp) = (config.plane_floats(), config.mlp_layout().len);
-            Some(FieldSnapshot {
-                planes: get("field.planes", planes)?,
-                mlp: get("field.mlp", mlp)?,
-                adam_planes: AdamSnapshot {
-                    m1: get("field.adam_planes.m1", planes)?,
-                    m2: get("field.adam_planes.m2", planes)?,
-                    step: *steps.first().unwrap_or(&0),
-                },
-                adam_mlp: AdamSnapshot {
-                    m1: get("field.adam_mlp.m1", mlp)?,
-                    m2: get("field.adam_mlp.m2", mlp)?,
-                    step: *steps.get(1).unwrap_or(&0),
-                },
-                config,
-            })
-        }
+        Some((config, steps)) => Some(field_snapshot(config, &steps, &mut arrays, &bad)?),
     };
     Ok(Checkpoint {
         meta: header["meta"].clone(),

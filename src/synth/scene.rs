@@ -306,160 +306,179 @@ impl Walker {
     }
 }
 
+const ORANGE: [DVec3; 2] = [DVec3::new(0.95, 0.55, 0.1), DVec3::new(0.2, 0.1, 0.05)];
+const BLUE: [DVec3; 2] = [DVec3::new(0.15, 0.35, 0.9), DVec3::new(0.9, 0.9, 0.95)];
+const GREEN: [DVec3; 2] = [DVec3::new(0.1, 0.7, 0.3), DVec3::new(0.95, 0.9, 0.3)];
+const RED: [DVec3; 2] = [DVec3::new(0.85, 0.15, 0.2), DVec3::new(0.3, 0.05, 0.1)];
+
+/// Lying on its side: a quarter turn about x.
+fn tilt() -> DMat3 {
+    DMat3::from_rotation_x(std::f64::consts::FRAC_PI_2)
+}
+
+/// One twisting, bobbing, spinning capsule: a quick test scene.
+fn simple_objects() -> Vec<Object> {
+    vec![Object {
+        shape: Shape::Capsule {
+            half_length: 0.35,
+            radius: 0.3,
+        },
+        texture: Texture::Checker {
+            cells_per_unit: 6.0,
+        },
+        colours: ORANGE,
+        base_rotation: tilt(),
+        motion: Motion {
+            path: (DVec3::new(0.0, 0.0, -0.1), DVec3::new(0.0, 0.0, 0.1)),
+            spin: (DVec3::Z, 0.25),
+            twist: (0.0, 1.5),
+            stretch_amplitude: 0.15,
+            ..Motion::fixed(DVec3::ZERO)
+        },
+    }]
+}
+
+/// Two objects crossing in depth order, a torus appearing at t = 0.5.
+fn occlusion_objects() -> Vec<Object> {
+    vec![
+        Object {
+            shape: Shape::Sphere { radius: 0.35 },
+            texture: Texture::Noise { per_unit: 8.0 },
+            colours: BLUE,
+            base_rotation: DMat3::IDENTITY,
+            motion: Motion {
+                path: (DVec3::new(-0.8, 0.3, 0.0), DVec3::new(0.8, 0.3, 0.0)),
+                ..Motion::fixed(DVec3::ZERO)
+            },
+        },
+        Object {
+            shape: Shape::Cuboid {
+                half: DVec3::new(0.3, 0.25, 0.3),
+            },
+            texture: Texture::Checker {
+                cells_per_unit: 5.0,
+            },
+            colours: GREEN,
+            base_rotation: DMat3::from_rotation_z(0.4),
+            motion: Motion {
+                path: (DVec3::new(0.8, -0.3, 0.05), DVec3::new(-0.8, -0.3, -0.05)),
+                spin: (DVec3::Z, 0.5),
+                ..Motion::fixed(DVec3::ZERO)
+            },
+        },
+        Object {
+            shape: Shape::Torus {
+                major: 0.3,
+                minor: 0.1,
+            },
+            texture: Texture::Stripes { per_unit: 4.0 },
+            colours: RED,
+            base_rotation: DMat3::IDENTITY,
+            motion: Motion {
+                path: (DVec3::new(0.0, 0.0, 0.75), DVec3::new(0.0, 0.0, 0.75)),
+                spin: (DVec3::X, 0.5),
+                appears_at: 0.5,
+                ..Motion::fixed(DVec3::ZERO)
+            },
+        },
+    ]
+}
+
+/// Thin parts: a slim ring, a twisting plate and a pole.
+fn thin_objects() -> Vec<Object> {
+    vec![
+        Object {
+            shape: Shape::Torus {
+                major: 0.55,
+                minor: 0.04,
+            },
+            texture: Texture::Stripes { per_unit: 10.0 },
+            colours: RED,
+            base_rotation: tilt(),
+            motion: Motion {
+                spin: (DVec3::Z, 0.5),
+                ..Motion::fixed(DVec3::ZERO)
+            },
+        },
+        Object {
+            shape: Shape::Cuboid {
+                half: DVec3::new(0.25, 0.5, 0.03),
+            },
+            texture: Texture::Checker {
+                cells_per_unit: 8.0,
+            },
+            colours: BLUE,
+            base_rotation: tilt(),
+            motion: Motion {
+                twist: (0.0, 2.0),
+                ..Motion::fixed(DVec3::ZERO)
+            },
+        },
+        Object {
+            shape: Shape::Capsule {
+                half_length: 0.6,
+                radius: 0.035,
+            },
+            texture: Texture::Noise { per_unit: 20.0 },
+            colours: GREEN,
+            base_rotation: tilt(),
+            motion: Motion {
+                path: (DVec3::new(-0.75, 0.0, 0.0), DVec3::new(-0.75, 0.0, 0.0)),
+                stretch_amplitude: 0.3,
+                ..Motion::fixed(DVec3::ZERO)
+            },
+        },
+    ]
+}
+
+/// Three articulated figures walking across most of the scene,
+/// past each other (occluding from many cameras); one is thin.
+fn walkers_objects() -> Vec<Object> {
+    let floor = -0.55;
+    let ground = |x: f64, y: f64| DVec3::new(x, y, floor);
+    [
+        Walker {
+            height: 1.0,
+            radius: (0.13, 0.06),
+            from: ground(-0.9, -0.25),
+            to: ground(0.9, -0.25),
+            steps: 2.0,
+            texture: Texture::Checker {
+                cells_per_unit: 8.0,
+            },
+            colours: ORANGE,
+        },
+        Walker {
+            height: 0.8,
+            radius: (0.1, 0.05),
+            from: ground(0.9, 0.25),
+            to: ground(-0.9, 0.25),
+            steps: 2.5,
+            texture: Texture::Noise { per_unit: 10.0 },
+            colours: BLUE,
+        },
+        Walker {
+            height: 0.9,
+            radius: (0.045, 0.025),
+            from: ground(-0.5, 0.9),
+            to: ground(-0.5, -0.9),
+            steps: 2.0,
+            texture: Texture::Stripes { per_unit: 12.0 },
+            colours: GREEN,
+        },
+    ]
+    .iter()
+    .flat_map(Walker::objects)
+    .collect()
+}
+
 impl Scene {
     pub fn preset(name: &str) -> Option<Scene> {
-        let tilt = DMat3::from_rotation_x(std::f64::consts::FRAC_PI_2);
-        let orange = [DVec3::new(0.95, 0.55, 0.1), DVec3::new(0.2, 0.1, 0.05)];
-        let blue = [DVec3::new(0.15, 0.35, 0.9), DVec3::new(0.9, 0.9, 0.95)];
-        let green = [DVec3::new(0.1, 0.7, 0.3), DVec3::new(0.95, 0.9, 0.3)];
-        let red = [DVec3::new(0.85, 0.15, 0.2), DVec3::new(0.3, 0.05, 0.1)];
         let objects = match name {
-            // One twisting, bobbing, spinning capsule: a quick test scene.
-            "simple" => vec![Object {
-                shape: Shape::Capsule {
-                    half_length: 0.35,
-                    radius: 0.3,
-                },
-                texture: Texture::Checker {
-                    cells_per_unit: 6.0,
-                },
-                colours: orange,
-                base_rotation: tilt,
-                motion: Motion {
-                    path: (DVec3::new(0.0, 0.0, -0.1), DVec3::new(0.0, 0.0, 0.1)),
-                    spin: (DVec3::Z, 0.25),
-                    twist: (0.0, 1.5),
-                    stretch_amplitude: 0.15,
-                    ..Motion::fixed(DVec3::ZERO)
-                },
-            }],
-            // Two objects crossing in depth order, a torus appearing at t = 0.5.
-            "occlusion" => vec![
-                Object {
-                    shape: Shape::Sphere { radius: 0.35 },
-                    texture: Texture::Noise { per_unit: 8.0 },
-                    colours: blue,
-                    base_rotation: DMat3::IDENTITY,
-                    motion: Motion {
-                        path: (DVec3::new(-0.8, 0.3, 0.0), DVec3::new(0.8, 0.3, 0.0)),
-                        ..Motion::fixed(DVec3::ZERO)
-                    },
-                },
-                Object {
-                    shape: Shape::Cuboid {
-                        half: DVec3::new(0.3, 0.25, 0.3),
-                    },
-                    texture: Texture::Checker {
-                        cells_per_unit: 5.0,
-                    },
-                    colours: green,
-                    base_rotation: DMat3::from_rotation_z(0.4),
-                    motion: Motion {
-                        path: (DVec3::new(0.8, -0.3, 0.05), DVec3::new(-0.8, -0.3, -0.05)),
-                        spin: (DVec3::Z, 0.5),
-                        ..Motion::fixed(DVec3::ZERO)
-                    },
-                },
-                Object {
-                    shape: Shape::Torus {
-                        major: 0.3,
-                        minor: 0.1,
-                    },
-                    texture: Texture::Stripes { per_unit: 4.0 },
-                    colours: red,
-                    base_rotation: DMat3::IDENTITY,
-                    motion: Motion {
-                        path: (DVec3::new(0.0, 0.0, 0.75), DVec3::new(0.0, 0.0, 0.75)),
-                        spin: (DVec3::X, 0.5),
-                        appears_at: 0.5,
-                        ..Motion::fixed(DVec3::ZERO)
-                    },
-                },
-            ],
-            // Thin parts: a slim ring, a twisting plate and a pole.
-            "thin" => vec![
-                Object {
-                    shape: Shape::Torus {
-                        major: 0.55,
-                        minor: 0.04,
-                    },
-                    texture: Texture::Stripes { per_unit: 10.0 },
-                    colours: red,
-                    base_rotation: tilt,
-                    motion: Motion {
-                        spin: (DVec3::Z, 0.5),
-                        ..Motion::fixed(DVec3::ZERO)
-                    },
-                },
-                Object {
-                    shape: Shape::Cuboid {
-                        half: DVec3::new(0.25, 0.5, 0.03),
-                    },
-                    texture: Texture::Checker {
-                        cells_per_unit: 8.0,
-                    },
-                    colours: blue,
-                    base_rotation: tilt,
-                    motion: Motion {
-                        twist: (0.0, 2.0),
-                        ..Motion::fixed(DVec3::ZERO)
-                    },
-                },
-                Object {
-                    shape: Shape::Capsule {
-                        half_length: 0.6,
-                        radius: 0.035,
-                    },
-                    texture: Texture::Noise { per_unit: 20.0 },
-                    colours: green,
-                    base_rotation: tilt,
-                    motion: Motion {
-                        path: (DVec3::new(-0.75, 0.0, 0.0), DVec3::new(-0.75, 0.0, 0.0)),
-                        stretch_amplitude: 0.3,
-                        ..Motion::fixed(DVec3::ZERO)
-                    },
-                },
-            ],
-            // Three articulated figures walking across most of the scene,
-            // past each other (occluding from many cameras); one is thin.
-            "walkers" => {
-                let floor = -0.55;
-                let ground = |x: f64, y: f64| DVec3::new(x, y, floor);
-                [
-                    Walker {
-                        height: 1.0,
-                        radius: (0.13, 0.06),
-                        from: ground(-0.9, -0.25),
-                        to: ground(0.9, -0.25),
-                        steps: 2.0,
-                        texture: Texture::Checker {
-                            cells_per_unit: 8.0,
-                        },
-                        colours: orange,
-                    },
-                    Walker {
-                        height: 0.8,
-                        radius: (0.1, 0.05),
-                        from: ground(0.9, 0.25),
-                        to: ground(-0.9, 0.25),
-                        steps: 2.5,
-                        texture: Texture::Noise { per_unit: 10.0 },
-                        colours: blue,
-                    },
-                    Walker {
-                        height: 0.9,
-                        radius: (0.045, 0.025),
-                        from: ground(-0.5, 0.9),
-                        to: ground(-0.5, -0.9),
-                        steps: 2.0,
-                        texture: Texture::Stripes { per_unit: 12.0 },
-                        colours: green,
-                    },
-                ]
-                .iter()
-                .flat_map(Walker::objects)
-                .collect()
-            }
+            "simple" => simple_objects(),
+            "occlusion" => occlusion_objects(),
+            "thin" => thin_objects(),
+            "walkers" => walkers_objects(),
             _ => return None,
         };
         let name = PRESETS.iter().find(|p| **p == name)?;

@@ -80,6 +80,24 @@ pub struct Densifier {
     pub last_times: Vec<crate::gpu::ScopeTime>,
 }
 
+impl ClassifyPush {
+    fn new(n: usize, extent: f32, settings: &DensifySettings, screen_pruning: bool) -> Self {
+        Self {
+            count: n as u32,
+            grad_threshold: settings.grad_threshold,
+            clone_max_scale: settings.clone_fraction * extent,
+            max_world_scale: settings.world_fraction * extent,
+            max_screen: if screen_pruning {
+                settings.max_screen_radius
+            } else {
+                0.0
+            },
+            min_opacity: settings.min_opacity,
+            split_shrink: settings.split_shrink,
+        }
+    }
+}
+
 impl Densifier {
     pub fn new(ctx: &Context) -> gpu::Result<Self> {
         let spec = Specialization::workgroup(WORKGROUP);
@@ -113,40 +131,18 @@ impl Densifier {
         Ok(())
     }
 
-    /// Clones, splits and prunes, to at most `max_count` surfels (0: no
-    /// limit) unless pruning alone leaves more; returns the new state
-    /// (statistics reset, gradients zero, moments carried for kept surfels
-    /// and zero for new ones).
-    #[allow(clippy::too_many_arguments)]
-    pub fn densify(
+    /// Classifies with `classify` and returns the new surfel count; over
+    /// `max_count` (0: no limit) the gradient threshold rises until the count
+    /// fits. `sources` and `kinds` hold the last plan, the one returned.
+    fn plan_within(
         &mut self,
         rec: &mut Recorder,
         state: &SurfelState,
-        extent: f32,
-        settings: &DensifySettings,
-        screen_pruning: bool,
-        seed: u32,
+        classify: &ClassifyPush,
         max_count: usize,
-    ) -> gpu::Result<SurfelState> {
-        let n = state.count();
-        self.reserve(n)?;
-        let p = &state.params;
-        let sources = Buffer::<u32>::new(&self.ctx, "densify sources", 2 * n)?;
-        let kinds = Buffer::<u32>::new(&self.ctx, "densify kinds", 2 * n)?;
-        self.last_times.clear();
-        let classify = ClassifyPush {
-            count: n as u32,
-            grad_threshold: settings.grad_threshold,
-            clone_max_scale: settings.clone_fraction * extent,
-            max_world_scale: settings.world_fraction * extent,
-            max_screen: if screen_pruning {
-                settings.max_screen_radius
-            } else {
-                0.0
-            },
-            min_opacity: settings.min_opacity,
-            split_shrink: settings.split_shrink,
-        };
+        sources: &Buffer<u32>,
+        kinds: &Buffer<u32>,
+    ) -> gpu::Result<usize> {
         // The new count falls as the threshold rises. Over the limit, unless
         // pruning alone leaves too many, double the threshold until the growth
         // fits, then bisect between the last two; the gather uses the last plan.
@@ -155,13 +151,13 @@ impl Densifier {
             planned.set(t);
             let push = ClassifyPush {
                 grad_threshold: t,
-                ..classify
+                ..*classify
             };
-            self.plan(rec, state, &push, &sources, &kinds)
+            self.plan(rec, state, &push, sources, kinds)
         };
-        let mut m = plan(settings.grad_threshold)?;
+        let mut m = plan(classify.grad_threshold)?;
         if max_count > 0 && m > max_count {
-            let (mut low, mut high) = (settings.grad_threshold, f32::INFINITY);
+            let (mut low, mut high) = (classify.grad_threshold, f32::INFINITY);
             let mut at_high = plan(high)?;
             if at_high <= max_count {
                 for _ in 0..24 {
@@ -192,6 +188,32 @@ impl Densifier {
                 plan(high)?
             };
         }
+        Ok(m)
+    }
+
+    /// Clones, splits and prunes, to at most `max_count` surfels (0: no
+    /// limit) unless pruning alone leaves more; returns the new state
+    /// (statistics reset, gradients zero, moments carried for kept surfels
+    /// and zero for new ones).
+    #[allow(clippy::too_many_arguments)]
+    pub fn densify(
+        &mut self,
+        rec: &mut Recorder,
+        state: &SurfelState,
+        extent: f32,
+        settings: &DensifySettings,
+        screen_pruning: bool,
+        seed: u32,
+        max_count: usize,
+    ) -> gpu::Result<SurfelState> {
+        let n = state.count();
+        self.reserve(n)?;
+        let p = &state.params;
+        let sources = Buffer::<u32>::new(&self.ctx, "densify sources", 2 * n)?;
+        let kinds = Buffer::<u32>::new(&self.ctx, "densify kinds", 2 * n)?;
+        self.last_times.clear();
+        let classify = ClassifyPush::new(n, extent, settings, screen_pruning);
+        let m = self.plan_within(rec, state, &classify, max_count, &sources, &kinds)?;
 
         let params = SurfelBuffers::new(&self.ctx, "surfels", m, p.color_model)?;
         let next = SurfelState::with_params(&self.ctx, params, state.steps())?;

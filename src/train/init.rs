@@ -158,21 +158,11 @@ fn axes_focus(cameras: &[Camera]) -> DVec3 {
     a.inverse() * b
 }
 
-/// Surfels on the surface of the visual hull of the masks: voxels of a
-/// `resolution`³ grid around the cameras' common focus are kept when at
-/// least the fraction `min_foreground` of the views that see them has
-/// foreground there (1: every view, the classic hull of a still scene; less
-/// for monocular video, whose views see the subject in different poses) and
-/// at least `min_views` views see them; the hull's surface voxels become
-/// points coloured by the views with foreground there.
-pub fn visual_hull(
+fn check_hull_inputs(
     cameras: &[Camera],
     images: &[TargetImage],
-    resolution: usize,
-    min_views: usize,
     min_foreground: f64,
-    rng: &mut Pcg32,
-) -> Result<(Surfels, [f32; 3], [f32; 3]), InitError> {
+) -> Result<(), InitError> {
     if cameras.len() != images.len() || cameras.is_empty() {
         return Err(InitError::Invalid(
             "visual hull needs cameras with masks".into(),
@@ -188,21 +178,21 @@ pub fn visual_hull(
             "visual hull: min_foreground {min_foreground} is not in [0, 1]"
         )));
     }
-    let focus = axes_focus(cameras);
-    // Half the distance to the nearest camera bounds the region all views look at.
-    let radius = cameras
-        .iter()
-        .map(|c| (c.centre() - focus).length())
-        .fold(f64::MAX, f64::min)
-        * 0.5;
-    let r = resolution.max(8);
-    let voxel = 2.0 * radius / r as f64;
-    let at = |i: usize, j: usize, k: usize| {
-        focus - DVec3::splat(radius)
-            + voxel * DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5)
-    };
+    Ok(())
+}
+
+/// Which of the r³ voxels (centres `at`) at least `min_views` views see and
+/// at least `min_foreground` of them call foreground.
+fn carve(
+    cameras: &[Camera],
+    images: &[TargetImage],
+    r: usize,
+    at: &(dyn Fn(usize, usize, usize) -> DVec3 + Sync),
+    min_views: usize,
+    min_foreground: f64,
+) -> Vec<bool> {
     use rayon::prelude::*;
-    let inside: Vec<bool> = (0..r * r * r)
+    (0..r * r * r)
         .into_par_iter()
         .map(|idx| {
             let (i, j, k) = (idx % r, (idx / r) % r, idx / (r * r));
@@ -222,7 +212,56 @@ pub fn visual_hull(
             }
             seen >= min_views && (seen - background) as f64 >= min_foreground * seen as f64
         })
-        .collect();
+        .collect()
+}
+
+/// The mean colour of the views with foreground at `p`.
+fn foreground_colour(cameras: &[Camera], images: &[TargetImage], p: DVec3) -> [f32; 3] {
+    let (mut col, mut count) = ([0.0f32; 3], 0);
+    for (c, img) in cameras.iter().zip(images) {
+        match pixel_offset(c, img, p) {
+            Some(o) if img.rgba[o + 3] >= 128 => {
+                for (q, cv) in col.iter_mut().enumerate() {
+                    *cv += img.rgba[o + q] as f32 / 255.0;
+                }
+                count += 1;
+            }
+            _ => {}
+        }
+    }
+    col.map(|c| c / count.max(1) as f32)
+}
+
+/// Surfels on the surface of the visual hull of the masks: voxels of a
+/// `resolution`³ grid around the cameras' common focus are kept when at
+/// least the fraction `min_foreground` of the views that see them has
+/// foreground there (1: every view, the classic hull of a still scene; less
+/// for monocular video, whose views see the subject in different poses) and
+/// at least `min_views` views see them; the hull's surface voxels become
+/// points coloured by the views with foreground there.
+pub fn visual_hull(
+    cameras: &[Camera],
+    images: &[TargetImage],
+    resolution: usize,
+    min_views: usize,
+    min_foreground: f64,
+    rng: &mut Pcg32,
+) -> Result<(Surfels, [f32; 3], [f32; 3]), InitError> {
+    check_hull_inputs(cameras, images, min_foreground)?;
+    let focus = axes_focus(cameras);
+    // Half the distance to the nearest camera bounds the region all views look at.
+    let radius = cameras
+        .iter()
+        .map(|c| (c.centre() - focus).length())
+        .fold(f64::MAX, f64::min)
+        * 0.5;
+    let r = resolution.max(8);
+    let voxel = 2.0 * radius / r as f64;
+    let at = |i: usize, j: usize, k: usize| {
+        focus - DVec3::splat(radius)
+            + voxel * DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5)
+    };
+    let inside = carve(cameras, images, r, &at, min_views, min_foreground);
     let filled = |i: isize, j: isize, k: isize| {
         let ri = r as isize;
         i >= 0
@@ -259,27 +298,15 @@ pub fn visual_hull(
         if !surface {
             continue;
         }
-        // Colour: the mean of the views with foreground at the voxel.
-        let (mut col, mut count) = ([0.0f32; 3], 0);
-        for (c, img) in cameras.iter().zip(images) {
-            match pixel_offset(c, img, p) {
-                Some(o) if img.rgba[o + 3] >= 128 => {
-                    for (q, cv) in col.iter_mut().enumerate() {
-                        *cv += img.rgba[o + q] as f32 / 255.0;
-                    }
-                    count += 1;
-                }
-                _ => {}
-            }
-        }
+        let col = foreground_colour(cameras, images, p);
         let jitter = |rng: &mut Pcg32| (rng.next_f32() - 0.5) * voxel as f32;
         points.push([
             p.x as f32 + jitter(rng),
             p.y as f32 + jitter(rng),
             p.z as f32 + jitter(rng),
-            col[0] / count.max(1) as f32,
-            col[1] / count.max(1) as f32,
-            col[2] / count.max(1) as f32,
+            col[0],
+            col[1],
+            col[2],
         ]);
     }
     if points.is_empty() {
