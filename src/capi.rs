@@ -46,6 +46,13 @@ fn device(message: impl std::fmt::Display) -> Failure {
     Failure(ST2DGS_DEVICE, message.to_string())
 }
 
+/// Frees a handle its create function returned (NULL is a no-op).
+unsafe fn destroy<T>(handle: *mut T) {
+    if !handle.is_null() {
+        drop(Box::from_raw(handle));
+    }
+}
+
 /// Runs `body`, records its error (or a caught panic) and returns the status.
 fn guard(body: impl FnOnce() -> Outcome) -> c_int {
     let (code, message) = match catch_unwind(AssertUnwindSafe(body)) {
@@ -204,8 +211,21 @@ pub unsafe extern "C" fn st2dgs_context_create(
 
 #[no_mangle]
 pub unsafe extern "C" fn st2dgs_context_destroy(context: *mut St2dgsContext) {
-    if !context.is_null() {
-        drop(Box::from_raw(context));
+    destroy(context);
+}
+
+impl St2dgsContext {
+    /// The training views of the dataset in `dir`, images at most `max_side`
+    /// pixels on a side (0: native).
+    fn dataset(&self, dir: PathBuf, max_side: u32) -> Result<St2dgsDataset, Failure> {
+        let (views, images, format) = load_training_views(&dir, max_side)?;
+        Ok(St2dgsDataset {
+            ctx: self.ctx.clone(),
+            views,
+            images,
+            format: Some(format),
+            dir: Some(dir),
+        })
     }
 }
 
@@ -235,15 +255,7 @@ pub unsafe extern "C" fn st2dgs_dataset_open(
     guard(|| {
         let c = handle(context, "context")?;
         let dir = PathBuf::from(text(path, "path")?);
-        let (views, images, format) = load_training_views(&dir, max_side)?;
-        let dataset = St2dgsDataset {
-            ctx: c.ctx.clone(),
-            views,
-            images,
-            format: Some(format),
-            dir: Some(dir),
-        };
-        out(out_dataset, dataset, "out_dataset")
+        out(out_dataset, c.dataset(dir, max_side)?, "out_dataset")
     })
 }
 
@@ -270,15 +282,7 @@ pub unsafe extern "C" fn st2dgs_dataset_builtin(
             crate::synth::write_dataset(&dir, &options, &mut |_| {})
                 .map_err(|e| io(e.to_string()))?;
         }
-        let (views, images, format) = load_training_views(&dir, 0)?;
-        let dataset = St2dgsDataset {
-            ctx: c.ctx.clone(),
-            views,
-            images,
-            format: Some(format),
-            dir: Some(dir),
-        };
-        out(out_dataset, dataset, "out_dataset")
+        out(out_dataset, c.dataset(dir, 0)?, "out_dataset")
     })
 }
 
@@ -388,9 +392,7 @@ pub unsafe extern "C" fn st2dgs_dataset_camera(
 
 #[no_mangle]
 pub unsafe extern "C" fn st2dgs_dataset_destroy(dataset: *mut St2dgsDataset) {
-    if !dataset.is_null() {
-        drop(Box::from_raw(dataset));
-    }
+    destroy(dataset);
 }
 
 #[no_mangle]
@@ -551,9 +553,7 @@ pub unsafe extern "C" fn st2dgs_trainer_model(
 
 #[no_mangle]
 pub unsafe extern "C" fn st2dgs_trainer_destroy(trainer: *mut St2dgsTrainer) {
-    if !trainer.is_null() {
-        drop(Box::from_raw(trainer));
-    }
+    destroy(trainer);
 }
 
 #[no_mangle]
@@ -726,9 +726,7 @@ pub unsafe extern "C" fn st2dgs_mesh_triangles(
 
 #[no_mangle]
 pub unsafe extern "C" fn st2dgs_mesh_destroy(mesh: *mut St2dgsMesh) {
-    if !mesh.is_null() {
-        drop(Box::from_raw(mesh));
-    }
+    destroy(mesh);
 }
 
 /// Writes the surfels deformed to `time` as a 2DGS PLY.
@@ -754,7 +752,5 @@ pub unsafe extern "C" fn st2dgs_model_export_ply(
 
 #[no_mangle]
 pub unsafe extern "C" fn st2dgs_model_destroy(model: *mut St2dgsModel) {
-    if !model.is_null() {
-        drop(Box::from_raw(model));
-    }
+    destroy(model);
 }

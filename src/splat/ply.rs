@@ -22,6 +22,16 @@ pub enum PlyError {
     Format { path: PathBuf, problem: String },
 }
 
+impl PlyError {
+    /// For errors about the contents of the file at `path`.
+    fn format(path: &Path) -> impl Fn(String) -> Self + '_ {
+        move |problem| Self::Format {
+            path: path.into(),
+            problem,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Encoding {
     Ascii,
@@ -168,10 +178,7 @@ fn read_header_line(
     number: usize,
     path: &Path,
 ) -> Result<bool, PlyError> {
-    let fail = |problem: String| PlyError::Format {
-        path: path.into(),
-        problem,
-    };
+    let fail = PlyError::format(path);
     raw.clear();
     line.clear();
     let n = r
@@ -198,10 +205,7 @@ fn read_header_line(
 }
 
 fn read_header(r: &mut impl BufRead, path: &Path) -> Result<Header, PlyError> {
-    let fail = |problem: String| PlyError::Format {
-        path: path.into(),
-        problem,
-    };
+    let fail = PlyError::format(path);
     let mut line = String::new();
     let mut raw = Vec::new();
     let mut number = 0;
@@ -309,10 +313,7 @@ fn read_vertices(bytes: &[u8], path: &Path) -> Result<(Vec<String>, Vec<f64>, us
 }
 
 fn read_surfels(bytes: &[u8], path: &Path) -> Result<Surfels, PlyError> {
-    let fail = |problem: String| PlyError::Format {
-        path: path.into(),
-        problem,
-    };
+    let fail = PlyError::format(path);
     let (names, values, count) = read_vertices(bytes, path)?;
     let stride = names.len();
     let column = |name: &str| -> Result<usize, PlyError> {
@@ -382,10 +383,7 @@ fn read_element(
     encoding: Encoding,
     path: &Path,
 ) -> Result<Vec<f64>, PlyError> {
-    let fail = |problem: String| PlyError::Format {
-        path: path.into(),
-        problem,
-    };
+    let fail = PlyError::format(path);
     if let Some((count_ty, item_ty)) = e.list {
         return read_list_element(r, e, count_ty, item_ty, encoding, path);
     }
@@ -452,10 +450,7 @@ fn read_list_element(
     encoding: Encoding,
     path: &Path,
 ) -> Result<Vec<f64>, PlyError> {
-    let fail = |problem: String| PlyError::Format {
-        path: path.into(),
-        problem,
-    };
+    let fail = PlyError::format(path);
     let short = |i: usize| {
         fail(format!(
             "file ends after {i} of {} {} rows",
@@ -512,10 +507,7 @@ pub type Triangle = [u32; 3];
 /// Vertex positions and triangles (polygons fan-split) of a PLY mesh or
 /// point cloud (no `face` element: no triangles). Indices are checked.
 pub fn read_mesh(path: &Path) -> Result<(Vec<[f32; 3]>, Vec<Triangle>), PlyError> {
-    let fail = |problem: String| PlyError::Format {
-        path: path.into(),
-        problem,
-    };
+    let fail = PlyError::format(path);
     let bytes = read_bytes(path)?;
     let (header, mut r) = split_header(&bytes, path)?;
     let mut points = None;

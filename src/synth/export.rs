@@ -331,22 +331,30 @@ fn initial_point_cloud(scene: &Scene, opts: &SynthOptions, rng: &mut Pcg32) -> V
     data
 }
 
+/// Writes what `encode` puts into a byte buffer to `path`.
+fn encode_to(
+    path: &Path,
+    encode: impl FnOnce(&mut Vec<u8>) -> image::ImageResult<()>,
+) -> Result<(), SynthError> {
+    let mut bytes = Vec::new();
+    encode(&mut bytes).map_err(encode_err(path))?;
+    write_file(path, &bytes)
+}
+
 fn jpeg(path: &Path, frame: &Frame) -> Result<(), SynthError> {
     let rgb: Vec<u8> = frame
         .rgba
         .chunks(4)
         .flat_map(|p| [p[0], p[1], p[2]])
         .collect();
-    let mut bytes = Vec::new();
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 95)
-        .encode(
+    encode_to(path, |bytes| {
+        image::codecs::jpeg::JpegEncoder::new_with_quality(bytes, 95).encode(
             &rgb,
             frame.width,
             frame.height,
             image::ExtendedColorType::Rgb8,
         )
-        .map_err(encode_err(path))?;
-    write_file(path, &bytes)
+    })
 }
 
 fn mask_png(path: &Path, frame: &Frame) -> Result<(), SynthError> {
@@ -356,16 +364,14 @@ fn mask_png(path: &Path, frame: &Frame) -> Result<(), SynthError> {
         .chunks(4)
         .map(|p| if p[3] > 0 { 255 } else { 0 })
         .collect();
-    let mut bytes = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(
+    encode_to(path, |bytes| {
+        image::codecs::png::PngEncoder::new(bytes).write_image(
             &mask,
             frame.width,
             frame.height,
             image::ExtendedColorType::L8,
         )
-        .map_err(encode_err(path))?;
-    write_file(path, &bytes)
+    })
 }
 
 /// Whether `p` (on object `own`'s surface) lies inside another object: such
