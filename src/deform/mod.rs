@@ -16,12 +16,12 @@ pub use field::{
     RegulariserWeights,
 };
 
-/// How the opacity term Θ changes a canonical opacity logit o (paper §3).
 /// A field shape the kernels do not support: what is wrong, naming the sizes.
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
 pub struct UnsupportedField(pub String);
 
+/// How the opacity term Θ changes a canonical opacity logit o (paper §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OpacityMode {
     /// σ(o): no opacity deformation.

@@ -213,7 +213,8 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
         .application_info(&app)
         .enabled_layer_names(&layers)
         .enabled_extension_names(&extensions);
-    if validation {
+    let sync_offered = extensions.contains(&ash::ext::validation_features::NAME.as_ptr());
+    if sync_offered {
         create = create.push_next(&mut features);
     }
     unsafe { entry.create_instance(&create, None) }.doing(|| "creating the Vulkan instance".into())
@@ -230,14 +231,17 @@ fn validation_layer(entry: &ash::Entry) -> Result<(Vec<*const c_char>, Vec<*cons
     if !has_layer {
         return Err(GpuError::NoValidationLayer);
     }
-    let extensions = [
-        ash::ext::debug_utils::NAME,
-        ash::ext::validation_features::NAME,
-    ];
-    Ok((
-        vec![VALIDATION_LAYER.as_ptr()],
-        extensions.map(CStr::as_ptr).to_vec(),
-    ))
+    let mut extensions = vec![ash::ext::debug_utils::NAME.as_ptr()];
+    // Synchronization validation needs the layer's VK_EXT_validation_features.
+    let offered = unsafe { entry.enumerate_instance_extension_properties(Some(VALIDATION_LAYER)) }
+        .unwrap_or_default();
+    if offered.iter().any(|e| {
+        e.extension_name_as_c_str()
+            .is_ok_and(|n| n == ash::ext::validation_features::NAME)
+    }) {
+        extensions.push(ash::ext::validation_features::NAME.as_ptr());
+    }
+    Ok((vec![VALIDATION_LAYER.as_ptr()], extensions))
 }
 /// The largest uniform block a kernel declares (the field's MLP chunks,
 /// glsl/include/field.glsl); Vulkan guarantees only 16 KiB, most devices 64.

@@ -143,6 +143,8 @@ pub struct Recorder {
 struct Hazards {
     read: HashSet<vk::Buffer>,
     written: HashSet<vk::Buffer>,
+    /// Written since the last barrier to the host.
+    host_dirty: bool,
     /// Barriers recorded over the recorder's life.
     barriers: u64,
 }
@@ -162,6 +164,7 @@ impl Hazards {
             }
             if a.writes() {
                 self.written.insert(b);
+                self.host_dirty = true;
             }
         }
     }
@@ -245,6 +248,7 @@ impl Recorder {
         self.dropped_scopes = 0;
         self.hazards.read.clear();
         self.hazards.written.clear();
+        self.hazards.host_dirty = false;
         Ok(())
     }
 
@@ -293,7 +297,16 @@ impl Recorder {
             .zip(&pipeline.bindings)
             .map(|(b, declared)| (b.buffer, declared.access))
             .collect();
-        if let Grid::Indirect(args, _) = grid {
+        if let Grid::Indirect(args, index) = grid {
+            if (index as usize + 3) > args.len() {
+                return Err(GpuError::BufferSize {
+                    name: args.name().into(),
+                    problem: format!(
+                        "indirect arguments at {index} past its {} elements",
+                        args.len()
+                    ),
+                });
+            }
             accesses.push((args.raw(), Access::Read));
         }
         self.access(&accesses);
@@ -339,15 +352,6 @@ impl Recorder {
                     }
                 }
                 Grid::Indirect(args, index) => {
-                    if (index as usize + 3) > args.len() {
-                        return Err(GpuError::BufferSize {
-                            name: args.name().into(),
-                            problem: format!(
-                                "indirect arguments at {index} past its {} elements",
-                                args.len()
-                            ),
-                        });
-                    }
                     d.cmd_dispatch_indirect(self.cmd, args.raw(), 4 * index as u64);
                 }
             }
@@ -360,6 +364,7 @@ impl Recorder {
     /// `host`, to the host once the frame's fence has signalled).
     fn barrier(&mut self, host: bool) {
         self.hazards.clear();
+        self.hazards.host_dirty &= !host;
         let (host_stage, host_access) = if host {
             (vk::PipelineStageFlags2::HOST, vk::AccessFlags2::HOST_READ)
         } else {
@@ -381,6 +386,7 @@ impl Recorder {
             .dst_access_mask(
                 vk::AccessFlags2::SHADER_STORAGE_READ
                     | vk::AccessFlags2::SHADER_STORAGE_WRITE
+                    | vk::AccessFlags2::UNIFORM_READ
                     | vk::AccessFlags2::INDIRECT_COMMAND_READ
                     | vk::AccessFlags2::TRANSFER_READ
                     | vk::AccessFlags2::TRANSFER_WRITE
@@ -483,7 +489,7 @@ impl Recorder {
             "submit with open scope {:?}",
             self.open.last()
         );
-        if !self.hazards.written.is_empty() {
+        if self.hazards.host_dirty {
             self.barrier(true);
         }
         let device = self.shared.device.clone();

@@ -302,8 +302,9 @@ impl Module {
         let access = access_of(kind, &block_name, |d| {
             decorations.contains_key(&(id, d))
                 || matches!(types.get(&block), Some(Type::Struct(members))
-                    if !members.is_empty()
-                        && self.member_flags.get(&(block, d)).map_or(0, Vec::len) >= members.len())
+                if !members.is_empty() && (0..members.len() as u32).all(|m| {
+                    self.member_flags.get(&(block, d)).is_some_and(|f| f.contains(&m))
+                }))
         })?;
         if kind == BindingKind::Storage && count != 1 {
             return Err(format!(

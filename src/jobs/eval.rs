@@ -112,16 +112,18 @@ fn check_folders(job: &EvalRun) -> Result<(), JobError> {
         .as_ref()
         .filter(|d| !d.join("meshes.json").is_file())
     {
-        return options(format!(
-            "{}: no meshes.json (`st2dgs-vk mesh` writes one)",
-            dir.display()
-        ));
+        return Err(JobError::MissingListing {
+            dir: dir.clone(),
+            file: "meshes.json",
+            writer: "`st2dgs-vk mesh` writes one",
+        });
     }
     if let Some(dir) = job.gt.as_ref().filter(|d| !d.join("frames.json").is_file()) {
-        return options(format!(
-            "{}: no frames.json (ground truth as `st2dgs-vk synth` writes it under gt/)",
-            dir.display()
-        ));
+        return Err(JobError::MissingListing {
+            dir: dir.clone(),
+            file: "frames.json",
+            writer: "ground truth as `st2dgs-vk synth` writes it under gt/",
+        });
     }
     Ok(())
 }

@@ -112,10 +112,9 @@ fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, JobError> {
         Some(SavedRun::read(&run.out)?)
     } else {
         if run.out.join(run::CHECKPOINT).exists() {
-            return options(format!(
-                "{} already holds a run (checkpoint.bin): continue it with --resume or choose another --out",
-                run.out.display()
-            ));
+            return Err(JobError::RunExists {
+                dir: run.out.clone(),
+            });
         }
         None
     };

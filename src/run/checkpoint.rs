@@ -14,15 +14,6 @@ use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
-impl CheckpointError {
-    fn unusable(path: &Path) -> impl Fn(String) -> Self + '_ {
-        move |problem| Self::Unusable {
-            path: path.into(),
-            problem,
-        }
-    }
-}
-
 /// A checkpoint that cannot be written or read; each names the file.
 #[derive(Debug, Error)]
 pub enum CheckpointError {
@@ -43,6 +34,15 @@ pub enum CheckpointError {
         source: std::io::Error,
         previous_intact: bool,
     },
+}
+
+impl CheckpointError {
+    fn unusable(path: &Path) -> impl Fn(String) -> Self + '_ {
+        move |problem| Self::Unusable {
+            path: path.into(),
+            problem,
+        }
+    }
 }
 
 const MAGIC: &[u8] = b"ST2DGS-CHECKPOINT\n";
@@ -251,7 +251,7 @@ fn checked_body<'a>(
 }
 
 /// The next `n` bytes at `at`, which moves past them.
-fn take<'a>(
+fn take_bytes<'a>(
     bytes: &'a [u8],
     at: &mut usize,
     n: usize,
@@ -278,7 +278,7 @@ fn read_arrays(
             Some([Value::String(n), l]) => (n.clone(), l.as_u64().unwrap_or(u64::MAX) as usize),
             _ => return Err(bad(format!("header.arrays entry {entry}"))),
         };
-        let raw = take(bytes, &mut at, len.saturating_mul(4), bad)?;
+        let raw = take_bytes(bytes, &mut at, len.saturating_mul(4), bad)?;
         let values: Vec<f32> = raw
             .chunks_exact(4)
             .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
@@ -357,8 +357,8 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
     let bytes = checked_body(&file, &bad)?;
     let mut at = MAGIC.len() + 4;
     let header_len =
-        u64::from_le_bytes(take(bytes, &mut at, 8, &bad)?.try_into().unwrap()) as usize;
-    let header: Value = serde_json::from_slice(take(bytes, &mut at, header_len, &bad)?)
+        u64::from_le_bytes(take_bytes(bytes, &mut at, 8, &bad)?.try_into().unwrap()) as usize;
+    let header: Value = serde_json::from_slice(take_bytes(bytes, &mut at, header_len, &bad)?)
         .map_err(|e| bad(format!("header: {e}")))?;
     let count = header["surfels"]
         .as_u64()

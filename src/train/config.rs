@@ -77,7 +77,8 @@ macro_rules! train_config {
             $($(#[doc = $doc])+ pub $key: $ty,)+
         }
 
-        /// (key, description) of every config key, in file order.
+        /// (key, description) of every config key, in file order; each
+        /// description is the doc comment's text with its leading space.
         pub const KEYS: &[(&str, &str)] = &[$((stringify!($key), concat!($($doc),+)),)+];
 
         impl TrainConfig {
