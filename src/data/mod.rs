@@ -74,6 +74,33 @@ pub enum Format {
     Panoptic,
 }
 
+/// What each format says about a capture beyond its views; the trainer
+/// asks these rather than which format it is.
+impl Format {
+    /// One moving camera: each timestamp seen from one pose (D-NeRF).
+    pub fn monocular(self) -> bool {
+        self == Self::DNerf
+    }
+
+    /// The background the images composite over when the config says `auto`
+    /// (D-NeRF renders on white).
+    pub fn default_background(self) -> [f32; 3] {
+        match self {
+            Self::DNerf => [1.0; 3],
+            Self::Panoptic => [0.0; 3],
+        }
+    }
+
+    /// A box the scene is known to lie in (D-NeRF's, NOTES §2), for a random
+    /// initialisation; None: the region the cameras look at.
+    pub fn scene_box(self) -> Option<([f32; 3], [f32; 3])> {
+        match self {
+            Self::DNerf => Some(([-1.3; 3], [1.3; 3])),
+            Self::Panoptic => None,
+        }
+    }
+}
+
 pub fn detect_format(dir: &Path) -> Result<Format, DataError> {
     if dir.join("transforms_train.json").is_file() {
         Ok(Format::DNerf)

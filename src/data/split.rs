@@ -42,7 +42,7 @@ pub fn split_views(dir: &Path, format: Format, holdout: usize) -> Result<ViewSpl
         evaluated_on: "test split",
     };
     if holdout > 0 {
-        let ids: Vec<usize> = if format == Format::DNerf {
+        let ids: Vec<usize> = if format.monocular() {
             (0..split.train.len()).collect()
         } else {
             let mut ids: Vec<usize> = split.train.iter().map(|v| v.camera_id).collect();
@@ -58,13 +58,8 @@ pub fn split_views(dir: &Path, format: Format, holdout: usize) -> Result<ViewSpl
         }
         let step = ids.len() / holdout;
         let held: Vec<usize> = (0..holdout).map(|i| ids[i * step + step / 2]).collect();
-        let is_held = |i: usize, v: &View| {
-            held.contains(&if format == Format::DNerf {
-                i
-            } else {
-                v.camera_id
-            })
-        };
+        let is_held =
+            |i: usize, v: &View| held.contains(&if format.monocular() { i } else { v.camera_id });
         let (train, test): (Vec<_>, Vec<_>) = std::mem::take(&mut split.train)
             .into_iter()
             .enumerate()

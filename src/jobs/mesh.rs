@@ -2,7 +2,7 @@
 //! timestamp in RUN/meshes with meshes.json.
 use super::{options, JobError};
 use crate::camera::Camera;
-use crate::data::{self, distinct_times, Format, Split, View};
+use crate::data::{self, distinct_times, Split, View};
 use crate::fsutil::write_file;
 use crate::fsutil::FileError;
 use crate::gpu::Context;
@@ -43,7 +43,7 @@ pub(crate) fn training_cameras(run: &OpenRun) -> Result<(Vec<Camera>, Vec<View>)
     let mut views = data::load_views(&run.data, Split::Train)?;
     data::limit_side(&mut views, run.config.max_side);
     let mut cams: Vec<Camera> = Vec::new();
-    if run.format == Format::DNerf {
+    if run.format.monocular() {
         cams = views.iter().map(|v| v.camera.clone()).collect();
     } else {
         let mut seen = Vec::new();

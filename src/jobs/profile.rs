@@ -3,7 +3,7 @@
 //! with a preset. Opacity resets are off and one densification runs at the
 //! last measured step, so every step but that one sees the same surfels.
 use super::{options, JobError};
-use crate::data::{self, distinct_times, Format, Views};
+use crate::data::{self, distinct_times, Views};
 use crate::fsutil::write_file;
 use crate::fsutil::FileError;
 use crate::gpu::{chrome_trace, json_string, Context, Profile, ScopeTime};
@@ -115,7 +115,7 @@ fn prepare(ctx: &Context, p: &ProfileRun) -> Result<(Trainer, Views), JobError> 
             let mut t = Trainer::new(ctx, &cameras, &initial, &stage)?;
             if p.joint {
                 let times = distinct_times(&views.train).len();
-                let field = config.field(field_box(&initial), times, format == Format::DNerf);
+                let field = config.field(field_box(&initial), times, format.monocular());
                 t.enable_field(&field, config.seed)?;
             }
             t

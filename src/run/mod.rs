@@ -434,7 +434,7 @@ pub fn session_state(
 /// multi-view data (`iterations` 0) is scored at the timestamp it fits.
 pub fn load_views(dir: &Path, format: Format, config: &TrainConfig) -> Result<Views, DataError> {
     let mut split = data::split_views(dir, format, config.holdout)?;
-    if format != Format::DNerf && config.iterations == 0 {
+    if !format.monocular() && config.iterations == 0 {
         let times = data::distinct_times(&split.train);
         if let Some(&t) = times.get(config.warmup_index(times.len())) {
             split.evaluate_at(t, dir)?;

@@ -319,11 +319,11 @@ const SAMPLES_PER_TIME_TEXEL: u64 = 140;
 impl TrainConfig {
     /// The paper's settings (NOTES §2, §3) for `format`.
     pub fn paper(format: Format) -> Self {
-        let dnerf = format == Format::DNerf;
+        let monocular = format.monocular();
         let s = StaticConfig::default();
         Self {
             preset: Preset::Paper,
-            max_side: if dnerf { 800 } else { 0 },
+            max_side: if monocular { 800 } else { 0 },
             background: Background::Auto,
             init: Init::Auto,
             random_points: 100_000,
@@ -352,8 +352,8 @@ impl TrainConfig {
             coarse_to_fine: 0.0,
             depth: DepthSource::Median,
             opacity_mode: OpacityMode::Composition,
-            field_channels: if dnerf { 32 } else { 16 },
-            field_width: if dnerf { 64 } else { 128 },
+            field_channels: if monocular { 32 } else { 16 },
+            field_width: if monocular { 64 } else { 128 },
             field_resolution: 64,
             field_multires: vec![1, 2],
             field_time_resolution: 0,
@@ -361,8 +361,8 @@ impl TrainConfig {
             plane_time_smoothness: 1e-2,
             plane_time_l1: 1e-4,
             lr_position: [s.lr_position.0, s.lr_position.1],
-            lr_planes: [1.6e-3, if dnerf { 1.6e-5 } else { 1.6e-4 }],
-            lr_mlp: [1.6e-4, if dnerf { 1.6e-6 } else { 1.6e-5 }],
+            lr_planes: [1.6e-3, if monocular { 1.6e-5 } else { 1.6e-4 }],
+            lr_mlp: [1.6e-4, if monocular { 1.6e-6 } else { 1.6e-5 }],
             lr_sh_dc: s.lr_sh_dc,
             lr_opacity: s.lr_opacity,
             lr_scaling: s.lr_scaling,
@@ -386,7 +386,7 @@ impl TrainConfig {
     /// keeps the plain schedule (the curriculum does not apply to it;
     /// coarse-to-fine is unmeasured there).
     pub fn quick(format: Format) -> Self {
-        let dnerf = format == Format::DNerf;
+        let monocular = format.monocular();
         let changes = serde_json::json!({
             "preset": "quick",
             "max_side": 200,
@@ -402,9 +402,9 @@ impl TrainConfig {
             "normal_start": 0.5,
             "warmup_frame": "middle",
             "time_curriculum": 0.4,
-            "coarse_to_fine": if dnerf { 0.0 } else { 0.5 },
+            "coarse_to_fine": if monocular { 0.0 } else { 0.5 },
             "field_channels": 16,
-            "field_width": if dnerf { 64 } else { 24 },
+            "field_width": if monocular { 64 } else { 24 },
             "field_resolution": 32,
             "field_multires": [1, 2],
             "checkpoint_every": 500,
@@ -511,8 +511,7 @@ impl TrainConfig {
     /// The background colour: `auto` is white for D-NeRF, black otherwise.
     pub fn background_colour(&self, format: Format) -> [f32; 3] {
         match self.background {
-            Background::Auto if format == Format::DNerf => [1.0; 3],
-            Background::Auto => [0.0; 3],
+            Background::Auto => format.default_background(),
             Background::Colour(c) => c,
         }
     }

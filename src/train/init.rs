@@ -343,7 +343,7 @@ pub fn initial_surfels(
     let masks = images.iter().all(|i| i.has_mask) && cameras.len() >= 3;
     let method = match method {
         Init::Auto if cloud.is_some() => Init::Points,
-        Init::Auto if masks && format == Format::Panoptic => Init::Hull,
+        Init::Auto if masks && !format.monocular() => Init::Hull,
         Init::Auto => Init::Random,
         chosen => chosen,
     };
@@ -356,17 +356,15 @@ pub fn initial_surfels(
         }
         Init::Hull => {
             // Monocular video sees each pose once: keep what at least half the views call foreground.
-            let min_foreground = if format == Format::DNerf { 0.5 } else { 1.0 };
+            let min_foreground = if format.monocular() { 0.5 } else { 1.0 };
             visual_hull(cameras, images, 96, 3, min_foreground, rng)?.0
         }
         Init::Random | Init::Auto => {
-            // D-NeRF's box (NOTES §2), else the region every camera looks at.
-            let (lo, hi) = if format == Format::DNerf {
-                ([-1.3; 3], [1.3; 3])
-            } else {
+            // The format's box, else the region every camera looks at.
+            let (lo, hi) = format.scene_box().unwrap_or_else(|| {
                 let e = camera_extent(cameras) as f32 * 0.3;
                 ([-e; 3], [e; 3])
-            };
+            });
             random_init(random_points, lo, hi, rng)?
         }
     };

@@ -205,7 +205,7 @@ impl Parts {
         views: Vec<View>,
         images: Vec<TargetImage>,
     ) -> Result<Self, TrainError> {
-        let monocular = format == Format::DNerf;
+        let monocular = format.monocular();
         let times = distinct_times(&views);
         let stages = stages(config, &views, &times, monocular)?;
         let cameras = views.iter().map(|v| v.camera.clone()).collect();
