@@ -139,6 +139,62 @@ const PUSH_DESCRIPTOR: &CStr = c"VK_KHR_push_descriptor";
 const ATOMIC_FLOAT: &CStr = c"VK_EXT_shader_atomic_float";
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
+/// The validation messenger and its loader.
+type Messenger = (ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT);
+
+/// What `open_device` makes on an instance.
+struct OpenedDevice {
+    info: DeviceInfo,
+    queue_family: u32,
+    device: ash::Device,
+    push_descriptor: ash::khr::push_descriptor::Device,
+    queue: vk::Queue,
+    allocator: Allocator,
+    pipeline_cache: vk::PipelineCache,
+}
+
+/// The chosen device (`requested`: an index or a name substring), its
+/// queue, memory allocator and pipeline cache; on failure the device is
+/// destroyed again.
+fn open_device(instance: &ash::Instance, requested: Option<&str>) -> Result<OpenedDevice> {
+    let (physical, info, queue_family) = choose_device(instance, requested)?;
+    let device = create_device(instance, physical, queue_family, &info.name)?;
+    let rest = (|| {
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: instance.clone(),
+            device: device.clone(),
+            physical_device: physical,
+            debug_settings: Default::default(),
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        })
+        .map_err(|source| GpuError::Allocation {
+            what: "the memory allocator".into(),
+            source,
+        })?;
+        let pipeline_cache =
+            unsafe { device.create_pipeline_cache(&vk::PipelineCacheCreateInfo::default(), None) }
+                .doing(|| "creating the pipeline cache".into())?;
+        Ok((allocator, pipeline_cache))
+    })();
+    let (allocator, pipeline_cache) = match rest {
+        Ok(made) => made,
+        Err(e) => {
+            unsafe { device.destroy_device(None) };
+            return Err(e);
+        }
+    };
+    Ok(OpenedDevice {
+        info,
+        queue_family,
+        queue: unsafe { device.get_device_queue(queue_family, 0) },
+        push_descriptor: ash::khr::push_descriptor::Device::new(instance, &device),
+        device,
+        allocator,
+        pipeline_cache,
+    })
+}
+
 /// The logical device with the one compute queue and the features the
 /// kernels need.
 fn create_device(
@@ -174,7 +230,7 @@ fn debug_messenger(
     entry: &ash::Entry,
     instance: &ash::Instance,
     log: *mut Mutex<Vec<String>>,
-) -> Result<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)> {
+) -> Result<Messenger> {
     let loader = ash::ext::debug_utils::Instance::new(entry, instance);
     let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
         .message_severity(
@@ -256,7 +312,7 @@ pub struct Context {
 pub(crate) struct Shared {
     _entry: ash::Entry,
     pub instance: ash::Instance,
-    debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    debug: Option<Messenger>,
     pub device: ash::Device,
     pub push_descriptor: ash::khr::push_descriptor::Device,
     pub queue: Mutex<vk::Queue>,
@@ -295,62 +351,46 @@ impl Context {
     pub fn new(options: &ContextOptions) -> Result<Self> {
         let entry = unsafe { ash::Entry::load() }.map_err(|e| GpuError::Loader(e.to_string()))?;
         let instance = create_instance(&entry, options.validation)?;
-
         let validation_log = Box::into_raw(Box::new(Mutex::new(Vec::new())));
+        // From here on a failure releases what was made (Shared's Drop does
+        // once it exists).
+        let release = |debug: &Option<Messenger>| unsafe {
+            if let Some((loader, messenger)) = debug {
+                loader.destroy_debug_utils_messenger(*messenger, None);
+            }
+            instance.destroy_instance(None);
+            drop(Box::from_raw(validation_log));
+        };
         let debug = if options.validation {
-            Some(debug_messenger(&entry, &instance, validation_log)?)
+            match debug_messenger(&entry, &instance, validation_log) {
+                Ok(d) => Some(d),
+                Err(e) => {
+                    release(&None);
+                    return Err(e);
+                }
+            }
         } else {
             None
         };
-
-        // From here on a failure must release the instance: Shared's Drop does,
-        // so build a partial guard by choosing first and creating afterwards.
-        let chosen = choose_device(&instance, options.device.as_deref());
-        let (physical, info, queue_family) = match chosen {
-            Ok(c) => c,
+        let opened = match open_device(&instance, options.device.as_deref()) {
+            Ok(opened) => opened,
             Err(e) => {
-                unsafe {
-                    if let Some((loader, messenger)) = &debug {
-                        loader.destroy_debug_utils_messenger(*messenger, None);
-                    }
-                    instance.destroy_instance(None);
-                    drop(Box::from_raw(validation_log));
-                }
+                release(&debug);
                 return Err(e);
             }
         };
-
-        let device = create_device(&instance, physical, queue_family, &info.name)?;
-        let queue = unsafe { device.get_device_queue(queue_family, 0) };
-        let push_descriptor = ash::khr::push_descriptor::Device::new(&instance, &device);
-        let allocator = Allocator::new(&AllocatorCreateDesc {
-            instance: instance.clone(),
-            device: device.clone(),
-            physical_device: physical,
-            debug_settings: Default::default(),
-            buffer_device_address: false,
-            allocation_sizes: Default::default(),
-        })
-        .map_err(|source| GpuError::Allocation {
-            what: "the memory allocator".into(),
-            source,
-        })?;
-        let pipeline_cache =
-            unsafe { device.create_pipeline_cache(&vk::PipelineCacheCreateInfo::default(), None) }
-                .doing(|| "creating the pipeline cache".into())?;
-
         Ok(Self {
             shared: Arc::new(Shared {
                 _entry: entry,
                 instance,
                 debug,
-                device,
-                push_descriptor,
-                queue: Mutex::new(queue),
-                queue_family,
-                allocator: Mutex::new(Some(allocator)),
-                pipeline_cache,
-                info,
+                device: opened.device,
+                push_descriptor: opened.push_descriptor,
+                queue: Mutex::new(opened.queue),
+                queue_family: opened.queue_family,
+                allocator: Mutex::new(Some(opened.allocator)),
+                pipeline_cache: opened.pipeline_cache,
+                info: opened.info,
                 timeout: options.timeout,
                 validation_log,
             }),

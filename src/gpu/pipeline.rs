@@ -235,13 +235,23 @@ impl<P: ShaderStruct> Pipeline<P> {
         let device = &shared.device;
         let what = |step: &str| format!("creating pipeline {}: {step}", kernel.name);
 
-        let (set_layout, layout) = create_layouts(device, &reflected, &what)?;
-
         let words = spirv_words(kernel)?;
+        let (set_layout, layout) = create_layouts(device, &reflected, &what)?;
+        let destroy_layouts = || unsafe {
+            device.destroy_pipeline_layout(layout, None);
+            device.destroy_descriptor_set_layout(set_layout, None);
+        };
         let module = unsafe {
             device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&words), None)
         }
-        .doing(|| what("shader module"))?;
+        .doing(|| what("shader module"));
+        let module = match module {
+            Ok(module) => module,
+            Err(e) => {
+                destroy_layouts();
+                return Err(e);
+            }
+        };
         let mut values = vec![(0u32, spec.workgroup_size)];
         values.extend(spec.constants.iter().copied());
         let entries: Vec<_> = values
@@ -272,10 +282,7 @@ impl<P: ShaderStruct> Pipeline<P> {
         let raw = match pipeline {
             Ok(p) => p[0],
             Err((_, result)) => {
-                unsafe {
-                    device.destroy_pipeline_layout(layout, None);
-                    device.destroy_descriptor_set_layout(set_layout, None);
-                }
+                destroy_layouts();
                 return Err(GpuError::Vulkan {
                     what: what("compute pipeline"),
                     result,
