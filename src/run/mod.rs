@@ -6,7 +6,7 @@
 pub mod checkpoint;
 
 use crate::data::{self, DataError, Format, Views};
-use crate::fsutil::write_atomic;
+use crate::fsutil::{write_atomic, FileError};
 use crate::gpu::{json_string, Context, GpuError};
 use crate::model::Model;
 use crate::train::session::SessionState;
@@ -20,11 +20,8 @@ use thiserror::Error;
 /// What can go wrong with a run folder or the dataset it names.
 #[derive(Debug, Error)]
 pub enum RunError {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    File(#[from] FileError),
     #[error(transparent)]
     Config(#[from] ConfigError),
     #[error(transparent)]
@@ -68,15 +65,6 @@ pub enum RunError {
         field: &'static str,
         problem: &'static str,
     },
-}
-
-impl RunError {
-    pub fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Self + '_ {
-        move |source| Self::Io {
-            path: path.into(),
-            source,
-        }
-    }
 }
 
 pub const CHECKPOINT: &str = "checkpoint.bin";
@@ -124,7 +112,7 @@ pub fn config_text(config: &TrainConfig) -> String {
 /// A dataset folder as an absolute path, as a run records it.
 pub fn absolute_dataset(dir: &Path) -> Result<PathBuf, RunError> {
     data::detect_format(dir)?;
-    std::fs::canonicalize(dir).map_err(RunError::io(dir))
+    Ok(std::fs::canonicalize(dir).map_err(FileError::at(dir))?)
 }
 
 /// The dataset of the run whose checkpoint (at `checkpoint`) holds `meta`:
@@ -186,12 +174,13 @@ pub fn append_evaluation(
         .create(true)
         .append(true)
         .open(path)
-        .map_err(RunError::io(path))?;
+        .map_err(FileError::at(path))?;
     writeln!(
         file,
         "{{\"iteration\": {iteration}, \"elapsed_s\": {elapsed:.2}, \"test_psnr\": {psnr:.4}, \"test_ssim\": {ssim:.5}}}"
     )
-    .map_err(RunError::io(path))
+    .map_err(FileError::at(path))?;
+    Ok(())
 }
 
 /// Keeps the log's lines up to `iteration` (a resumed run rewrites the rest).
@@ -209,7 +198,7 @@ pub fn truncate_log(path: &Path, iteration: u64) -> Result<(), RunError> {
         })
         .map(|l| format!("{l}\n"))
         .collect();
-    write_atomic(path, kept.as_bytes()).map_err(RunError::io(path))
+    Ok(write_atomic(path, kept.as_bytes()).map_err(FileError::at(path))?)
 }
 
 /// Holds `dir/train.lock` for the life of the returned file: a second trainer
@@ -223,11 +212,11 @@ pub fn lock(dir: &Path) -> Result<std::fs::File, RunError> {
         .truncate(false)
         .write(true)
         .open(&path)
-        .map_err(RunError::io(&path))?;
+        .map_err(FileError::at(&path))?;
     match file.try_lock() {
         Ok(()) => Ok(file),
         Err(std::fs::TryLockError::WouldBlock) => Err(RunError::Locked { dir: dir.into() }),
-        Err(std::fs::TryLockError::Error(e)) => Err(RunError::io(&path)(e)),
+        Err(std::fs::TryLockError::Error(e)) => Err(FileError::at(&path)(e).into()),
     }
 }
 
