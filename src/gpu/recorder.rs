@@ -169,10 +169,10 @@ impl Hazards {
         }
     }
 
+    /// Forgets the accesses a barrier (or the frame's end) has ordered.
     fn clear(&mut self) {
         self.read.clear();
         self.written.clear();
-        self.barriers += 1;
     }
 }
 
@@ -246,8 +246,7 @@ impl Recorder {
         self.open.clear();
         self.closed.clear();
         self.dropped_scopes = 0;
-        self.hazards.read.clear();
-        self.hazards.written.clear();
+        self.hazards.clear();
         self.hazards.host_dirty = false;
         Ok(())
     }
@@ -364,6 +363,7 @@ impl Recorder {
     /// `host`, to the host once the frame's fence has signalled).
     fn barrier(&mut self, host: bool) {
         self.hazards.clear();
+        self.hazards.barriers += 1;
         self.hazards.host_dirty &= !host;
         let (host_stage, host_access) = if host {
             (vk::PipelineStageFlags2::HOST, vk::AccessFlags2::HOST_READ)
