@@ -134,7 +134,19 @@ impl Model {
 
     /// All output planes (`splat::channel`) of `camera` at `time` in [0, 1].
     pub fn render(&mut self, camera: &Camera, time: f32) -> gpu::Result<Vec<f32>> {
-        self.render_on_gpu(camera, time)?.download()
+        self.render_planes(camera, time, crate::splat::channel::ALL)
+    }
+
+    /// The first `planes` output planes only (reading back costs time).
+    pub fn render_planes(
+        &mut self,
+        camera: &Camera,
+        time: f32,
+        planes: usize,
+    ) -> gpu::Result<Vec<f32>> {
+        let pixels = (camera.width * camera.height) as usize;
+        self.render_on_gpu(camera, time)?
+            .download_prefix(planes * pixels)
     }
 
     /// Renders and waits; the planes stay on the GPU for further passes.

@@ -145,6 +145,7 @@ fn frames_are_what_render_writes_and_bad_requests_fail_alone() {
     // Still serving.
     let (status, _, _) = get(addr, &frame_query(&cameras[0], 0.5));
     assert_eq!(status, 200);
+    mesh_and_centres(addr, &run, &cameras[1]);
     server.stop();
 
     // render --video: the sequence's frames as an H.264 video that decodes
@@ -188,6 +189,90 @@ fn frames_are_what_render_writes_and_bad_requests_fail_alone() {
             / png.as_raw().len() as f64;
         assert!(error < 4.0, "frame {k}: mean error {error}");
     }
+}
+
+/// The value of header `name` in `head`.
+fn header<'a>(head: &'a str, name: &str) -> Option<&'a str> {
+    head.lines()
+        .find_map(|l| l.strip_prefix(name)?.strip_prefix(": "))
+        .map(str::trim)
+}
+
+/// Pixels of a served image, as a mask of those unlike `background`.
+fn drawn(body: &[u8], background: [u8; 3]) -> Vec<bool> {
+    let img = image::load_from_memory(body).unwrap().to_rgb8();
+    img.pixels().map(|p| p.0 != background).collect()
+}
+
+/// The mesh output draws the mesh `mesh` writes for the nearest timestamp
+/// (unsimplified) over the model's silhouette, built once and then kept; the
+/// centres output draws points inside the silhouette; `/mesh.ply` serves
+/// that mesh.
+fn mesh_and_centres(addr: SocketAddr, run: &Path, camera: &serde_json::Value) {
+    let query = frame_query(camera, 0.3);
+    let (status, head, body) = get(addr, &query.replace("output=rgb", "output=mesh"));
+    assert_eq!(status, 200, "{head}");
+    let time: f64 = header(&head, "X-Mesh-Time").unwrap().parse().unwrap();
+    assert!(
+        (time - 1.0 / 3.0).abs() < 1e-9,
+        "the nearest timestamp: {time}"
+    );
+    assert!(header(&head, "X-Mesh-Seconds").unwrap() != "0.00");
+    let mesh_pixels = drawn(&body, [0; 3]);
+    let (_, head, again) = get(addr, &query.replace("output=rgb", "output=mesh"));
+    assert_eq!(header(&head, "X-Mesh-Seconds"), Some("0.00"), "kept");
+    assert_eq!(body, again);
+    let (_, _, alpha) = get(addr, &query.replace("output=rgb", "output=alpha"));
+    let alpha = image::load_from_memory(&alpha).unwrap().to_luma8();
+    let silhouette: Vec<bool> = alpha.pixels().map(|p| p.0[0] > 128).collect();
+    let both = mesh_pixels
+        .iter()
+        .zip(&silhouette)
+        .filter(|(a, b)| **a && **b)
+        .count();
+    let either = mesh_pixels
+        .iter()
+        .zip(&silhouette)
+        .filter(|(a, b)| **a || **b)
+        .count();
+    let iou = both as f64 / either as f64;
+    assert!(iou > 0.7, "mesh against silhouette: IoU {iou}");
+    let (_, _, centres) = get(addr, &query.replace("output=rgb", "output=centres"));
+    let points = drawn(&centres, [0; 3]);
+    let inside = points
+        .iter()
+        .zip(&silhouette)
+        .filter(|(p, s)| **p && **s)
+        .count();
+    let all = points.iter().filter(|p| **p).count();
+    assert!(
+        all > 50 && inside as f64 > 0.8 * all as f64,
+        "{inside} of {all}"
+    );
+
+    // /mesh.ply is the mesh `mesh --simplify 0` writes for that timestamp.
+    let (status, head, ply) = get(addr, "/mesh.ply?t=0.3");
+    assert_eq!(status, 200, "{head}");
+    let out = run.join("mesh-cli");
+    let result = std::process::Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
+        .args(["mesh", "--run"])
+        .arg(run)
+        .args(["--simplify", "0", "--times", &time.to_string(), "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        result.status.success(),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    assert!(
+        ply == std::fs::read(out.join("frame_0000.ply")).unwrap(),
+        "the meshes differ"
+    );
+    let (status, _, body) = get(addr, "/mesh.ply?t=1.5");
+    assert_eq!(status, 400);
+    assert!(String::from_utf8_lossy(&body).contains("t=1.5 is outside"));
 }
 
 /// `train --view 0`: the page's server runs beside training, hands over the

@@ -23,7 +23,7 @@ pub use images::{load_image, load_images, TargetImage};
 pub use lens::{Distortion, Lens};
 pub use npz::{read_npy, read_npz_f32, NpzArray};
 pub use panoptic::load_panoptic;
-pub use split::{distinct_times, split_views, ViewSplit, Views};
+pub use split::{distinct_times, pose_cameras, split_views, ViewSplit, Views};
 
 use crate::camera::Camera;
 use std::path::{Path, PathBuf};

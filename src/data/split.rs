@@ -28,6 +28,17 @@ pub fn distinct_times(views: &[View]) -> Vec<f64> {
     t
 }
 
+/// One camera per pose: the first view of each camera id (a rig camera's
+/// pose, or each frame of a moving camera, whose views have ids of their own).
+pub fn pose_cameras(views: &[View]) -> Vec<crate::camera::Camera> {
+    let mut seen = std::collections::HashSet::new();
+    views
+        .iter()
+        .filter(|v| seen.insert(v.camera_id))
+        .map(|v| v.camera.clone())
+        .collect()
+}
+
 /// The dataset's train and test splits; with `holdout` > 0 (or no test
 /// split), that many training cameras evaluate instead (multi-view: the whole camera at every
 /// timestamp; monocular: every k-th frame), evenly spread over the ids.

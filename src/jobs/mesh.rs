@@ -1,8 +1,7 @@
 //! `st2dgs-vk mesh`: per-timestamp meshes of a training run, one PLY per
 //! timestamp in RUN/meshes with meshes.json.
 use super::{options, JobError};
-use crate::camera::Camera;
-use crate::data::{self, distinct_times, Split, View};
+use crate::data::{self, distinct_times};
 use crate::fsutil::write_file;
 use crate::fsutil::FileError;
 use crate::gpu::Context;
@@ -38,32 +37,14 @@ impl MeshRun {
     }
 }
 
-/// The training cameras the run saw (scaled as in training), one per pose.
-pub(crate) fn training_cameras(run: &OpenRun) -> Result<(Vec<Camera>, Vec<View>), JobError> {
-    let mut views = data::load_views(&run.data, Split::Train)?;
-    data::limit_side(&mut views, run.config.max_side);
-    let mut cams: Vec<Camera> = Vec::new();
-    if run.capture.monocular {
-        cams = views.iter().map(|v| v.camera.clone()).collect();
-    } else {
-        let mut seen = Vec::new();
-        for v in &views {
-            if !seen.contains(&v.camera_id) {
-                seen.push(v.camera_id);
-                cams.push(v.camera.clone());
-            }
-        }
-    }
-    Ok((cams, views))
-}
-
 pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, JobError> {
     if job.fusion.resolution < 8 || job.fusion.resolution > 1024 {
         return options(format!("--resolution {}: 8..=1024", job.fusion.resolution));
     }
     let run = OpenRun::open(&job.run, job.data.as_deref())?;
     let mut model = run.saved.model(ctx)?;
-    let (cams, views) = training_cameras(&run)?;
+    let views = run.training_views()?;
+    let cams = data::pose_cameras(&views);
     let times = match &job.times {
         Some(t) => t.clone(),
         None => distinct_times(&views),

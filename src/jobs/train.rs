@@ -357,7 +357,8 @@ fn live_view(
 ) -> Result<LiveView, JobError> {
     let scene = LiveScene {
         name: run.out.display().to_string(),
-        views: setup.views.train.clone(),
+        cameras: data::pose_cameras(&setup.views.train),
+        times: distinct_times(&setup.views.train),
         orbit: setup.record.orbit,
         background: setup.record.background,
         log: run.out.join(run::LOG),

@@ -174,9 +174,15 @@ impl TriMesh {
             .collect()
     }
 
-    /// Binary little-endian PLY: vertices (x, y, z, nx, ny, nz, red, green,
-    /// blue), faces (uchar count, int indices). Written atomically.
+    /// Written atomically as `ply_bytes`.
     pub fn write_ply(&self, path: &Path) -> Result<(), crate::fsutil::FileError> {
+        crate::fsutil::write_atomic(path, &self.ply_bytes())
+            .map_err(crate::fsutil::FileError::at(path))
+    }
+
+    /// Binary little-endian PLY: vertices (x, y, z, nx, ny, nz, red, green,
+    /// blue), faces (uchar count, int indices).
+    pub fn ply_bytes(&self) -> Vec<u8> {
         let n = self.positions.len();
         let mut out = Vec::with_capacity(n * 27 + self.triangles.len() * 13 + 300);
         write!(
@@ -204,6 +210,6 @@ impl TriMesh {
                 out.extend_from_slice(&(*v as i32).to_le_bytes());
             }
         }
-        crate::fsutil::write_atomic(path, &out).map_err(crate::fsutil::FileError::at(path))
+        out
     }
 }

@@ -304,6 +304,13 @@ impl OpenRun {
             config,
         })
     }
+
+    /// The training views as the run saw them (scaled as in training).
+    pub fn training_views(&self) -> Result<Vec<data::View>, DataError> {
+        let mut views = data::load_views(&self.data, data::Split::Train)?;
+        data::limit_side(&mut views, self.config.max_side);
+        Ok(views)
+    }
 }
 
 /// What a checkpoint records beside the trainer, besides the session's

@@ -4,8 +4,8 @@
 //! model's parameters are copied to the host and sent to the server thread,
 //! which rebuilds its model before its next frame. Copies are spaced so
 //! that they take at most `MAX_SHARE` of training time.
-use super::{presets, Live, Scene, ViewError, ViewServer};
-use crate::data::{distinct_times, View};
+use super::{Live, Scene, ViewError, ViewServer};
+use crate::camera::Camera;
 use crate::gpu::Context;
 use crate::model::ModelSnapshot;
 use crate::train::Trainer;
@@ -62,7 +62,9 @@ pub struct LiveView {
 /// What the live scene starts from.
 pub struct LiveScene {
     pub name: String,
-    pub views: Vec<View>,
+    /// One per training pose (`data::pose_cameras`).
+    pub cameras: Vec<Camera>,
+    pub times: Vec<f64>,
     pub orbit: ([f64; 3], [f64; 3]),
     pub background: [f32; 3],
     pub log: PathBuf,
@@ -81,19 +83,20 @@ impl LiveView {
         let ctx = ctx.clone();
         let server = ViewServer::start(
             move || {
-                Ok(Scene {
-                    model: first.model(&ctx, scene.background)?,
-                    cameras: presets(&scene.views),
-                    times: distinct_times(&scene.views),
-                    orbit: scene.orbit,
-                    name: scene.name,
-                    live: Some(Live {
-                        ctx,
-                        updates: received,
-                        log: scene.log,
-                    }),
-                    version: 0,
-                })
+                let model = first.model(&ctx, scene.background)?;
+                let mut view = Scene::new(
+                    &ctx,
+                    model,
+                    scene.cameras,
+                    scene.times,
+                    scene.orbit,
+                    scene.name,
+                );
+                view.live = Some(Live {
+                    updates: received,
+                    log: scene.log,
+                });
+                Ok(view)
             },
             bind,
             port,

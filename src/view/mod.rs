@@ -7,8 +7,11 @@
 //! Endpoints: `/` the page (embedded: it works offline), `/info` the run
 //! (JSON: surfels, timestamps, the dataset's cameras, the rig's centre and
 //! up, the model's version), `/frame?...` one image (`FrameRequest`),
-//! `/log` the training log while `train --view` runs.
+//! `/mesh.ply?t=..` the mesh the mesh output draws, `/log` the training
+//! log while `train --view` runs.
+mod draw;
 mod live;
+mod meshes;
 mod request;
 
 pub use live::{LiveScene, LiveView};
@@ -16,11 +19,14 @@ pub use live::{LiveScene, LiveView};
 pub use request::{FrameRequest, Output};
 
 use crate::camera::Camera;
-use crate::data::{self, Split};
+use crate::data;
 use crate::gpu::Context;
 use crate::model::{Model, ModelSnapshot};
 use crate::render::{DepthKind, RenderedImage};
-use crate::run::{RunError, SavedRun};
+use crate::run::{OpenRun, RunError};
+use crate::splat::{ColorModel, Surfels, SH_C0};
+use draw::Canvas;
+use meshes::Meshes;
 use std::net::{IpAddr, SocketAddr};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -43,6 +49,7 @@ pub enum ViewError {
 
 /// What the page shows: the model, the cameras it starts from.
 pub struct Scene {
+    ctx: Context,
     model: Model,
     cameras: Vec<Camera>,
     times: Vec<f64>,
@@ -52,44 +59,62 @@ pub struct Scene {
     live: Option<Live>,
     /// Counts the models shown (the page redraws when it changes).
     version: u64,
+    meshes: Meshes,
 }
 
 /// A training run's side of the scene: the models it hands over, its log.
 struct Live {
-    ctx: Context,
     updates: std::sync::mpsc::Receiver<ModelSnapshot>,
     log: PathBuf,
 }
 
-/// One camera per rig camera (the first view of each camera id).
-fn presets(views: &[data::View]) -> Vec<Camera> {
-    let mut ids = Vec::new();
-    let mut cameras = Vec::new();
-    for v in views {
-        if !ids.contains(&v.camera_id) {
-            ids.push(v.camera_id);
-            cameras.push(v.camera.clone());
-        }
-    }
-    cameras
+/// What a frame drew besides its image.
+pub struct Frame {
+    pub bytes: Vec<u8>,
+    /// Milliseconds rendering, drawing and reading back took.
+    pub render_ms: f64,
+    /// The mesh output: the timestamp meshed, its triangles and the
+    /// seconds building it took (0: it was built before).
+    pub mesh: Option<(f64, usize, f64)>,
 }
 
 impl Scene {
+    /// `model` seen from `cameras` (one per training pose: the page's
+    /// presets, and what the mesh output fuses) at `times`.
+    pub fn new(
+        ctx: &Context,
+        model: Model,
+        cameras: Vec<Camera>,
+        times: Vec<f64>,
+        orbit: ([f64; 3], [f64; 3]),
+        name: String,
+    ) -> Self {
+        Self {
+            ctx: ctx.clone(),
+            model,
+            meshes: Meshes::new(&cameras),
+            cameras,
+            times,
+            orbit,
+            name,
+            live: None,
+            version: 0,
+        }
+    }
+
     /// A saved run and its dataset's training cameras (`data`: where the
     /// dataset moved to).
     pub fn from_run(ctx: &Context, run: &Path, data: Option<&Path>) -> Result<Self, ViewError> {
-        let saved = SavedRun::read(run)?;
-        let dataset = saved.dataset(data, "--data")?;
-        let views = data::load_views(&dataset, Split::Train)?;
-        Ok(Self {
-            model: saved.model(ctx)?,
-            cameras: presets(&views),
-            times: data::distinct_times(&views),
-            orbit: saved.orbit(),
-            name: run.display().to_string(),
-            live: None,
-            version: 0,
-        })
+        let open = OpenRun::open(run, data)?;
+        let views = open.training_views()?;
+        Ok(Self::new(
+            ctx,
+            open.saved.model(ctx)?,
+            data::pose_cameras(&views),
+            data::distinct_times(&views),
+            open.saved.orbit(),
+            run.display().to_string(),
+        ))
     }
 
     /// Takes the newest model training handed over, if there is one.
@@ -98,7 +123,8 @@ impl Scene {
             return Ok(());
         };
         if let Some(snapshot) = live.updates.try_iter().last() {
-            self.model.replace(&live.ctx, &snapshot)?;
+            self.model.replace(&self.ctx, &snapshot)?;
+            self.meshes.clear();
             self.version += 1;
         }
         Ok(())
@@ -132,28 +158,106 @@ impl Scene {
         .to_string()
     }
 
-    /// The encoded image `r` asks for and the milliseconds its render took.
-    pub fn frame(&mut self, r: &FrameRequest) -> Result<(Vec<u8>, f64), ViewError> {
+    /// The timestamp the mesh output meshes for `t`: the nearest training
+    /// timestamp (one mesh for all of them when the model is static).
+    fn mesh_time(&self, t: f64) -> f64 {
+        if !self.model.is_dynamic() {
+            return 0.0;
+        }
+        let nearest = self
+            .times
+            .iter()
+            .min_by(|a, b| (*a - t).abs().total_cmp(&(*b - t).abs()));
+        nearest.copied().unwrap_or(t)
+    }
+
+    /// The mesh output's mesh for `t`, its timestamp and the seconds
+    /// building it took.
+    fn mesh(&mut self, t: f64) -> Result<(Arc<crate::mesh::TriMesh>, f64, f64), ViewError> {
+        let time = self.mesh_time(t);
+        let (mesh, seconds) = self.meshes.at(&self.ctx, &mut self.model, time)?;
+        Ok((mesh, time, seconds))
+    }
+
+    /// The image `r` asks for, encoded.
+    pub fn frame(&mut self, r: &FrameRequest) -> Result<Frame, ViewError> {
         let start = Instant::now();
-        let maps = self.model.render(&r.camera, r.time as f32)?;
-        let ms = start.elapsed().as_secs_f64() * 1e3;
-        let image = RenderedImage {
-            width: r.camera.width,
-            height: r.camera.height,
-            maps: &maps,
-        };
         let (w, h) = (r.camera.width, r.camera.height);
-        let bytes = match r.output {
-            Output::Rgb => encode_rgb(w, h, image.rgb8(), r.jpeg),
-            Output::Normal => encode_rgb(w, h, image.normal8(), r.jpeg),
-            Output::Depth => encode_rgb(w, h, image.depth_colours(DepthKind::Median), r.jpeg),
-            Output::Alpha => {
-                let grey: Vec<u8> = image.alpha8().iter().flat_map(|&a| [a, a, a]).collect();
-                encode_rgb(w, h, grey, r.jpeg)
+        let background = self.model.settings.background.map(|c| to_u8(c as f64));
+        let mut mesh = None;
+        let mut building = 0.0;
+        let rgb = match r.output {
+            Output::Mesh => {
+                let (m, time, seconds) = self.mesh(r.time)?;
+                let mut canvas = Canvas::new(w, h, background);
+                canvas.mesh(&r.camera, &m);
+                mesh = Some((time, m.triangles.len(), seconds));
+                building = seconds;
+                canvas.into_rgb()
+            }
+            Output::Centres => {
+                let s = self.model.surfels_at(r.time as f32)?;
+                let points: Vec<[f32; 3]> = s
+                    .means
+                    .chunks_exact(3)
+                    .map(|p| [p[0], p[1], p[2]])
+                    .collect();
+                let mut canvas = Canvas::new(w, h, background);
+                let radius = (w.max(h) as f32 / 400.0).max(1.0);
+                canvas.points(&r.camera, &points, &centre_colours(&s, background), radius);
+                canvas.into_rgb()
+            }
+            planes => {
+                let maps = self
+                    .model
+                    .render_planes(&r.camera, r.time as f32, planes.planes())?;
+                let image = RenderedImage {
+                    width: w,
+                    height: h,
+                    maps: &maps,
+                };
+                match planes {
+                    Output::Normal => image.normal8(),
+                    Output::Depth => image.depth_colours(DepthKind::Median),
+                    Output::Alpha => image.alpha8().iter().flat_map(|&a| [a, a, a]).collect(),
+                    _ => image.rgb8(),
+                }
             }
         };
-        Ok((bytes, ms))
+        let render_ms = (start.elapsed().as_secs_f64() - building) * 1e3;
+        Ok(Frame {
+            bytes: encode_rgb(w, h, rgb, r.jpeg),
+            render_ms,
+            mesh,
+        })
     }
+}
+
+fn to_u8(v: f64) -> u8 {
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+/// Each surfel's base colour (its view-independent part), mixed with the
+/// background by its opacity (at least a quarter, so faint ones show).
+fn centre_colours(s: &Surfels, background: [u8; 3]) -> Vec<[u8; 3]> {
+    let stride = s.color_model.stride();
+    (0..s.len())
+        .map(|i| {
+            let c = &s.colors[stride * i..stride * i + 3];
+            let base = c.iter().map(|&v| match s.color_model {
+                ColorModel::Sh => 0.5 + SH_C0 * v as f64,
+                ColorModel::Rgb => v as f64,
+            });
+            let opacity = 1.0 / (1.0 + (-s.opacity_logits[i] as f64).exp());
+            let mix = opacity.max(0.25);
+            let mut out = [0u8; 3];
+            for (k, v) in base.enumerate() {
+                let bg = background[k] as f64 / 255.0;
+                out[k] = to_u8(bg + (v.clamp(0.0, 1.0) - bg) * mix);
+            }
+            out
+        })
+        .collect()
 }
 
 fn encode_rgb(w: u32, h: u32, rgb: Vec<u8>, jpeg: bool) -> Vec<u8> {
@@ -250,11 +354,18 @@ fn header(name: &str, value: &str) -> tiny_http::Header {
     tiny_http::Header::from_bytes(name.as_bytes(), value.as_bytes()).expect("ASCII header")
 }
 
-fn text(status: u16, body: String, content_type: &str) -> Response {
-    tiny_http::Response::from_data(body.into_bytes())
+/// A whole body with its Content-Length (never chunked: downloads show
+/// their progress, and simple clients read it in one go).
+fn body(status: u16, bytes: Vec<u8>, content_type: &str) -> Response {
+    tiny_http::Response::from_data(bytes)
+        .with_chunked_threshold(usize::MAX)
         .with_status_code(status)
         .with_header(header("Content-Type", content_type))
         .with_header(header("Cache-Control", "no-store"))
+}
+
+fn text(status: u16, text: String, content_type: &str) -> Response {
+    body(status, text.into_bytes(), content_type)
 }
 
 fn respond(scene: &mut Scene, url: &str) -> Response {
@@ -273,19 +384,37 @@ fn respond(scene: &mut Scene, url: &str) -> Response {
         "/frame" => match FrameRequest::parse(query) {
             Err(problem) => text(400, format!("bad frame request: {problem}\n"), "text/plain"),
             Ok(r) => match scene.frame(&r) {
-                Ok((bytes, ms)) => tiny_http::Response::from_data(bytes)
-                    .with_header(header(
-                        "Content-Type",
-                        if r.jpeg { "image/jpeg" } else { "image/png" },
-                    ))
-                    .with_header(header("Cache-Control", "no-store"))
-                    .with_header(header("X-Render-Ms", &format!("{ms:.1}")))
-                    .with_header(header("X-Surfels", &scene.model.surfel_count().to_string())),
+                Ok(frame) => frame_response(frame, r.jpeg, scene.model.surfel_count()),
                 Err(e) => text(500, format!("render failed: {e}\n"), "text/plain"),
+            },
+        },
+        "/mesh.ply" => match request::time(query) {
+            Err(problem) => text(400, format!("bad mesh request: {problem}\n"), "text/plain"),
+            Ok(t) => match scene.mesh(t) {
+                Ok((mesh, time, _)) => body(200, mesh.ply_bytes(), "application/octet-stream")
+                    .with_header(header(
+                        "Content-Disposition",
+                        &format!("attachment; filename=\"mesh_t{time:.4}.ply\""),
+                    )),
+                Err(e) => text(500, format!("meshing failed: {e}\n"), "text/plain"),
             },
         },
         _ => text(404, format!("no such page: {path}\n"), "text/plain"),
     }
+}
+
+fn frame_response(frame: Frame, jpeg: bool, surfels: usize) -> Response {
+    let kind = if jpeg { "image/jpeg" } else { "image/png" };
+    let mut response = body(200, frame.bytes, kind)
+        .with_header(header("X-Render-Ms", &format!("{:.1}", frame.render_ms)))
+        .with_header(header("X-Surfels", &surfels.to_string()));
+    if let Some((time, triangles, seconds)) = frame.mesh {
+        response = response
+            .with_header(header("X-Mesh-Time", &format!("{time}")))
+            .with_header(header("X-Mesh-Triangles", &triangles.to_string()))
+            .with_header(header("X-Mesh-Seconds", &format!("{seconds:.2}")));
+    }
+    response
 }
 
 /// `view`: serves the run until Ctrl-C.

@@ -2,7 +2,9 @@
 //! `pose` is the world-to-camera matrix's top 3 x 4, row-major (OpenCV axes,
 //! as camera files); intrinsics in pixels of a `width` x `height` image,
 //! pixel centres at (i + 0.5, j + 0.5); `t` in [0, 1]; `output` rgb, alpha,
-//! depth (median depth as colours) or normal; `format` jpeg (default) or png.
+//! depth (median depth as colours), normal, mesh (the nearest timestamp's
+//! TSDF mesh, grey) or centres (the surfels' centres in their colours);
+//! `format` jpeg (default) or png.
 use crate::camera::Camera;
 use glam::{DMat4, DVec4};
 
@@ -15,6 +17,23 @@ pub enum Output {
     Alpha,
     Depth,
     Normal,
+    Mesh,
+    Centres,
+}
+
+impl Output {
+    /// The rasterizer planes (`splat::channel`, from the first) the output
+    /// reads: only those are read back.
+    pub fn planes(self) -> usize {
+        use crate::splat::channel;
+        match self {
+            Output::Rgb => channel::BLUE + 1,
+            Output::Alpha => channel::ALPHA + 1,
+            Output::Depth => channel::MEDIAN_DEPTH + 1,
+            Output::Normal => channel::NORMAL + 3,
+            Output::Mesh | Output::Centres => 0,
+        }
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -52,15 +71,41 @@ fn pose(text: &str) -> Result<DMat4, String> {
     Ok(DMat4::from_cols(row(0), row(1), row(2), DVec4::W).transpose())
 }
 
+/// A query's `key=value` pairs.
+fn fields(query: &str) -> Result<std::collections::HashMap<&str, &str>, String> {
+    let mut fields = std::collections::HashMap::new();
+    for pair in query.split('&').filter(|p| !p.is_empty()) {
+        let (key, value) = pair
+            .split_once('=')
+            .ok_or_else(|| format!("{pair:?} is not key=value"))?;
+        fields.insert(key, value);
+    }
+    Ok(fields)
+}
+
+/// A query's `t` in [0, 1] (0 when it has none).
+pub fn time(query: &str) -> Result<f64, String> {
+    time_of(&fields(query)?)
+}
+
+fn time_of(fields: &std::collections::HashMap<&str, &str>) -> Result<f64, String> {
+    let Some(v) = fields.get("t") else {
+        return Ok(0.0);
+    };
+    let t = v
+        .parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite())
+        .ok_or_else(|| format!("t={v} is not a finite number"))?;
+    if !(0.0..=1.0).contains(&t) {
+        return Err(format!("t={t} is outside [0, 1]"));
+    }
+    Ok(t)
+}
+
 impl FrameRequest {
     pub fn parse(query: &str) -> Result<Self, String> {
-        let mut fields = std::collections::HashMap::new();
-        for pair in query.split('&').filter(|p| !p.is_empty()) {
-            let (key, value) = pair
-                .split_once('=')
-                .ok_or_else(|| format!("{pair:?} is not key=value"))?;
-            fields.insert(key, value);
-        }
+        let fields = fields(query)?;
         let get = |key: &str| {
             fields
                 .get(key)
@@ -93,19 +138,19 @@ impl FrameRequest {
         };
         crate::data::check_camera(&camera, std::path::Path::new("/frame"), "camera")
             .map_err(|e| e.to_string())?;
-        let time = match fields.get("t") {
-            None => 0.0,
-            Some(_) => number("t")?,
-        };
-        if !(0.0..=1.0).contains(&time) {
-            return Err(format!("t={time} is outside [0, 1]"));
-        }
+        let time = time_of(&fields)?;
         let output = match fields.get("output").copied().unwrap_or("rgb") {
             "rgb" => Output::Rgb,
             "alpha" => Output::Alpha,
             "depth" => Output::Depth,
             "normal" => Output::Normal,
-            other => return Err(format!("output={other} (rgb, alpha, depth or normal)")),
+            "mesh" => Output::Mesh,
+            "centres" => Output::Centres,
+            other => {
+                return Err(format!(
+                    "output={other} (rgb, alpha, depth, normal, mesh or centres)"
+                ))
+            }
         };
         let jpeg = match fields.get("format").copied().unwrap_or("jpeg") {
             "jpeg" => true,
@@ -157,7 +202,7 @@ mod tests {
             ("pose=1,2,3", "pose is not 12"),
             (&query.replace("width=64", "width=0"), "width=0"),
             (&query.replace("t=0.25", "t=2"), "t=2 is outside"),
-            (&query.replace("output=depth", "output=mesh"), "output=mesh"),
+            (&query.replace("output=depth", "output=mush"), "output=mush"),
             (&query.replace("fx=", "fx=nan&x="), "fx=nan"),
             ("garbage", "not key=value"),
         ] {
