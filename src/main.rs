@@ -74,8 +74,10 @@ enum Command {
     /// Serve a trained run to a page in the browser: the model rendered here
     /// at the page's camera and time (drag to orbit, shift- or right-drag to
     /// pan, wheel or pinch to zoom, the dataset's cameras as presets, a
-    /// time slider with play and speed, RGB / alpha / depth / normals, the
-    /// resolution). Works over an SSH tunnel (ssh -L 8080:localhost:8080).
+    /// time slider with play and speed, RGB / alpha / depth / normals / the
+    /// nearest timestamp's TSDF mesh (built on first view, seconds) /
+    /// surfel centres, the resolution). Works over an SSH tunnel (ssh -L
+    /// 8080:localhost:8080).
     View(ViewArgs),
     /// Dataset tools: `data check DIR` reports what a dataset folder holds
     /// as `train` reads it and every problem with its files.

@@ -1,8 +1,9 @@
 //! The viewer page in headless Chromium (Debian's chromium and
 //! chromium-driver, which `.ci/install-deps` installs), driven through
 //! ChromeDriver's WebDriver API: the page loads and shows a full frame, a
-//! mouse drag turns the view, a click on the time slider moves time; each
-//! step changes the image. The screenshots stay in
+//! mouse drag turns the view, a click on the time slider moves time, the
+//! output select shows the mesh (and its download link) and the surfel
+//! centres; each step changes the image. The screenshots stay in
 //! target/view-screenshots/ (the README shows one).
 #[path = "common/browser.rs"]
 mod browser;
@@ -80,7 +81,7 @@ fn the_page_orbits_and_moves_in_time_in_chromium() {
             {"type": "pointerMove", "duration": 0, "origin": {"element-6066-11e4-a52e-4f735466cecf": slider}, "x": (0.4 * width) as i64, "y": 0},
             {"type": "pointerDown", "button": 0},
             {"type": "pointerUp", "button": 0}]}]})));
-    browser.full_frame_after(shown);
+    shown = browser.full_frame_after(shown);
     let t: f64 = browser
         .script("return document.getElementById('tval').textContent;")
         .as_str()
@@ -93,6 +94,33 @@ fn the_page_orbits_and_moves_in_time_in_chromium() {
     assert!(
         moved > 0.2,
         "moving in time did not change the image ({moved})"
+    );
+
+    // Choosing the mesh output shows the mesh (built on this first ask) and
+    // offers it as a download.
+    let option = browser.element("#output option[value=mesh]");
+    browser.call("POST", &format!("/element/{option}/click"), Some(json!({})));
+    shown = browser.full_frame_after(shown);
+    let mesh = browser.frame_shot("4-mesh.png", &shots);
+    let changed = difference(&later, &mesh);
+    assert!(changed > 1.0, "the mesh output looks like RGB ({changed})");
+    let link = browser.script(
+        "const a = document.getElementById('meshlink'); return [a.hidden, a.getAttribute('href')];",
+    );
+    assert_eq!(link[0], json!(false), "{link}");
+    assert!(
+        link[1].as_str().unwrap().starts_with("/mesh.ply?t="),
+        "{link}"
+    );
+    let stats = browser.script("return document.getElementById('stats').textContent;");
+    assert!(stats.as_str().unwrap().contains("triangles"), "{stats}");
+    let option = browser.element("#output option[value=centres]");
+    browser.call("POST", &format!("/element/{option}/click"), Some(json!({})));
+    browser.full_frame_after(shown);
+    let centres = browser.frame_shot("5-centres.png", &shots);
+    assert!(
+        difference(&mesh, &centres) > 1.0,
+        "the centres look like the mesh"
     );
     drop(browser);
     server.stop();
