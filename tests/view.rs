@@ -71,20 +71,13 @@ fn rendered(run: &Path, camera: &serde_json::Value, t: f64, out: &Path) -> image
         camera["width"], camera["height"], camera["fx"], camera["fy"], camera["cx"], camera["cy"], rows.join(", ")
     );
     std::fs::write(&file, json).unwrap();
-    let status = std::process::Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
+    cli(std::process::Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
         .args(["render", "--run"])
         .arg(run)
         .arg("--camera")
         .arg(&file)
         .args(["--time", &t.to_string(), "--out"])
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
+        .arg(out));
     image::open(out.join("rgb.png")).unwrap().to_rgb8()
 }
 
@@ -152,7 +145,7 @@ fn frames_are_what_render_writes_and_bad_requests_fail_alone() {
     // back to them (to within the codec's loss).
     let out = run.join("video");
     let video = out.join("sweep.mp4");
-    let result = std::process::Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
+    cli(std::process::Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
         .args(["render", "--run"])
         .arg(&run)
         .args([
@@ -160,14 +153,7 @@ fn frames_are_what_render_writes_and_bad_requests_fail_alone() {
         ])
         .arg(&out)
         .arg("--video")
-        .arg(&video)
-        .output()
-        .unwrap();
-    assert!(
-        result.status.success(),
-        "{}",
-        String::from_utf8_lossy(&result.stderr)
-    );
+        .arg(&video));
     let decoded = out.join("decoded");
     assert_eq!(
         st2dgs_vk::video::decode_frames(&video, &decoded).unwrap(),
@@ -189,6 +175,16 @@ fn frames_are_what_render_writes_and_bad_requests_fail_alone() {
             / png.as_raw().len() as f64;
         assert!(error < 4.0, "frame {k}: mean error {error}");
     }
+}
+
+/// Runs a command line of the binary, which must succeed.
+fn cli(command: &mut std::process::Command) {
+    let result = command.output().unwrap();
+    assert!(
+        result.status.success(),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
 }
 
 /// The value of header `name` in `head`.
@@ -254,18 +250,11 @@ fn mesh_and_centres(addr: SocketAddr, run: &Path, camera: &serde_json::Value) {
     let (status, head, ply) = get(addr, "/mesh.ply?t=0.3");
     assert_eq!(status, 200, "{head}");
     let out = run.join("mesh-cli");
-    let result = std::process::Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
+    cli(std::process::Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
         .args(["mesh", "--run"])
         .arg(run)
         .args(["--simplify", "0", "--times", &time.to_string(), "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        result.status.success(),
-        "{}",
-        String::from_utf8_lossy(&result.stderr)
-    );
+        .arg(&out));
     assert!(
         ply == std::fs::read(out.join("frame_0000.ply")).unwrap(),
         "the meshes differ"
