@@ -209,12 +209,10 @@ impl Field {
         (self.forward_spi, self.backward_spi)
     }
 
-    /// Floats of the activations the forward keeps for the backward: per
-    /// surfel the features, relu(trunk), each head's pre-activations and the
-    /// opacity head's output (glsl/include/field.glsl, act_at).
+    /// Floats of the activations the forward keeps for `count` surfels
+    /// (`FieldConfig::activation_floats` each).
     pub fn activation_floats(&self, count: usize) -> usize {
-        let c = &self.config;
-        count * (c.feature_width() + 5 * c.width as usize + 4)
+        count * self.config.activation_floats()
     }
 
     fn check_activations(&self, activations: &Buffer<f32>, count: usize) -> gpu::Result<()> {

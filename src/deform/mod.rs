@@ -116,6 +116,13 @@ impl FieldConfig {
         self.channels as usize * self.levels()
     }
 
+    /// Floats per surfel of the activations the forward keeps for the
+    /// backward: the features, relu(trunk), each head's pre-activations and
+    /// the opacity head's output (glsl/include/field.glsl, act_at).
+    pub fn activation_floats(&self) -> usize {
+        self.feature_width() + 5 * self.width as usize + 4
+    }
+
     /// Texels along `axis` at `level`.
     pub fn resolution(&self, level: usize, axis: usize) -> usize {
         if axis == 3 {

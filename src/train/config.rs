@@ -232,7 +232,9 @@ train_config! {
     /// mean screen-space gradient that clones or splits a surfel
     densify_grad_threshold: f64,
     /// densification grows the surfels to at most this many per pixel of the largest training
-    /// image, raising the gradient threshold as needed (0 = no limit)
+    /// image, raising the gradient threshold as needed (0 = no limit); never past what the
+    /// device's largest buffer holds (the field's activations: 94K surfels with the quick
+    /// preset's field on lavapipe)
     max_surfels_per_pixel: f64,
     /// iterations between opacity resets (0 = never)
     opacity_reset_every: u64,

@@ -8,6 +8,7 @@ use super::{
 };
 use crate::camera::Camera;
 use crate::data::{distinct_times, Capture, TargetImage, View};
+use crate::deform::FieldConfig;
 use crate::gpu::Context;
 use crate::rng::Pcg32;
 use std::path::Path;
@@ -149,15 +150,24 @@ fn curriculum_reach(times: &[f64], t0: f64, progress: f64) -> Option<f64> {
     Some((progress * farthest).max(nearest) + 1e-9)
 }
 
+/// The most surfels the device's largest buffer holds: per surfel, the
+/// field's activations or the SH colours, whichever is larger.
+fn surfel_capacity(range: u64, field: &FieldConfig) -> usize {
+    let floats = field.activation_floats().max(crate::splat::SH_FLOATS);
+    (range / (4 * floats as u64)) as usize
+}
+
 /// Refuses, before anything is allocated, a config whose buffers the
-/// device cannot hold: the random initialisation's surfels (their SH
-/// colours, the largest per-surfel buffer) and the field's feature planes.
+/// device cannot hold: the random initialisation's surfels (their field
+/// activations or SH colours, the largest per-surfel buffers) and the
+/// field's feature planes. Returns the most surfels the device holds, the
+/// limit densification grows to.
 fn check_fits_device(
     ctx: &Context,
     config: &TrainConfig,
     timestamps: usize,
     monocular: bool,
-) -> Result<(), TrainError> {
+) -> Result<usize, TrainError> {
     let range = ctx.info().max_storage_buffer_range;
     let too_big = |what: String, bytes: u64| TrainError::TooLargeForDevice {
         what,
@@ -165,14 +175,18 @@ fn check_fits_device(
         device: ctx.info().name.clone(),
         range,
     };
-    let colours = config.random_points as u64 * 4 * crate::splat::SH_FLOATS as u64;
-    if colours > range {
+    let field = config.field(([0.0; 3], [1.0; 3]), timestamps, monocular);
+    let capacity = surfel_capacity(range, &field);
+    if config.random_points > capacity {
+        let floats = field.activation_floats().max(crate::splat::SH_FLOATS);
         return Err(too_big(
-            format!("random_points {}: their colours", config.random_points),
-            colours,
+            format!(
+                "random_points {}: their field activations or colours",
+                config.random_points
+            ),
+            config.random_points as u64 * 4 * floats as u64,
         ));
     }
-    let field = config.field(([0.0; 3], [1.0; 3]), timestamps, monocular);
     field.validate()?;
     let planes = field.plane_floats() as u64 * 4;
     if planes > range {
@@ -184,7 +198,7 @@ fn check_fits_device(
             planes,
         ));
     }
-    Ok(())
+    Ok(capacity)
 }
 
 /// What a session is built from besides its trainer: the views and their
@@ -266,7 +280,7 @@ impl Session {
         }
         let parts = Parts::new(config, capture, views, images)?;
         let (times, monocular) = (parts.times.len(), parts.monocular);
-        check_fits_device(ctx, config, times, monocular)?;
+        let capacity = check_fits_device(ctx, config, times, monocular)?;
         let mut rng = Pcg32::new(config.seed);
         let warm = &parts.stages[0].views;
         let warm_cams: Vec<Camera> = warm.iter().map(|&i| parts.cameras[i].clone()).collect();
@@ -288,12 +302,13 @@ impl Session {
             &warm_imgs,
             &mut rng,
         )?;
-        let trainer = Trainer::new(
+        let mut trainer = Trainer::new(
             ctx,
             &parts.cameras,
             &initial,
             &config.stage(config.warmup_iterations, background, false),
         )?;
+        trainer.device_surfels = capacity;
         let count = initial.len();
         Ok((
             parts.session(trainer, config, background, 0, rng),
@@ -320,12 +335,14 @@ impl Session {
         }
         let stage = state.stage.min(2);
         let iterations = parts.stages[stage.min(1)].iterations;
-        let trainer = Trainer::restore(
+        let mut trainer = Trainer::restore(
             ctx,
             &parts.cameras,
             &config.stage(iterations, background, stage >= 1),
             snapshot,
         )?;
+        let field = config.field(([0.0; 3], [1.0; 3]), parts.times.len(), parts.monocular);
+        trainer.device_surfels = surfel_capacity(ctx.info().max_storage_buffer_range, &field);
         let rng = Pcg32::from_parts(state.rng);
         Ok(parts.session(trainer, config, background, stage, rng))
     }
@@ -514,7 +531,26 @@ impl Session {
 
 #[cfg(test)]
 mod tests {
-    use super::{curriculum_reach, resolution_level};
+    use super::{curriculum_reach, resolution_level, surfel_capacity};
+    use crate::data::Capture;
+    use crate::train::TrainConfig;
+
+    #[test]
+    fn the_surfel_capacity_follows_the_largest_per_surfel_buffer() {
+        // lavapipe's 128 MiB: the quick field's activations (16 channels x 2
+        // levels + 5 x 64 + 4 = 356 floats) bind at 94,254 surfels.
+        let mut config = TrainConfig::quick(Capture::DNERF);
+        let field = config.field(([0.0; 3], [1.0; 3]), 50, true);
+        assert_eq!(field.activation_floats(), 356);
+        assert_eq!(surfel_capacity(128 << 20, &field), 94_254);
+        // A small field: the 48 SH floats bind.
+        config.field_width = 4;
+        config.field_channels = 4;
+        config.field_multires = vec![1];
+        let small = config.field(([0.0; 3], [1.0; 3]), 50, true);
+        assert!(small.activation_floats() < 48);
+        assert_eq!(surfel_capacity(128 << 20, &small), (128 << 20) / 192);
+    }
 
     #[test]
     fn coarse_to_fine_runs_coarsest_first_then_full_resolution() {

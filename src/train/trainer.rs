@@ -142,6 +142,9 @@ pub struct Trainer {
     max_pixels: usize,
     /// Whether densification may add surfels (a time budget stops it).
     pub surfel_growth: bool,
+    /// The most surfels the device's buffers hold (0: no limit): the
+    /// session sets it from the field it trains (`surfel_capacity`).
+    pub device_surfels: usize,
 }
 
 impl StaticConfig {
@@ -201,22 +204,27 @@ impl Trainer {
             last_pairs: 0,
             max_pixels,
             surfel_growth: true,
+            device_surfels: 0,
         })
     }
 
     /// Densification's surfel limit (0: none).
     fn max_surfels(&self) -> usize {
         let per_pixel = self.config.densify.max_per_pixel as f64;
-        let limit = if per_pixel > 0.0 {
-            ((per_pixel * self.max_pixels as f64) as usize).max(1)
-        } else {
-            0
-        };
-        match (self.surfel_growth, limit) {
-            (true, _) => limit,
-            (false, 0) => self.state.count().max(1),
-            (false, _) => limit.min(self.state.count().max(1)),
-        }
+        let limits = [
+            if per_pixel > 0.0 {
+                ((per_pixel * self.max_pixels as f64) as usize).max(1)
+            } else {
+                0
+            },
+            self.device_surfels,
+            if self.surfel_growth {
+                0
+            } else {
+                self.state.count().max(1)
+            },
+        ];
+        limits.into_iter().filter(|&l| l > 0).min().unwrap_or(0)
     }
 
     /// Switches the deformation field on (the joint stage) and restarts the schedule.
