@@ -200,6 +200,11 @@ fn main() {
                 count = browser.full_frame_after(count);
             }
             std::thread::sleep(Duration::from_millis(200));
+            if std::env::var("ST2DGS_BENCH_VIEW_DUMP").is_ok() {
+                for f in &shown(&browser)[before..] {
+                    println!("{f}");
+                }
+            }
             for f in &shown(&browser)[before..] {
                 if f["full"].as_bool().unwrap() {
                     rest.push(f["sinceLast"].as_f64().unwrap());

@@ -290,10 +290,14 @@ impl ViewServer {
         port: u16,
     ) -> Result<Self, ViewError> {
         let addr = SocketAddr::new(bind, port);
-        let server = tiny_http::Server::http(addr).map_err(|e| ViewError::Listen {
+        let listen_error = |e: &dyn std::fmt::Display| ViewError::Listen {
             addr,
             message: e.to_string(),
-        })?;
+        };
+        let listener = std::net::TcpListener::bind(addr).map_err(|e| listen_error(&e))?;
+        no_delay(&listener);
+        let server =
+            tiny_http::Server::from_listener(listener, None).map_err(|e| listen_error(&e))?;
         let addr = server.server_addr().to_ip().unwrap_or(addr);
         let server = Arc::new(server);
         let serving = server.clone();
@@ -336,6 +340,28 @@ impl ViewServer {
             std::thread::sleep(Duration::from_millis(100));
         }
         self.stop();
+    }
+}
+
+/// Turns Nagle's algorithm off for the connections `listener` accepts
+/// (Linux copies the option to them). tiny_http writes a response's headers
+/// and body separately; with Nagle on, the body waited for the browser's
+/// delayed ACK of the headers: 40 ms a frame on Linux.
+fn no_delay(listener: &std::net::TcpListener) {
+    #[cfg(unix)]
+    {
+        use std::os::fd::AsRawFd;
+        extern "C" {
+            fn setsockopt(fd: i32, level: i32, name: i32, value: *const i32, len: u32) -> i32;
+        }
+        const IPPROTO_TCP: i32 = 6;
+        const TCP_NODELAY: i32 = 1;
+        let on: i32 = 1;
+        // SAFETY: a valid socket and a pointer to an int of the given size.
+        // Failing leaves the delay, which costs time, not correctness.
+        unsafe {
+            setsockopt(listener.as_raw_fd(), IPPROTO_TCP, TCP_NODELAY, &on, 4);
+        }
     }
 }
 
@@ -442,4 +468,28 @@ pub fn view(
     crate::interrupt::install();
     server.wait_for_interrupt();
     Ok(())
+}
+
+#[cfg(all(test, unix))]
+mod tests {
+    use std::os::fd::AsRawFd;
+
+    fn no_delay_of(fd: i32) -> i32 {
+        extern "C" {
+            fn getsockopt(fd: i32, level: i32, name: i32, value: *mut i32, len: *mut u32) -> i32;
+        }
+        let (mut value, mut len) = (0i32, 4u32);
+        // SAFETY: a valid socket, an int and its size.
+        assert_eq!(unsafe { getsockopt(fd, 6, 1, &mut value, &mut len) }, 0);
+        value
+    }
+
+    #[test]
+    fn accepted_connections_send_without_delay() {
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        super::no_delay(&listener);
+        let _client = std::net::TcpStream::connect(listener.local_addr().unwrap()).unwrap();
+        let (accepted, _) = listener.accept().unwrap();
+        assert_ne!(no_delay_of(accepted.as_raw_fd()), 0, "Nagle is on");
+    }
 }
