@@ -201,7 +201,7 @@ fn drawn(body: &[u8], background: [u8; 3]) -> Vec<bool> {
 }
 
 /// The mesh output draws the mesh `mesh` writes for the nearest timestamp
-/// (unsimplified) over the model's silhouette, built once and then kept; the
+/// (24 cameras, unsimplified) over the model's silhouette, built once and then kept; the
 /// centres output draws points inside the silhouette; `/mesh.ply` serves
 /// that mesh.
 fn mesh_and_centres(addr: SocketAddr, run: &Path, camera: &serde_json::Value) {
@@ -246,14 +246,16 @@ fn mesh_and_centres(addr: SocketAddr, run: &Path, camera: &serde_json::Value) {
         "{inside} of {all}"
     );
 
-    // /mesh.ply is the mesh `mesh --simplify 0` writes for that timestamp.
+    // /mesh.ply is the mesh `mesh --simplify 0 --max-cameras 24` writes for
+    // that timestamp.
     let (status, head, ply) = get(addr, "/mesh.ply?t=0.3");
     assert_eq!(status, 200, "{head}");
     let out = run.join("mesh-cli");
     cli(std::process::Command::new(env!("CARGO_BIN_EXE_st2dgs-vk"))
         .args(["mesh", "--run"])
         .arg(run)
-        .args(["--simplify", "0", "--times", &time.to_string(), "--out"])
+        .args(["--simplify", "0", "--max-cameras", "24"])
+        .args(["--times", &time.to_string(), "--out"])
         .arg(&out));
     assert!(
         ply == std::fs::read(out.join("frame_0000.ply")).unwrap(),

@@ -8,7 +8,6 @@ use super::{
 };
 use crate::camera::Camera;
 use crate::data::{distinct_times, Capture, TargetImage, View};
-use crate::deform::FieldConfig;
 use crate::gpu::Context;
 use crate::rng::Pcg32;
 use std::path::Path;
@@ -150,13 +149,6 @@ fn curriculum_reach(times: &[f64], t0: f64, progress: f64) -> Option<f64> {
     Some((progress * farthest).max(nearest) + 1e-9)
 }
 
-/// The most surfels the device's largest buffer holds: per surfel, the
-/// field's activations or the SH colours, whichever is larger.
-fn surfel_capacity(range: u64, field: &FieldConfig) -> usize {
-    let floats = field.activation_floats().max(crate::splat::SH_FLOATS);
-    (range / (4 * floats as u64)) as usize
-}
-
 /// Refuses, before anything is allocated, a config whose buffers the
 /// device cannot hold: the random initialisation's surfels (their field
 /// activations or SH colours, the largest per-surfel buffers) and the
@@ -176,7 +168,7 @@ fn check_fits_device(
         range,
     };
     let field = config.field(([0.0; 3], [1.0; 3]), timestamps, monocular);
-    let capacity = surfel_capacity(range, &field);
+    let capacity = super::trainer::surfel_capacity(range, &field);
     if config.random_points > capacity {
         let floats = field.activation_floats().max(crate::splat::SH_FLOATS);
         return Err(too_big(
@@ -341,8 +333,11 @@ impl Session {
             &config.stage(iterations, background, stage >= 1),
             snapshot,
         )?;
-        let field = config.field(([0.0; 3], [1.0; 3]), parts.times.len(), parts.monocular);
-        trainer.device_surfels = surfel_capacity(ctx.info().max_storage_buffer_range, &field);
+        trainer.fit_to_device(&config.field(
+            ([0.0; 3], [1.0; 3]),
+            parts.times.len(),
+            parts.monocular,
+        ));
         let rng = Pcg32::from_parts(state.rng);
         Ok(parts.session(trainer, config, background, stage, rng))
     }
@@ -531,8 +526,9 @@ impl Session {
 
 #[cfg(test)]
 mod tests {
-    use super::{curriculum_reach, resolution_level, surfel_capacity};
+    use super::{curriculum_reach, resolution_level};
     use crate::data::Capture;
+    use crate::train::trainer::surfel_capacity;
     use crate::train::TrainConfig;
 
     #[test]

@@ -142,9 +142,16 @@ pub struct Trainer {
     max_pixels: usize,
     /// Whether densification may add surfels (a time budget stops it).
     pub surfel_growth: bool,
-    /// The most surfels the device's buffers hold (0: no limit): the
-    /// session sets it from the field it trains (`surfel_capacity`).
+    /// The most surfels the device's buffers hold (0: no limit): see
+    /// `fit_to_device`.
     pub device_surfels: usize,
+}
+
+/// The most surfels a device's largest buffer (`range` bytes) holds: per
+/// surfel, `field`'s activations or the SH colours, whichever is larger.
+pub(crate) fn surfel_capacity(range: u64, field: &FieldConfig) -> usize {
+    let floats = field.activation_floats().max(crate::splat::SH_FLOATS);
+    (range / (4 * floats as u64)) as usize
 }
 
 impl StaticConfig {
@@ -206,6 +213,12 @@ impl Trainer {
             surfel_growth: true,
             device_surfels: 0,
         })
+    }
+
+    /// Densification grows no further than the device's buffers hold with
+    /// `field`'s activations (`surfel_capacity`).
+    pub fn fit_to_device(&mut self, field: &FieldConfig) {
+        self.device_surfels = surfel_capacity(self.ctx.info().max_storage_buffer_range, field);
     }
 
     /// Densification's surfel limit (0: none).

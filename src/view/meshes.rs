@@ -1,8 +1,9 @@
 //! The mesh output: the surface `mesh` fuses for a timestamp (the TSDF of
 //! depth rendered from around the rig, marching cubes, the largest
 //! components), built the first time the page asks for that timestamp and
-//! kept for the next asks. It is not simplified: that would take as long as
-//! the fusion and changes the surface by at most a quarter voxel.
+//! kept for the next asks. It fuses fewer cameras than `mesh` (the server
+//! answers nothing while it fuses) and is not simplified, which would take
+//! as long again and moves the surface by at most a quarter voxel.
 use crate::camera::Camera;
 use crate::gpu::{self, Context};
 use crate::mesh::{mesh_at, FusionSettings, TriMesh};
@@ -12,6 +13,11 @@ use std::sync::Arc;
 
 /// Meshes kept (the oldest goes first).
 const KEPT: usize = 8;
+
+/// Training cameras fused, with two pseudo views between neighbours: 72
+/// views where `mesh` takes 180 (60 cameras), which on lavapipe is 26 s a
+/// timestamp for a 400x400, 15K-surfel D-NeRF model.
+pub const CAMERAS: usize = 24;
 
 pub struct Meshes {
     /// The views fused: `mesh`'s, from the training cameras.
@@ -25,6 +31,7 @@ impl Meshes {
     pub fn new(cameras: &[Camera]) -> Self {
         let settings = FusionSettings {
             simplify_voxels: 0.0,
+            max_cameras: CAMERAS,
             ..FusionSettings::default()
         };
         Self {
