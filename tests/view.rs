@@ -194,9 +194,10 @@ fn header<'a>(head: &'a str, name: &str) -> Option<&'a str> {
         .map(str::trim)
 }
 
-/// Pixels of a served image, as a mask of those unlike `background`.
-fn drawn(body: &[u8], background: [u8; 3]) -> Vec<bool> {
+/// Pixels of a served image unlike its top-left one (the background).
+fn drawn(body: &[u8]) -> Vec<bool> {
     let img = image::load_from_memory(body).unwrap().to_rgb8();
+    let background = img.get_pixel(0, 0).0;
     img.pixels().map(|p| p.0 != background).collect()
 }
 
@@ -214,7 +215,7 @@ fn mesh_and_centres(addr: SocketAddr, run: &Path, camera: &serde_json::Value) {
         "the nearest timestamp: {time}"
     );
     assert!(header(&head, "X-Mesh-Seconds").unwrap() != "0.00");
-    let mesh_pixels = drawn(&body, [0; 3]);
+    let mesh_pixels = drawn(&body);
     let (_, head, again) = get(addr, &query.replace("output=rgb", "output=mesh"));
     assert_eq!(header(&head, "X-Mesh-Seconds"), Some("0.00"), "kept");
     assert_eq!(body, again);
@@ -234,7 +235,7 @@ fn mesh_and_centres(addr: SocketAddr, run: &Path, camera: &serde_json::Value) {
     let iou = both as f64 / either as f64;
     assert!(iou > 0.7, "mesh against silhouette: IoU {iou}");
     let (_, _, centres) = get(addr, &query.replace("output=rgb", "output=centres"));
-    let points = drawn(&centres, [0; 3]);
+    let points = drawn(&centres);
     let inside = points
         .iter()
         .zip(&silhouette)

@@ -183,7 +183,9 @@ impl Scene {
     pub fn frame(&mut self, r: &FrameRequest) -> Result<Frame, ViewError> {
         let start = Instant::now();
         let (w, h) = (r.camera.width, r.camera.height);
-        let background = self.model.settings.background.map(|c| to_u8(c as f64));
+        // The mesh and the centres on the page's grey, whatever the run's
+        // background (grey on white, or white surfels on white, would vanish).
+        let background = [38, 40, 44];
         let mut mesh = None;
         let mut building = 0.0;
         let rgb = match r.output {
