@@ -173,8 +173,6 @@ impl Model {
         let _ = s.record(&mut self.rec, time)?;
         self.rec.submit()?;
         s.time = Some(time);
-        let mut out = s.deformed.download()?;
-        out.colors = s.canonical.colors.download()?;
-        Ok(out)
+        s.deformed.download_with_colors(&s.canonical.colors)
     }
 }

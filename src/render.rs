@@ -117,7 +117,8 @@ impl RenderedImage<'_> {
     }
 }
 
-fn to_u8(v: f32) -> u8 {
+/// A value in [0, 1] (clamped) as a byte.
+pub(crate) fn to_u8(v: f32) -> u8 {
     (v.clamp(0.0, 1.0) * 255.0).round() as u8
 }
 

@@ -122,7 +122,7 @@ fn prepare(ctx: &Context, p: &ProfileRun) -> Result<(Trainer, Views), JobError> 
         }
     };
     let times = distinct_times(&views.train).len();
-    trainer.fit_to_device(&config.field(([0.0; 3], [1.0; 3]), times, capture.monocular));
+    trainer.fit_to_device(&config.field_sizes(times, capture.monocular));
     // Late-schedule losses (distortion, normals) on, as in most of a run.
     trainer.config.distortion_start = 0.0;
     trainer.config.normal_start = 0.0;

@@ -121,12 +121,18 @@ impl SurfelBuffers {
     }
 
     pub fn download(&self) -> gpu::Result<Surfels> {
+        self.download_with_colors(&self.colors)
+    }
+
+    /// The geometry from these buffers, the colours from `colors` (a
+    /// deformed set draws with its canonical colours).
+    pub fn download_with_colors(&self, colors: &Buffer<f32>) -> gpu::Result<Surfels> {
         Ok(Surfels {
             means: self.means.download()?,
             quats: self.quats.download()?,
             log_scales: self.log_scales.download()?,
             opacity_logits: self.opacity_logits.download()?,
-            colors: self.colors.download()?,
+            colors: colors.download()?,
             color_model: self.color_model,
         })
     }

@@ -661,6 +661,12 @@ impl TrainConfig {
         }
     }
 
+    /// The field of `field` with a unit box: its sizes, which the box does
+    /// not change (buffer sizes, the device's surfel capacity).
+    pub fn field_sizes(&self, timestamps: usize, monocular: bool) -> FieldConfig {
+        self.field(([0.0; 3], [1.0; 3]), timestamps, monocular)
+    }
+
     pub fn field(
         &self,
         aabb: ([f32; 3], [f32; 3]),

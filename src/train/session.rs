@@ -152,14 +152,13 @@ fn curriculum_reach(times: &[f64], t0: f64, progress: f64) -> Option<f64> {
 /// Refuses, before anything is allocated, a config whose buffers the
 /// device cannot hold: the random initialisation's surfels (their field
 /// activations or SH colours, the largest per-surfel buffers) and the
-/// field's feature planes. Returns the most surfels the device holds, the
-/// limit densification grows to.
+/// field's feature planes.
 fn check_fits_device(
     ctx: &Context,
     config: &TrainConfig,
     timestamps: usize,
     monocular: bool,
-) -> Result<usize, TrainError> {
+) -> Result<(), TrainError> {
     let range = ctx.info().max_storage_buffer_range;
     let too_big = |what: String, bytes: u64| TrainError::TooLargeForDevice {
         what,
@@ -167,16 +166,15 @@ fn check_fits_device(
         device: ctx.info().name.clone(),
         range,
     };
-    let field = config.field(([0.0; 3], [1.0; 3]), timestamps, monocular);
-    let capacity = super::trainer::surfel_capacity(range, &field);
-    if config.random_points > capacity {
-        let floats = field.activation_floats().max(crate::splat::SH_FLOATS);
+    let field = config.field_sizes(timestamps, monocular);
+    let surfels = config.random_points as u64 * 4 * super::trainer::surfel_floats(&field) as u64;
+    if surfels > range {
         return Err(too_big(
             format!(
                 "random_points {}: their field activations or colours",
                 config.random_points
             ),
-            config.random_points as u64 * 4 * floats as u64,
+            surfels,
         ));
     }
     field.validate()?;
@@ -190,7 +188,7 @@ fn check_fits_device(
             planes,
         ));
     }
-    Ok(capacity)
+    Ok(())
 }
 
 /// What a session is built from besides its trainer: the views and their
@@ -272,7 +270,7 @@ impl Session {
         }
         let parts = Parts::new(config, capture, views, images)?;
         let (times, monocular) = (parts.times.len(), parts.monocular);
-        let capacity = check_fits_device(ctx, config, times, monocular)?;
+        check_fits_device(ctx, config, times, monocular)?;
         let mut rng = Pcg32::new(config.seed);
         let warm = &parts.stages[0].views;
         let warm_cams: Vec<Camera> = warm.iter().map(|&i| parts.cameras[i].clone()).collect();
@@ -300,7 +298,7 @@ impl Session {
             &initial,
             &config.stage(config.warmup_iterations, background, false),
         )?;
-        trainer.device_surfels = capacity;
+        trainer.fit_to_device(&config.field_sizes(times, monocular));
         let count = initial.len();
         Ok((
             parts.session(trainer, config, background, 0, rng),
@@ -333,11 +331,7 @@ impl Session {
             &config.stage(iterations, background, stage >= 1),
             snapshot,
         )?;
-        trainer.fit_to_device(&config.field(
-            ([0.0; 3], [1.0; 3]),
-            parts.times.len(),
-            parts.monocular,
-        ));
+        trainer.fit_to_device(&config.field_sizes(parts.times.len(), parts.monocular));
         let rng = Pcg32::from_parts(state.rng);
         Ok(parts.session(trainer, config, background, stage, rng))
     }
@@ -536,14 +530,14 @@ mod tests {
         // lavapipe's 128 MiB: the quick field's activations (16 channels x 2
         // levels + 5 x 64 + 4 = 356 floats) bind at 94,254 surfels.
         let mut config = TrainConfig::quick(Capture::DNERF);
-        let field = config.field(([0.0; 3], [1.0; 3]), 50, true);
+        let field = config.field_sizes(50, true);
         assert_eq!(field.activation_floats(), 356);
         assert_eq!(surfel_capacity(128 << 20, &field), 94_254);
         // A small field: the 48 SH floats bind.
         config.field_width = 4;
         config.field_channels = 4;
         config.field_multires = vec![1];
-        let small = config.field(([0.0; 3], [1.0; 3]), 50, true);
+        let small = config.field_sizes(50, true);
         assert!(small.activation_floats() < 48);
         assert_eq!(surfel_capacity(128 << 20, &small), (128 << 20) / 192);
     }

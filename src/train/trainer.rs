@@ -144,14 +144,18 @@ pub struct Trainer {
     pub surfel_growth: bool,
     /// The most surfels the device's buffers hold (0: no limit): see
     /// `fit_to_device`.
-    pub device_surfels: usize,
+    device_surfels: usize,
 }
 
-/// The most surfels a device's largest buffer (`range` bytes) holds: per
-/// surfel, `field`'s activations or the SH colours, whichever is larger.
+/// Floats of the largest per-surfel buffer: `field`'s activations or the SH
+/// colours, whichever is larger.
+pub(crate) fn surfel_floats(field: &FieldConfig) -> usize {
+    field.activation_floats().max(crate::splat::SH_FLOATS)
+}
+
+/// The most surfels a device's largest buffer (`range` bytes) holds.
 pub(crate) fn surfel_capacity(range: u64, field: &FieldConfig) -> usize {
-    let floats = field.activation_floats().max(crate::splat::SH_FLOATS);
-    (range / (4 * floats as u64)) as usize
+    (range / (4 * surfel_floats(field) as u64)) as usize
 }
 
 impl StaticConfig {

@@ -22,7 +22,7 @@ use crate::camera::Camera;
 use crate::data;
 use crate::gpu::Context;
 use crate::model::{Model, ModelSnapshot};
-use crate::render::{DepthKind, RenderedImage};
+use crate::render::{to_u8, DepthKind, RenderedImage};
 use crate::run::{OpenRun, RunError};
 use crate::splat::{ColorModel, Surfels, SH_C0};
 use draw::Canvas;
@@ -235,10 +235,6 @@ impl Scene {
     }
 }
 
-fn to_u8(v: f64) -> u8 {
-    (v.clamp(0.0, 1.0) * 255.0).round() as u8
-}
-
 /// Each surfel's base colour (its view-independent part), mixed with the
 /// background by its opacity (at least a quarter, so faint ones show).
 fn centre_colours(s: &Surfels, background: [u8; 3]) -> Vec<[u8; 3]> {
@@ -255,7 +251,7 @@ fn centre_colours(s: &Surfels, background: [u8; 3]) -> Vec<[u8; 3]> {
             let mut out = [0u8; 3];
             for (k, v) in base.enumerate() {
                 let bg = background[k] as f64 / 255.0;
-                out[k] = to_u8(bg + (v.clamp(0.0, 1.0) - bg) * mix);
+                out[k] = to_u8((bg + (v.clamp(0.0, 1.0) - bg) * mix) as f32);
             }
             out
         })
