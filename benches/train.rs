@@ -4,7 +4,7 @@
 //! of one 800x800 view into 128³ and 256³ volumes. Medians of 5 runs.
 use st2dgs_vk::camera::Camera;
 use st2dgs_vk::gpu::{Buffer, Context, ContextOptions, Recorder, Result};
-use st2dgs_vk::mesh::TsdfVolume;
+use st2dgs_vk::mesh::BlockMarks;
 use st2dgs_vk::optim::{Adam, AdamGroup, AdamSettings, ParamGroup};
 use st2dgs_vk::render::DepthKind;
 use st2dgs_vk::rng::Pcg32;
@@ -78,7 +78,8 @@ fn main() -> Result<()> {
             floats as f64 / ms / 1e3
         );
     }
-    // A view of a unit sphere's depth: the kernel's cost is per voxel.
+    // One view of a plane at depth 3 through the box: the kernels' cost is
+    // per pixel (marking the band) and per allocated voxel (integrating).
     let cam = Camera::look_at(
         glam::DVec3::new(0.0, -3.0, 0.5),
         glam::DVec3::ZERO,
@@ -94,20 +95,34 @@ fn main() -> Result<()> {
         maps[channel::MEDIAN_DEPTH * n + p] = 3.0;
     }
     let maps = Buffer::from_slice(&ctx, "maps", &maps)?;
-    for res in [128u32, 256] {
+    for res in [256u32, 1024] {
         let voxel = 2.0 / res as f32;
-        let volume = TsdfVolume::new(&ctx, [-1.0; 3], [1.0; 3], voxel, 5.0 * voxel)?;
+        let marks = BlockMarks::new(&ctx, [-1.0; 3], [1.0; 3], voxel, 5.0 * voxel)?;
+        let ms = time_ms(&mut rec, |r| {
+            marks.record_mark(r, &maps, &cam, DepthKind::Median)
+        })?;
+        println!(
+            "{:<34} {:>12} {:>10.2} {:>14.1}",
+            "tsdf mark band (one 800x800 view)",
+            format!("{res}^3"),
+            ms,
+            n as f64 / ms / 1e3
+        );
+        let Ok(volume) = marks.allocate(&ctx)? else {
+            println!("tsdf {res}^3: the band does not fit the device");
+            continue;
+        };
         let ms = time_ms(&mut rec, |r| {
             volume.record_integrate(r, &maps, &cam, DepthKind::Median)
         })?;
         println!(
             "{:<34} {:>12} {:>10.2} {:>14.1}",
             "tsdf integrate (one 800x800 view)",
-            format!("{res}^3"),
+            format!("{res}^3, {}M vox", volume.voxels() / 1_000_000),
             ms,
             volume.voxels() as f64 / ms / 1e3
         );
     }
-    println!("(last column for the TSDF: M voxels/s)");
+    println!("(last column for the TSDF: M pixels/s marking, M voxels/s integrating)");
     Ok(())
 }

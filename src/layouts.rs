@@ -43,5 +43,6 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("loss/photometric_grad", check_layout::<LossPush>),
     ("loss/geometry", check_layout::<LossPush>),
     ("loss/depth_grad", check_layout::<LossPush>),
+    ("mesh/tsdf_mark", check_layout::<TsdfPush>),
     ("mesh/tsdf_integrate", check_layout::<TsdfPush>),
 ];

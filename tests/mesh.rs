@@ -9,7 +9,7 @@ use st2dgs_vk::gpu::{Buffer, Recorder};
 use st2dgs_vk::mesh::chamfer::{chamfer, chamfer_brute_force, KdTree};
 use st2dgs_vk::mesh::decimate::decimate;
 use st2dgs_vk::mesh::extract::extract;
-use st2dgs_vk::mesh::{TriMesh, TsdfGrid, TsdfVolume};
+use st2dgs_vk::mesh::{truncation, BlockMarks, TriMesh, TsdfGrid};
 use st2dgs_vk::render::DepthKind;
 use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::channel;
@@ -56,8 +56,8 @@ fn analytic_maps(sdf: &dyn Fn(DVec3) -> f64, cam: &Camera) -> Vec<f32> {
     maps
 }
 
-/// Cameras on a sphere of radius 3 looking at the origin.
-fn cameras() -> Vec<Camera> {
+/// Cameras on a sphere of radius 3 looking at the origin, `size` pixels square.
+fn cameras(size: u32) -> Vec<Camera> {
     let mut cams = Vec::new();
     for ring in [-0.8f64, -0.3, 0.3, 0.8] {
         for k in 0..8 {
@@ -67,40 +67,67 @@ fn cameras() -> Vec<Camera> {
                 a.sin() * ring.acos().sin(),
                 ring,
             ) * 3.0;
-            cams.push(Camera::look_at(eye, DVec3::ZERO, DVec3::Z, 96, 96, 0.9));
+            cams.push(Camera::look_at(eye, DVec3::ZERO, DVec3::Z, size, size, 0.9));
         }
     }
     cams.push(Camera::look_at(
         DVec3::new(0.0, 0.01, 3.0),
         DVec3::ZERO,
         DVec3::Z,
-        96,
-        96,
+        size,
+        size,
         0.9,
     ));
     cams.push(Camera::look_at(
         DVec3::new(0.0, 0.01, -3.0),
         DVec3::ZERO,
         DVec3::Z,
-        96,
-        96,
+        size,
+        size,
         0.9,
     ));
     cams
 }
 
 fn fuse(sdf: &dyn Fn(DVec3) -> f64, lo: f32, hi: f32, voxel: f32) -> TriMesh {
+    fuse_views(sdf, lo, hi, voxel, 96).0
+}
+
+/// The surface fused from views of `size` pixels, and the allocated voxels.
+fn fuse_views(
+    sdf: &dyn Fn(DVec3) -> f64,
+    lo: f32,
+    hi: f32,
+    voxel: f32,
+    size: u32,
+) -> (TriMesh, TsdfGrid) {
     let ctx = common::context();
-    let volume = TsdfVolume::new(&ctx, [lo; 3], [hi; 3], voxel, 5.0 * voxel).unwrap();
+    let views: Vec<(Camera, Buffer<f32>)> = cameras(size)
+        .into_iter()
+        .map(|cam| {
+            let maps = Buffer::from_slice(&ctx, "maps", &analytic_maps(sdf, &cam)).unwrap();
+            (cam, maps)
+        })
+        .collect();
+    let cams: Vec<Camera> = views.iter().map(|v| v.0.clone()).collect();
+    let trunc = truncation(voxel, 5.0, &cams, DVec3::ZERO);
+    let marks = BlockMarks::new(&ctx, [lo; 3], [hi; 3], voxel, trunc).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
-    for cam in cameras() {
-        let maps = Buffer::from_slice(&ctx, "maps", &analytic_maps(sdf, &cam)).unwrap();
-        volume
-            .record_integrate(&mut rec, &maps, &cam, DepthKind::Median)
+    for (cam, maps) in &views {
+        marks
+            .record_mark(&mut rec, maps, cam, DepthKind::Median)
             .unwrap();
         rec.submit().unwrap();
     }
-    extract(&volume.download().unwrap())
+    let volume = marks.allocate(&ctx).unwrap().unwrap();
+    for (cam, maps) in &views {
+        volume
+            .record_integrate(&mut rec, maps, cam, DepthKind::Median)
+            .unwrap();
+        rec.submit().unwrap();
+    }
+    let grid = volume.download().unwrap();
+    (extract(&grid), grid)
 }
 
 fn check_surface(
@@ -152,23 +179,70 @@ fn check_surface(
     );
 }
 
-#[test]
-fn sphere_and_torus_from_analytic_depth() {
-    let voxel = 0.03;
-    let sphere = |p: DVec3| p.length() - 0.7;
+/// Points on the sphere of radius `r` about the origin.
+fn sphere_points(r: f64, n: usize) -> Vec<[f32; 3]> {
     let mut rng = Pcg32::new(1);
-    let truth: Vec<[f32; 3]> = (0..20_000)
+    (0..n)
         .map(|_| {
             let v = DVec3::new(
                 rng.next_f64() - 0.5,
                 rng.next_f64() - 0.5,
                 rng.next_f64() - 0.5,
-            )
-            .normalize()
-                * 0.7;
-            v.as_vec3().to_array()
+            );
+            (v.normalize() * r).as_vec3().to_array()
         })
-        .collect();
+        .collect()
+}
+
+#[test]
+fn a_fine_band_costs_the_surface_not_the_whole_box() {
+    // Voxels of 1/450 of the box and blocks of 8 voxels, both finer than a
+    // pixel's footprint on the sphere (64-pixel views: ~0.035): only blocks
+    // near the surface are allocated, the pixels' frusta leave no gap
+    // between them (the mesh is closed), and the surface is as accurate as
+    // the views allow.
+    let voxel = 0.004;
+    let sphere = |p: DVec3| p.length() - 0.7;
+    let (mesh, grid) = fuse_views(&sphere, -0.9, 0.9, voxel, 64);
+    let block = 8.0 * voxel as f64;
+    let farthest = grid
+        .blocks
+        .iter()
+        .map(|b| {
+            let c = grid.centre(b.map(|c| 8 * c + 4));
+            sphere(DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64)).abs()
+        })
+        .fold(0.0, f64::max);
+    let box_voxels = (1.8 / voxel as f64).powi(3);
+    let allocated = grid.tsdf.len();
+    let components = mesh.components();
+    println!(
+        "fine band: {allocated} voxels allocated ({:.1}% of the box), blocks within {farthest:.3} of the surface, {} triangles, largest component {}",
+        100.0 * allocated as f64 / box_voxels,
+        mesh.triangles.len(),
+        components[0].len()
+    );
+    // The truncation is the pixel's footprint at the box's centre (3 / fx =
+    // 0.045): the band reaches it and a footprint beside the ray, plus the
+    // block's half-diagonal and a voxel of margin.
+    let trunc = 0.045;
+    assert!(farthest < 2.0 * trunc + 0.87 * block + 2.0 * voxel as f64);
+    assert!(allocated as f64 / box_voxels < 0.35);
+    assert!(mesh.is_watertight(), "the fine band's mesh has holes");
+    // Voxels finer than the pixels leave a few specks of a cube or two.
+    assert!(components[0].len() as f64 > 0.995 * mesh.triangles.len() as f64);
+    let truth = sphere_points(0.7, 20_000);
+    let c = chamfer(&mesh.sample_points(20_000, &mut Pcg32::new(2)), &truth);
+    println!("fine band: Chamfer {c:?}");
+    assert!(c.overall < 0.5 * trunc, "fine band: Chamfer {c:?}");
+}
+
+#[test]
+fn sphere_and_torus_from_analytic_depth() {
+    let voxel = 0.03;
+    let sphere = |p: DVec3| p.length() - 0.7;
+    let truth = sphere_points(0.7, 20_000);
+    let mut rng = Pcg32::new(1);
     let mesh = fuse(&sphere, -0.9, 0.9, voxel);
     check_surface("sphere", &sphere, &truth, voxel, &mesh);
     assert_eq!(mesh.components().len(), 1);
@@ -232,14 +306,7 @@ fn sphere_and_torus_from_analytic_depth() {
 /// A grid of the given values (x fastest), every voxel observed.
 fn grid_of(dims: [u32; 3], tsdf: Vec<f32>) -> TsdfGrid {
     let n = tsdf.len();
-    TsdfGrid {
-        origin: [0.0; 3],
-        voxel: 1.0,
-        dims,
-        tsdf,
-        weight: vec![1.0; n],
-        colour: vec![0; n],
-    }
+    TsdfGrid::from_dense([0.0; 3], 1.0, dims, &tsdf, &vec![1.0; n], &vec![0; n])
 }
 
 /// Volume enclosed by a closed mesh (positive when it winds outwards).

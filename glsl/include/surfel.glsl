@@ -13,6 +13,16 @@ const float CUTOFF = 3.0;
 const float LOWPASS = 2.0;
 const float FILTER_SIZE = 0.707106;
 
+// Depth of a surfel at a pixel: where the ray meets the surfel's plane when
+// the surfel term wins the low-pass min (`surfel_branch`), else the centre's
+// depth. In the low-pass branch the surfel is drawn as a screen-space blob
+// about its centre; the plane's intersection there lies off the surfel (a
+// sub-pixel or edge-on surfel: ill-conditioned, arbitrarily far), and that
+// depth would drive the median depth and the distortion.
+float hit_depth(vec2 uv, vec3 tw, bool surfel_branch) {
+    return surfel_branch ? uv.x * tw.x + uv.y * tw.y + tw.z : tw.z;
+}
+
 // Output planes (src/splat/mod.rs `channel`).
 const uint CH_RED = 0u;
 const uint CH_ALPHA = 3u;

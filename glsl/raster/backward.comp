@@ -122,7 +122,7 @@ Hit intersect(Projected s, uint entry, Pixel px) {
     h.rho3d = dot(h.uv, h.uv);
     h.d = vec2(s.tu_cx.w, s.tv_cy.w) - px.at;
     h.rho2d = LOWPASS * dot(h.d, h.d);
-    h.z = h.uv.x * tw.x + h.uv.y * tw.y + tw.z;
+    h.z = hit_depth(h.uv, tw, h.rho3d <= h.rho2d);
     h.gauss = exp(-0.5 * min(h.rho3d, h.rho2d));
     h.raw = s.tw_opacity.w * h.gauss;
     h.alpha = min(ALPHA_MAX, h.raw);
@@ -158,10 +158,14 @@ void backprop(Projected s, uint entry, Hit h, inout Pixel px, inout Grad g) {
     bool clamped = h.raw > ALPHA_MAX;
     g.opacity += clamped ? 0.0 : v_alpha * h.gauss;
     float v_rho = clamped ? 0.0 : -0.5 * h.gauss * v_alpha * s.tw_opacity.w;
-    vec2 v_uv = v_z * tw.xy;
-    vec3 v_tw = v_z * vec3(h.uv, 1.0);
-    if (h.rho3d <= h.rho2d) v_uv += v_rho * 2.0 * h.uv;
-    else g.centre += v_rho * 2.0 * LOWPASS * h.d;
+    vec2 v_uv = vec2(0.0);
+    vec3 v_tw = vec3(0.0, 0.0, v_z);
+    if (h.rho3d <= h.rho2d) {
+        v_uv = v_z * tw.xy + v_rho * 2.0 * h.uv;
+        v_tw.xy = v_z * h.uv;
+    } else {
+        g.centre += v_rho * 2.0 * LOWPASS * h.d;
+    }
     vec3 v_p = vec3(v_uv / h.p.z, -dot(v_uv, h.p.xy) / (h.p.z * h.p.z));
     vec3 v_k = cross(h.l, v_p);
     vec3 v_l = cross(v_p, h.k);

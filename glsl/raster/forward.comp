@@ -58,8 +58,9 @@ void main() {
             if (p.z == 0.0) continue;
             vec2 uv = p.xy / p.z;
             vec2 d = vec2(s.tu_cx.w, s.tv_cy.w) - pixf;
-            float rho = min(dot(uv, uv), LOWPASS * dot(d, d));
-            float z = uv.x * tw.x + uv.y * tw.y + tw.z;
+            float rho3d = dot(uv, uv), rho2d = LOWPASS * dot(d, d);
+            float rho = min(rho3d, rho2d);
+            float z = hit_depth(uv, tw, rho3d <= rho2d);
             if (z < NEAR_PLANE) continue;
             float alpha = min(ALPHA_MAX, s.tw_opacity.w * exp(-0.5 * rho));
             if (alpha < ALPHA_MIN) continue;

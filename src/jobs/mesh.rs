@@ -38,8 +38,8 @@ impl MeshRun {
 }
 
 pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, JobError> {
-    if job.fusion.resolution < 8 || job.fusion.resolution > 1024 {
-        return options(format!("--resolution {}: 8..=1024", job.fusion.resolution));
+    if job.fusion.resolution < 8 || job.fusion.resolution > 2048 {
+        return options(format!("--resolution {}: 8..=2048", job.fusion.resolution));
     }
     let run = OpenRun::open(&job.run, job.data.as_deref())?;
     let mut model = run.saved.model(ctx)?;
@@ -65,13 +65,13 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, JobError> {
             job.fusion.resolution
         );
     }
-    let mut progress = Progress::new((times.len() * cameras.len()) as u64, 0);
+    let mut progress = Progress::new((2 * times.len() * cameras.len()) as u64, 0);
     let mut done = 0u64;
     let mut list = Vec::new();
     let mut written = Vec::new();
     for (k, &t) in times.iter().enumerate() {
         let start = std::time::Instant::now();
-        let (mesh, parts) = mesh_at(ctx, &mut model, &cameras, t as f32, &job.fusion, || {
+        let (mesh, report) = mesh_at(ctx, &mut model, &cameras, t as f32, &job.fusion, || {
             done += 1;
             if !job.quiet {
                 progress.update(done, &format!("frame {}/{}", k + 1, times.len()));
@@ -82,8 +82,9 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, JobError> {
         list.push(json!({
             "file": name, "time": t, "vertices": mesh.positions.len(),
             "triangles": mesh.triangles.len(), "seconds": start.elapsed().as_secs_f64(),
-            "fuse_seconds": parts.fuse, "extract_seconds": parts.extract,
-            "simplify_seconds": parts.simplify,
+            "fuse_seconds": report.fuse, "extract_seconds": report.extract,
+            "simplify_seconds": report.simplify, "voxel": report.voxel, "trunc": report.trunc,
+            "voxels": report.voxels, "voxel_bytes": report.bytes,
         }));
         written.push(out.join(&name));
     }

@@ -8,7 +8,9 @@
 //! neighbouring cubes cut their shared face alike and the surface is closed
 //! wherever the volume is observed. (The case table follows from these rules
 //! instead of being written out: 256 cases, no holes.) Vertices are shared
-//! per grid edge; cubes with an unobserved corner (weight 0) hold none.
+//! per grid edge; cubes with an unobserved corner (weight 0, or in a block
+//! that is not allocated) hold none.
+use super::tsdf::BLOCK;
 use super::{TriMesh, TsdfGrid};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -24,48 +26,50 @@ const FACES: [[u8; 4]; 6] = [
     [4, 5, 7, 6],
 ];
 
-/// A vertex of the extracted surface: the crossing on a grid edge (lower
-/// voxel index, higher voxel index), shared by the cubes around the edge, or
-/// the centre of one cube's polygon (by its index in the slab).
+/// A vertex of the extracted surface: the crossing on a grid edge (the
+/// voxels' storage indices, lower first), shared by the cubes around the edge, or
+/// the centre of one cube's polygon (by its index in its block's list).
 #[derive(Clone, Copy)]
 enum Vertex {
     Edge(u32, u32),
     Centre(u32),
 }
 
-/// One z slab of cubes: triangles, and the polygon centres they use.
+/// One block's cubes: triangles, and the polygon centres they use.
 #[derive(Default)]
-struct Slab {
+struct BlockCubes {
     triangles: Vec<[Vertex; 3]>,
     centres: Vec<([f32; 3], [u8; 3])>,
 }
 
 pub fn extract(grid: &TsdfGrid) -> TriMesh {
-    let [nx, ny, nz] = grid.dims;
-    if nx < 2 || ny < 2 || nz < 2 {
-        return TriMesh::default();
-    }
-    let slabs: Vec<Slab> = (0..nz - 1)
-        .into_par_iter()
-        .map(|k| {
-            let mut slab = Slab::default();
-            for j in 0..ny - 1 {
-                for i in 0..nx - 1 {
-                    cube(grid, i, j, k, &mut slab);
+    // Each cube belongs to the block of its lowest corner; its other corners
+    // may lie in neighbouring blocks, so blocks join without seams.
+    let parts: Vec<BlockCubes> = grid
+        .blocks
+        .par_iter()
+        .map(|b| {
+            let mut part = BlockCubes::default();
+            let corner = b.map(|c| c * BLOCK);
+            for k in corner[2]..corner[2] + BLOCK {
+                for j in corner[1]..corner[1] + BLOCK {
+                    for i in corner[0]..corner[0] + BLOCK {
+                        cube(grid, [i, j, k], &mut part);
+                    }
                 }
             }
-            slab
+            part
         })
         .collect();
     let mut mesh = TriMesh::default();
     let mut vertex_of: HashMap<(u32, u32), u32> = HashMap::new();
-    for slab in slabs {
+    for part in parts {
         let base = mesh.positions.len() as u32;
-        for (pos, colour) in slab.centres {
+        for (pos, colour) in part.centres {
             mesh.positions.push(pos);
             mesh.colors.push(colour);
         }
-        for tri in slab.triangles {
+        for tri in part.triangles {
             mesh.triangles.push(tri.map(|v| match v {
                 Vertex::Centre(c) => base + c,
                 Vertex::Edge(a, b) => *vertex_of.entry((a, b)).or_insert_with(|| {
@@ -81,19 +85,13 @@ pub fn extract(grid: &TsdfGrid) -> TriMesh {
     mesh
 }
 
-fn coords(grid: &TsdfGrid, v: u32) -> (u32, u32, u32) {
-    let [nx, ny, _] = grid.dims;
-    (v % nx, (v / nx) % ny, v / (nx * ny))
-}
-
-/// Zero crossing on the edge between voxels a and b: position and colour.
+/// Zero crossing on the edge between voxels a and b (storage indices):
+/// position and colour.
 fn crossing(grid: &TsdfGrid, a: u32, b: u32) -> ([f32; 3], [u8; 3]) {
     let (fa, fb) = (grid.tsdf[a as usize], grid.tsdf[b as usize]);
     let t = (fa / (fa - fb)).clamp(0.0, 1.0);
-    let (i, j, k) = coords(grid, a);
-    let pa = grid.centre(i, j, k);
-    let (i, j, k) = coords(grid, b);
-    let pb = grid.centre(i, j, k);
+    let pa = grid.centre(grid.coords(a as usize));
+    let pb = grid.centre(grid.coords(b as usize));
     let ca = grid.colour[a as usize].to_le_bytes();
     let cb = grid.colour[b as usize].to_le_bytes();
     (
@@ -162,12 +160,14 @@ fn polygon_links(f: &[f32; 8]) -> [u8; 24] {
     next
 }
 
-fn cube(grid: &TsdfGrid, i: u32, j: u32, k: u32, out: &mut Slab) {
+fn cube(grid: &TsdfGrid, [i, j, k]: [u32; 3], out: &mut BlockCubes) {
     let mut idx = [0u32; 8];
     let mut f = [0f32; 8];
     let mut inside = 0;
     for c in 0..8u32 {
-        let v = grid.index(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1));
+        let Some(v) = grid.slot_index(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1)) else {
+            return;
+        };
         if grid.weight[v] <= 0.0 {
             return;
         }

@@ -4,7 +4,7 @@
 //! quadric simplification.
 use super::decimate::decimate;
 use super::extract::extract;
-use super::{TriMesh, TsdfVolume};
+use super::{BlockMarks, TriMesh};
 use crate::camera::{rig_centre_and_up, Camera};
 use crate::gpu::{self, Context, Recorder};
 use crate::model::Model;
@@ -17,7 +17,7 @@ use glam::{DMat3, DMat4, DQuat, DVec3};
 pub struct FusionSettings {
     /// Voxels along the longest side of the surfels' box.
     pub resolution: u32,
-    /// Truncation in voxels.
+    /// Truncation in voxels (at least a pixel's footprint: `truncation`).
     pub trunc_voxels: f32,
     /// Keep this many largest connected components (0: all).
     pub keep_components: usize,
@@ -132,18 +132,42 @@ fn fusion_box(s: &Surfels, resolution: u32) -> Option<([f32; 3], [f32; 3], f32)>
     ))
 }
 
-/// Seconds of each part of meshing one timestamp.
+/// The truncation (world units): `trunc_voxels` voxels, and at least the
+/// footprint of a pixel at the box's centre `centre` in the coarsest of
+/// `cameras`. A voxel reads the depth of the pixel it falls in, up to a pixel
+/// from its own; with voxels finer than that, a narrower band leaves voxels
+/// beside the surface unobserved in every view: holes.
+pub fn truncation(voxel: f32, trunc_voxels: f32, cameras: &[Camera], centre: DVec3) -> f32 {
+    let footprint = cameras
+        .iter()
+        .map(|c| (c.centre() - centre).length() / c.fx.min(c.fy))
+        .fold(0.0, f64::max);
+    (trunc_voxels * voxel).max(footprint as f32)
+}
+
+/// What meshing one timestamp took: seconds of each part and the volume.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct MeshSeconds {
-    /// Rendering the views and fusing them into the TSDF (GPU), downloading it.
+pub struct MeshReport {
+    /// Rendering the views, marking and allocating the band, fusing the
+    /// views into it (GPU), downloading it.
     pub fuse: f64,
     /// Marching cubes and the connected components (CPU).
     pub extract: f64,
     /// Quadric simplification (CPU).
     pub simplify: f64,
+    /// Voxel side (world units); coarser than asked when the band at the
+    /// asked resolution would not fit the device's buffers.
+    pub voxel: f32,
+    /// Truncation (world units).
+    pub trunc: f32,
+    /// Allocated voxels.
+    pub voxels: usize,
+    /// Bytes of the allocated voxels on the device.
+    pub bytes: usize,
 }
 
 /// Fuses `cameras` rendered by `model` at `time` and extracts the surface.
+/// `on_view` is called twice per camera: once per pass.
 pub fn mesh_at(
     ctx: &Context,
     model: &mut Model,
@@ -151,14 +175,31 @@ pub fn mesh_at(
     time: f32,
     settings: &FusionSettings,
     mut on_view: impl FnMut(),
-) -> gpu::Result<(TriMesh, MeshSeconds)> {
+) -> gpu::Result<(TriMesh, MeshReport)> {
     let start = std::time::Instant::now();
     let surfels = model.surfels_at(time)?;
-    let Some((lo, hi, voxel)) = fusion_box(&surfels, settings.resolution) else {
-        return Ok((TriMesh::default(), MeshSeconds::default()));
+    let Some((lo, hi, mut voxel)) = fusion_box(&surfels, settings.resolution) else {
+        return Ok((TriMesh::default(), MeshReport::default()));
     };
-    let volume = TsdfVolume::new(ctx, lo, hi, voxel, settings.trunc_voxels * voxel)?;
     let mut rec = Recorder::new(ctx)?;
+    let centre = DVec3::from_array([0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]) as f64));
+    let volume = loop {
+        let trunc = truncation(voxel, settings.trunc_voxels, cameras, centre);
+        let marks = BlockMarks::new(ctx, lo, hi, voxel, trunc)?;
+        for cam in cameras {
+            let maps = model.render_on_gpu(cam, time)?;
+            marks.record_mark(&mut rec, maps, cam, settings.depth)?;
+            rec.submit()?;
+            on_view();
+        }
+        match marks.allocate(ctx)? {
+            Ok(volume) => break volume,
+            // The band's blocks grow as the inverse square of the voxel.
+            Err(too_large) => {
+                voxel *= 1.05 * (too_large.blocks as f32 / too_large.capacity as f32).sqrt()
+            }
+        }
+    };
     for cam in cameras {
         let maps = model.render_on_gpu(cam, time)?;
         volume.record_integrate(&mut rec, maps, cam, settings.depth)?;
@@ -174,10 +215,14 @@ pub fn mesh_at(
     } else {
         mesh
     };
-    let seconds = MeshSeconds {
+    let report = MeshReport {
         fuse: (fused - start).as_secs_f64(),
         extract: (extracted - fused).as_secs_f64(),
         simplify: extracted.elapsed().as_secs_f64(),
+        voxel,
+        trunc: volume.trunc,
+        voxels: volume.voxels(),
+        bytes: grid.voxel_bytes(),
     };
-    Ok((mesh, seconds))
+    Ok((mesh, report))
 }

@@ -9,8 +9,8 @@ pub mod extract;
 pub mod fuse;
 pub mod tsdf;
 
-pub use fuse::{fusion_cameras, mesh_at, FusionSettings, MeshSeconds};
-pub use tsdf::{TsdfGrid, TsdfPush, TsdfVolume};
+pub use fuse::{fusion_cameras, mesh_at, truncation, FusionSettings, MeshReport};
+pub use tsdf::{BandTooLarge, BlockMarks, TsdfGrid, TsdfPush, TsdfVolume};
 
 use crate::rng::Pcg32;
 use std::io::Write;

@@ -681,14 +681,21 @@ fn pixel_hits(
         let rho3d = uv.length_squared();
         let d = s.centre - pix;
         let rho2d = LOWPASS * d.length_squared();
-        let z = uv.x * tw.x + uv.y * tw.y + tw.z;
+        let surfel_branch = rho3d <= rho2d;
+        // The plane's intersection where the surfel term wins, else the
+        // centre's depth (hit_depth in glsl/include/surfel.glsl).
+        let z = if surfel_branch {
+            uv.x * tw.x + uv.y * tw.y + tw.z
+        } else {
+            tw.z
+        };
         // Where the intersection is ill-conditioned (a ray grazing the plane,
         // or z cancelling far from the centre) f32 cannot reproduce it: an
         // estimate of the f32 error of z and of the distortion's m.
         let cond = k.length() * l.length() / p.z.abs();
         let z_error = 1e-7 * cond * ((uv.x * tw.x).abs() + (uv.y * tw.y).abs() + tw.z.abs());
         let m_error = FAR * NEAR / ((FAR - NEAR) * z * z) * z_error;
-        let grazing = z_error > 1e-5 * z.abs() || m_error > 1e-6;
+        let grazing = surfel_branch && (z_error > 1e-5 * z.abs() || m_error > 1e-6);
         band |= near_cut(rho3d, rho2d) || near_cut(z, NEAR);
         if z < NEAR {
             continue;
@@ -723,7 +730,7 @@ fn pixel_hits(
             p,
             s: uv,
             d,
-            surfel_branch: rho3d <= rho2d,
+            surfel_branch,
             z,
             m,
             t_before: t,
@@ -882,13 +889,14 @@ pub fn backward(
                 };
                 g.opacity += v_opacity;
                 let v_rho = -0.5 * hit.gauss * v_gauss;
-                // z = s·Tw.xy + Tw.z
+                // z = s·Tw.xy + Tw.z on the surfel branch, else Tw.z
                 let [_, _, tw] = s.t;
-                let mut v_s = v_z * DVec2::new(tw.x, tw.y);
-                g.t[2] += v_z * DVec3::new(hit.s.x, hit.s.y, 1.0);
+                let mut v_s = DVec2::ZERO;
                 if hit.surfel_branch {
-                    v_s += v_rho * 2.0 * hit.s;
+                    v_s = v_z * DVec2::new(tw.x, tw.y) + v_rho * 2.0 * hit.s;
+                    g.t[2] += v_z * DVec3::new(hit.s.x, hit.s.y, 1.0);
                 } else {
+                    g.t[2].z += v_z;
                     g.centre += v_rho * 2.0 * LOWPASS * hit.d;
                 }
                 // s = p.xy / p.z, p = k × l, k = x·Tw - Tu, l = y·Tw - Tv
