@@ -112,7 +112,8 @@ int st2dgs_model_load(st2dgs_context *context, const char *path, st2dgs_model **
 int st2dgs_model_render(st2dgs_model *model, const st2dgs_camera *camera, float time, float *rgba, size_t rgba_len);
 /* TSDF fusion of the dataset's cameras (plus interpolated views) at `time`,
  * marching cubes, simplified within a quarter voxel (as `mesh`);
- * resolution: voxels along the longest side of the surfels' box (8..1024). */
+ * resolution: voxels along the longest side of the surfels' box (8..2048),
+ * or 0 for a voxel of half the views' pixel footprint (as `mesh`'s auto). */
 int st2dgs_model_mesh(st2dgs_model *model, st2dgs_dataset *dataset, float time, uint32_t resolution,
                       st2dgs_mesh **out_mesh);
 /* Surfels deformed to `time` as a 2DGS PLY file. */

@@ -7,7 +7,7 @@ use crate::camera::Camera;
 use crate::data::{self, Capture, Split, TargetImage, View};
 use crate::gpu::{Context, ContextOptions};
 use crate::mesh::TriMesh;
-use crate::mesh::{mesh_at, FusionSettings};
+use crate::mesh::{mesh_at, FusionSettings, MAX_RESOLUTION};
 use crate::model::Model;
 use crate::run::checkpoint;
 use crate::train::session::Session;
@@ -636,7 +636,8 @@ pub unsafe extern "C" fn st2dgs_model_render(
 }
 
 /// Fuses the dataset's cameras (and interpolated views) rendered at `time`
-/// into a mesh with `resolution` voxels along the longest side.
+/// into a mesh with `resolution` voxels along the longest side (0: a voxel
+/// of half the views' pixel footprint, as `mesh --resolution auto`).
 #[no_mangle]
 pub unsafe extern "C" fn st2dgs_model_mesh(
     model: *mut St2dgsModel,
@@ -648,8 +649,10 @@ pub unsafe extern "C" fn st2dgs_model_mesh(
     guard(|| {
         let m = handle(model, "model")?;
         let d = handle(dataset, "dataset")?;
-        if !(8..=1024).contains(&resolution) {
-            return Err(invalid(format!("resolution {resolution}: 8..=1024")));
+        if resolution != 0 && !(8..=MAX_RESOLUTION).contains(&resolution) {
+            return Err(invalid(format!(
+                "resolution {resolution}: 0 (automatic) or 8..={MAX_RESOLUTION}"
+            )));
         }
         if !(0.0..=1.0).contains(&time) {
             return Err(invalid(format!("time {time} is outside [0, 1]")));
@@ -659,7 +662,7 @@ pub unsafe extern "C" fn st2dgs_model_mesh(
             return Err(invalid("the dataset has no cameras"));
         }
         let settings = FusionSettings {
-            resolution,
+            resolution: (resolution != 0).then_some(resolution),
             ..FusionSettings::default()
         };
         let cameras = settings.cameras(&cams);

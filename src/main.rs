@@ -236,12 +236,15 @@ struct MeshArgs {
     /// Comma-separated times in [0, 1] (default: every training timestamp).
     #[arg(long, value_delimiter = ',')]
     times: Option<Vec<f64>>,
-    /// Voxels along the longest side of the box around the surfels.
-    #[arg(long, default_value_t = 256)]
-    resolution: u32,
-    /// TSDF truncation in voxels.
-    #[arg(long, default_value_t = 5.0)]
-    trunc: f32,
+    /// Voxels along the longest side of the box around the surfels, at most
+    /// 2048, or auto: a voxel of half the training views' pixel footprint at
+    /// the box's centre. Only voxels near the surface are stored.
+    #[arg(long, default_value = "auto")]
+    resolution: String,
+    /// TSDF truncation in voxels (at least a pixel's footprint), or auto:
+    /// four pixel footprints, which averages the rendered depth's noise.
+    #[arg(long, default_value = "auto")]
+    trunc: String,
     /// Pseudo views between neighbouring cameras: on or off.
     #[arg(long, default_value = "on", value_parser = BoolishValueParser::new(), action = ArgAction::Set)]
     pseudo_views: bool,
@@ -604,19 +607,41 @@ impl ProfileArgs {
     }
 }
 
+/// `auto` (None) or a number that passes `valid`.
+fn auto_or<T: std::str::FromStr>(
+    value: &str,
+    option: &str,
+    expected: &str,
+    valid: impl Fn(&T) -> bool,
+) -> Result<Option<T>, Failure> {
+    if value == "auto" {
+        return Ok(None);
+    }
+    match value.parse::<T>() {
+        Ok(v) if valid(&v) => Ok(Some(v)),
+        _ => Err(format!("{option} {value}: auto or {expected}").into()),
+    }
+}
+
 impl MeshArgs {
     fn job(&self) -> Result<jobs::mesh::MeshRun, Failure> {
-        if self.trunc.is_nan() || self.trunc <= 0.0 {
-            return Err(format!("--trunc {}: positive", self.trunc).into());
-        }
+        let resolution = auto_or(
+            &self.resolution,
+            "--resolution",
+            "8..=2048 voxels",
+            |r: &u32| (8..=2048).contains(r),
+        )?;
+        let trunc = auto_or(&self.trunc, "--trunc", "positive voxels", |t: &f32| {
+            *t > 0.0
+        })?;
         if !(0.0..=4.0).contains(&self.simplify) {
             return Err(format!("--simplify {}: voxels in [0, 4]", self.simplify).into());
         }
         Ok(jobs::mesh::MeshRun {
             times: self.times.clone(),
             fusion: FusionSettings {
-                resolution: self.resolution,
-                trunc_voxels: self.trunc,
+                resolution,
+                trunc_voxels: trunc,
                 keep_components: self.components,
                 simplify_voxels: self.simplify,
                 depth: self.depth,

@@ -9,7 +9,9 @@ use st2dgs_vk::gpu::{Buffer, Recorder};
 use st2dgs_vk::mesh::chamfer::{chamfer, chamfer_brute_force, KdTree};
 use st2dgs_vk::mesh::decimate::decimate;
 use st2dgs_vk::mesh::extract::extract;
-use st2dgs_vk::mesh::{truncation, BlockMarks, TriMesh, TsdfGrid};
+use st2dgs_vk::mesh::{
+    pixel_footprint, voxel_and_truncation, BlockMarks, FusionSettings, TriMesh, TsdfGrid,
+};
 use st2dgs_vk::render::DepthKind;
 use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::channel;
@@ -110,7 +112,13 @@ fn fuse_views(
         })
         .collect();
     let cams: Vec<Camera> = views.iter().map(|v| v.0.clone()).collect();
-    let trunc = truncation(voxel, 5.0, &cams, DVec3::ZERO);
+    let settings = FusionSettings {
+        resolution: Some(((hi - lo) / voxel).round() as u32),
+        trunc_voxels: Some(5.0),
+        ..FusionSettings::default()
+    };
+    let footprint = pixel_footprint(&cams, DVec3::ZERO);
+    let (voxel, trunc) = voxel_and_truncation(&settings, hi - lo, footprint);
     let marks = BlockMarks::new(&ctx, [lo; 3], [hi; 3], voxel, trunc).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
     for (cam, maps) in &views {
@@ -223,8 +231,8 @@ fn a_fine_band_costs_the_surface_not_the_whole_box() {
         components[0].len()
     );
     // The truncation is the pixel's footprint at the box's centre (3 / fx =
-    // 0.045): the band reaches it and a footprint beside the ray, plus the
-    // block's half-diagonal and a voxel of margin.
+    // 0.045, more than 5 voxels): the band reaches it and a footprint beside
+    // the ray, plus the block's half-diagonal and a voxel of margin.
     let trunc = 0.045;
     assert!(farthest < 2.0 * trunc + 0.87 * block + 2.0 * voxel as f64);
     assert!(allocated as f64 / box_voxels < 0.35);

@@ -114,7 +114,7 @@ fn trains_end_to_end_above_a_psnr_bar() {
     // Meshes per timestamp and their geometry against the synthetic ground truth.
     let job = st2dgs_vk::jobs::mesh::MeshRun {
         fusion: st2dgs_vk::mesh::FusionSettings {
-            resolution: 64,
+            resolution: Some(64),
             max_cameras: 8,
             ..Default::default()
         },
@@ -434,6 +434,42 @@ fn a_time_budget_cuts_each_stage_and_resume_keeps_the_plan() {
     assert_eq!(log.lines().count(), 25);
     let meta = checkpoint::read(&out.join("checkpoint.bin")).unwrap().meta;
     assert_eq!(meta["stage_iterations"], serde_json::json!([10, 15]));
+}
+
+#[test]
+fn a_time_budget_with_time_to_spare_stretches_the_joint_stage() {
+    let ctx = common::context();
+    let data = dataset("budget-grow");
+    let out = temp("budget-grow");
+    // Ten minutes for 30 + 40 iterations of 64x48 images (seconds): the
+    // joint stage is planned to its ceiling, three times as configured.
+    let overrides = [
+        "warmup_iterations=30",
+        "iterations=40",
+        "checkpoint_every=0",
+        "time_budget=10",
+        "budget_growth=3",
+    ];
+    let summary = train(&ctx, &job(&data, &out, &overrides)).unwrap();
+    assert_eq!(summary.iterations, 30 + 120);
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["configured_iterations"], 70);
+    assert_eq!(
+        metrics["stage_iterations"],
+        serde_json::json!({"warmup": 30, "joint": 120})
+    );
+    // Without growth the budget leaves the configured length as it is.
+    let out = temp("budget-no-growth");
+    let overrides = [
+        "warmup_iterations=30",
+        "iterations=40",
+        "checkpoint_every=0",
+        "time_budget=10",
+        "budget_growth=1",
+    ];
+    let summary = train(&ctx, &job(&data, &out, &overrides)).unwrap();
+    assert_eq!(summary.iterations, 70);
 }
 
 /// Lines of a training log (0 before it exists).

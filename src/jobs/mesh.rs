@@ -5,7 +5,7 @@ use crate::data::{self, distinct_times};
 use crate::fsutil::write_file;
 use crate::fsutil::FileError;
 use crate::gpu::Context;
-use crate::mesh::{mesh_at, FusionSettings};
+use crate::mesh::{mesh_at, FusionSettings, MAX_RESOLUTION};
 use crate::progress::Progress;
 use crate::run::OpenRun;
 use serde_json::{json, Value};
@@ -38,8 +38,12 @@ impl MeshRun {
 }
 
 pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, JobError> {
-    if job.fusion.resolution < 8 || job.fusion.resolution > 2048 {
-        return options(format!("--resolution {}: 8..=2048", job.fusion.resolution));
+    if let Some(r) = job
+        .fusion
+        .resolution
+        .filter(|r| !(8..=MAX_RESOLUTION).contains(r))
+    {
+        return options(format!("--resolution {r}: 8..={MAX_RESOLUTION} or auto"));
     }
     let run = OpenRun::open(&job.run, job.data.as_deref())?;
     let mut model = run.saved.model(ctx)?;
@@ -57,12 +61,19 @@ pub fn mesh(ctx: &Context, job: &MeshRun) -> Result<Vec<PathBuf>, JobError> {
     std::fs::create_dir_all(&out).map_err(FileError::at(&out))?;
     if !job.quiet {
         eprintln!(
-            "meshing {} timestamps from {} views each ({} cameras{}), {} voxels on the longest side",
+            "meshing {} timestamps from {} views each ({} cameras{}), {}",
             times.len(),
             cameras.len(),
             cams.len().min(job.fusion.max_cameras),
-            if job.fusion.pseudo_views { " + pseudo views" } else { "" },
-            job.fusion.resolution
+            if job.fusion.pseudo_views {
+                " + pseudo views"
+            } else {
+                ""
+            },
+            match job.fusion.resolution {
+                Some(r) => format!("{r} voxels on the longest side"),
+                None => "voxels of half a pixel's footprint".into(),
+            }
         );
     }
     let mut progress = Progress::new((2 * times.len() * cameras.len()) as u64, 0);

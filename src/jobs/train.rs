@@ -17,8 +17,8 @@ use crate::progress::{format_duration, Progress};
 use crate::run::checkpoint::{self, Checkpoint};
 use crate::run::{self, RunRecord, SavedRun};
 use crate::splat::ply;
-use crate::train::session::Session;
-use crate::train::{Named, TrainConfig, Trainer};
+use crate::train::session::{BudgetPlan, Session};
+use crate::train::{Named, TrainConfig};
 use crate::view::{LiveScene, LiveView};
 use serde_json::{json, Value};
 use std::io::Write;
@@ -316,15 +316,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, JobError> {
         }
         return Ok(RunSummary::interrupted(&session, elapsed));
     }
-    finish_run(
-        ctx,
-        run,
-        &setup,
-        session.times(),
-        &session.trainer,
-        session.iteration(),
-        elapsed,
-    )
+    finish_run(ctx, run, &setup, &session, elapsed)
 }
 
 /// `train_loop`, with the live view beside it when `--view` asks for one.
@@ -425,15 +417,26 @@ fn train_loop(
                 ),
             );
         }
-        if let Some(planned) = fit_to_budget(run, setup, session, clock) {
+        if let Some((planned, plan)) = fit_to_budget(run, setup, session, clock) {
             progress.set_total(session.total());
-            if !run.quiet && !budget_noted {
-                budget_noted = true;
-                eprintln!(
-                    "\ntime budget {}: {stage} stage planned to {planned} iterations at {:.0} ms per step",
-                    format_duration(config.time_budget * 60.0),
-                    session.recent_step_ms().unwrap_or(0.0)
-                );
+            if !run.quiet {
+                if let Some(plan) = plan {
+                    eprintln!(
+                        "\ntime budget {}: joint stage planned to {} iterations ({} configured, {:.2}x its schedule) at {:.0} ms per step",
+                        format_duration(config.time_budget * 60.0),
+                        plan.planned,
+                        plan.configured,
+                        plan.planned.max(plan.configured) as f64 / plan.configured.max(1) as f64,
+                        plan.step_ms
+                    );
+                } else if !budget_noted {
+                    budget_noted = true;
+                    eprintln!(
+                        "\ntime budget {}: {stage} stage planned to {planned} iterations at {:.0} ms per step",
+                        format_duration(config.time_budget * 60.0),
+                        session.recent_step_ms().unwrap_or(0.0)
+                    );
+                }
             }
         }
         if crate::interrupt::requested() || run.pause_at == Some(iteration) {
@@ -457,14 +460,15 @@ fn train_loop(
     Ok(Stop::Finished)
 }
 
-/// Replans the current stage when `time_budget` cannot afford it; the
-/// planned iterations when it did.
+/// Replans the current stage to `time_budget` (`Session::fit_to_budget`):
+/// the planned iterations when they changed, and the joint stage's plan
+/// when it was made.
 fn fit_to_budget(
     run: &TrainRun,
     setup: &Setup,
     session: &mut Session,
     clock: &Clock,
-) -> Option<u64> {
+) -> Option<(u64, Option<BudgetPlan>)> {
     if setup.config.time_budget <= 0.0 {
         return None;
     }
@@ -537,13 +541,12 @@ fn finish_run(
     ctx: &Context,
     run: &TrainRun,
     setup: &Setup,
-    times: &[f64],
-    trainer: &Trainer,
-    iterations: u64,
+    session: &Session,
     train_seconds: f64,
 ) -> Result<RunSummary, JobError> {
     let (config, views, background) = (&setup.config, &setup.views, setup.record.background);
-    let snapshot = trainer.snapshot()?;
+    let (times, iterations) = (session.times(), session.iteration());
+    let snapshot = session.trainer.snapshot()?;
     ply::write(&run.out.join("surfels.ply"), &snapshot.surfels)?;
     let mut model = snapshot.model(ctx, background)?;
     if !run.quiet {
@@ -577,6 +580,11 @@ fn finish_run(
         "per_view": per_view,
         "iterations": iterations,
         "configured_iterations": config.warmup_iterations + config.iterations,
+        "stage_iterations": {
+            "warmup": session.state().stage_iterations[0],
+            "joint": session.state().stage_iterations[1],
+        },
+        "time_budget_minutes": config.time_budget,
         "surfels": snapshot.surfels.len(),
         "train_seconds": train_seconds,
         "preset": config.preset.name(),

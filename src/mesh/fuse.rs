@@ -15,10 +15,12 @@ use glam::{DMat3, DMat4, DQuat, DVec3};
 /// How a timestamp is fused and cleaned.
 #[derive(Clone, Debug)]
 pub struct FusionSettings {
-    /// Voxels along the longest side of the surfels' box.
-    pub resolution: u32,
-    /// Truncation in voxels (at least a pixel's footprint: `truncation`).
-    pub trunc_voxels: f32,
+    /// Voxels along the longest side of the surfels' box (None: a voxel of
+    /// half a pixel's footprint, `voxel_and_truncation`).
+    pub resolution: Option<u32>,
+    /// Truncation in voxels, at least a pixel's footprint (None: four
+    /// pixels' footprints).
+    pub trunc_voxels: Option<f32>,
     /// Keep this many largest connected components (0: all).
     pub keep_components: usize,
     /// Simplification tolerance in voxels (0: none).
@@ -33,8 +35,8 @@ pub struct FusionSettings {
 impl Default for FusionSettings {
     fn default() -> Self {
         Self {
-            resolution: 256,
-            trunc_voxels: 5.0,
+            resolution: None,
+            trunc_voxels: None,
             keep_components: 50,
             simplify_voxels: 0.25,
             depth: DepthKind::Median,
@@ -42,6 +44,47 @@ impl Default for FusionSettings {
             pseudo_views: true,
         }
     }
+}
+
+/// The most voxels along the box's longest side.
+pub const MAX_RESOLUTION: u32 = 2048;
+/// The automatic truncation, in pixel footprints (issue 38: walkers at 200
+/// px, t = 0.52, Chamfer against the truncation in footprints: 1.8: 36.4 mm,
+/// 2.5: 32.7, 3.6: 28.7, 7.1: 27.3, 10.7: 44.5 mm, where it starts to merge
+/// the two sides of limbs; the voxel mattered far less).
+const TRUNC_FOOTPRINTS: f64 = 4.0;
+/// The automatic voxel, in pixel footprints.
+const VOXEL_FOOTPRINTS: f64 = 0.5;
+
+/// World size of a pixel at `centre`: the median over `cameras` of the
+/// distance over the focal length.
+pub fn pixel_footprint(cameras: &[Camera], centre: DVec3) -> f64 {
+    let mut sizes: Vec<f64> = cameras
+        .iter()
+        .map(|c| (c.centre() - centre).length() / c.fx.min(c.fy))
+        .collect();
+    sizes.sort_by(f64::total_cmp);
+    sizes.get(sizes.len() / 2).copied().unwrap_or(0.0)
+}
+
+/// The voxel and the truncation (world units) for a box whose longest side
+/// is `side`, seen with pixels of `footprint`. The truncation is at least
+/// one footprint: a voxel reads the depth of the pixel it falls in, up to a
+/// pixel from its own, and with voxels finer than that a narrower band
+/// leaves voxels beside the surface unobserved in every view (holes). The
+/// depth a trained model renders is noisy on the scale of its pixels, and a
+/// band of a few footprints averages the views' disagreement away.
+pub fn voxel_and_truncation(settings: &FusionSettings, side: f32, footprint: f64) -> (f32, f32) {
+    let finest = side / MAX_RESOLUTION as f32;
+    let voxel = match settings.resolution {
+        Some(r) => side / r as f32,
+        None => ((VOXEL_FOOTPRINTS * footprint) as f32).max(finest),
+    };
+    let trunc = match settings.trunc_voxels {
+        Some(t) => (t * voxel).max(footprint as f32),
+        None => ((TRUNC_FOOTPRINTS * footprint) as f32).max(2.0 * voxel),
+    };
+    (voxel, trunc)
 }
 
 impl FusionSettings {
@@ -99,8 +142,9 @@ fn interpolate(a: &Camera, b: &Camera, t: f64) -> Camera {
 }
 
 /// The box to fuse over: the centres of the surfels that show (opacity >
-/// 0.05), padded by three times their largest scale and two voxels.
-fn fusion_box(s: &Surfels, resolution: u32) -> Option<([f32; 3], [f32; 3], f32)> {
+/// 0.05), padded by three times their largest scale (at most a tenth of
+/// the box); `mesh_at` pads it by two voxels more.
+fn fusion_box(s: &Surfels) -> Option<([f32; 3], [f32; 3])> {
     let mut lo = [f32::MAX; 3];
     let mut hi = [f32::MIN; 3];
     let mut pad = 0.0f32;
@@ -122,27 +166,10 @@ fn fusion_box(s: &Surfels, resolution: u32) -> Option<([f32; 3], [f32; 3], f32)>
     }
     let extent = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
     let pad = pad.min(0.1 * extent);
-    let side = extent + 2.0 * pad;
-    let voxel = side / resolution as f32;
-    let pad = pad + 2.0 * voxel;
     Some((
         [0, 1, 2].map(|a| lo[a] - pad),
         [0, 1, 2].map(|a| hi[a] + pad),
-        voxel,
     ))
-}
-
-/// The truncation (world units): `trunc_voxels` voxels, and at least the
-/// footprint of a pixel at the box's centre `centre` in the coarsest of
-/// `cameras`. A voxel reads the depth of the pixel it falls in, up to a pixel
-/// from its own; with voxels finer than that, a narrower band leaves voxels
-/// beside the surface unobserved in every view: holes.
-pub fn truncation(voxel: f32, trunc_voxels: f32, cameras: &[Camera], centre: DVec3) -> f32 {
-    let footprint = cameras
-        .iter()
-        .map(|c| (c.centre() - centre).length() / c.fx.min(c.fy))
-        .fold(0.0, f64::max);
-    (trunc_voxels * voxel).max(footprint as f32)
 }
 
 /// What meshing one timestamp took: seconds of each part and the volume.
@@ -178,14 +205,18 @@ pub fn mesh_at(
 ) -> gpu::Result<(TriMesh, MeshReport)> {
     let start = std::time::Instant::now();
     let surfels = model.surfels_at(time)?;
-    let Some((lo, hi, mut voxel)) = fusion_box(&surfels, settings.resolution) else {
+    let Some((lo, hi)) = fusion_box(&surfels) else {
         return Ok((TriMesh::default(), MeshReport::default()));
     };
-    let mut rec = Recorder::new(ctx)?;
+    let side = (0..3).map(|a| hi[a] - lo[a]).fold(0.0f32, f32::max);
     let centre = DVec3::from_array([0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a]) as f64));
-    let volume = loop {
-        let trunc = truncation(voxel, settings.trunc_voxels, cameras, centre);
-        let marks = BlockMarks::new(ctx, lo, hi, voxel, trunc)?;
+    let footprint = pixel_footprint(cameras, centre);
+    let mut auto = settings.clone();
+    let mut rec = Recorder::new(ctx)?;
+    let (volume, voxel) = loop {
+        let (voxel, trunc) = voxel_and_truncation(&auto, side, footprint);
+        let pad = 2.0 * voxel;
+        let marks = BlockMarks::new(ctx, lo.map(|v| v - pad), hi.map(|v| v + pad), voxel, trunc)?;
         for cam in cameras {
             let maps = model.render_on_gpu(cam, time)?;
             marks.record_mark(&mut rec, maps, cam, settings.depth)?;
@@ -193,10 +224,13 @@ pub fn mesh_at(
             on_view();
         }
         match marks.allocate(ctx)? {
-            Ok(volume) => break volume,
-            // The band's blocks grow as the inverse square of the voxel.
+            Ok(volume) => break (volume, voxel),
+            // A band of fixed width holds blocks as the inverse cube of the
+            // voxel, one of a fixed number of voxels as the inverse square.
             Err(too_large) => {
-                voxel *= 1.05 * (too_large.blocks as f32 / too_large.capacity as f32).sqrt()
+                let coarser = 1.05 * (too_large.blocks as f32 / too_large.capacity as f32).sqrt();
+                let now = (side / voxel) as u32;
+                auto.resolution = Some(((now as f32 / coarser) as u32).min(now - 1).max(8));
             }
         }
     };
@@ -225,4 +259,30 @@ pub fn mesh_at(
         bytes: grid.voxel_bytes(),
     };
     Ok((mesh, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{voxel_and_truncation, FusionSettings, MAX_RESOLUTION};
+
+    #[test]
+    fn automatic_voxels_and_truncation_follow_the_pixel_footprint() {
+        let auto = FusionSettings::default();
+        // Half a footprint, four footprints.
+        assert_eq!(voxel_and_truncation(&auto, 2.0, 0.01), (0.005, 0.04));
+        // Never finer than MAX_RESOLUTION voxels on the side.
+        let (voxel, trunc) = voxel_and_truncation(&auto, 2.0, 1e-6);
+        assert_eq!(voxel, 2.0 / MAX_RESOLUTION as f32);
+        assert_eq!(trunc, 2.0 * voxel);
+        // Explicit voxels: the truncation in voxels, at least a footprint.
+        let fixed = FusionSettings {
+            resolution: Some(200),
+            trunc_voxels: Some(5.0),
+            ..FusionSettings::default()
+        };
+        let (voxel, trunc) = voxel_and_truncation(&fixed, 2.0, 0.01);
+        assert_eq!(voxel, 0.01);
+        assert!((trunc - 0.05).abs() < 1e-6);
+        assert_eq!(voxel_and_truncation(&fixed, 2.0, 0.08), (0.01, 0.08));
+    }
 }

@@ -9,7 +9,10 @@ pub mod extract;
 pub mod fuse;
 pub mod tsdf;
 
-pub use fuse::{fusion_cameras, mesh_at, truncation, FusionSettings, MeshReport};
+pub use fuse::{
+    fusion_cameras, mesh_at, pixel_footprint, voxel_and_truncation, FusionSettings, MeshReport,
+    MAX_RESOLUTION,
+};
 pub use tsdf::{BandTooLarge, BlockMarks, TsdfGrid, TsdfPush, TsdfVolume};
 
 use crate::rng::Pcg32;

@@ -235,11 +235,7 @@ impl BlockMarks {
             dims,
             trunc,
             marks,
-            mark: Pipeline::new(
-                ctx,
-                "mesh/tsdf_mark",
-                &Specialization::workgroup(WORKGROUP),
-            )?,
+            mark: Pipeline::new(ctx, "mesh/tsdf_mark", &Specialization::workgroup(WORKGROUP))?,
         })
     }
 

@@ -309,8 +309,12 @@ train_config! {
     /// minutes of wall time the whole train command may take (0 = none): each stage ends where
     /// it runs out (the warm-up may take a quarter), its schedule compressed to fit, and
     /// densification stops adding surfels while the budget affords fewer of a stage's
-    /// iterations than configured or twice densify_until, whichever is less
+    /// iterations than configured or twice densify_until, whichever is less; a joint stage the
+    /// budget affords more of is planned longer from its measured step time (budget_growth)
     time_budget: f64,
+    /// the most a time budget may stretch the joint stage: its iterations and, in proportion,
+    /// its densification, opacity-reset and SH-degree steps (1 = never longer than configured)
+    budget_growth: f64,
     /// random seed: same seed and data, same run
     seed: u64,
 }
@@ -372,6 +376,7 @@ impl TrainConfig {
             checkpoint_every: 1_000,
             eval_every: 0,
             time_budget: 0.0,
+            budget_growth: 4.0,
             seed: 0,
         }
     }
@@ -538,6 +543,7 @@ impl TrainConfig {
             "time_budget",
             "0 (none) or positive minutes",
         )?;
+        check(self.budget_growth >= 1.0, "budget_growth", "at least 1")?;
         check((1..=64).contains(&self.batch), "batch", "between 1 and 64")?;
         for (value, key) in [
             (self.distortion_start, "distortion_start"),
@@ -602,8 +608,18 @@ impl TrainConfig {
     /// canonical warm-up (`joint` false) or the joint stage. Distortion and
     /// normal consistency act in the joint stage only (as 2DGS's 3K / 7K
     /// starts did in the paper's 3K-iteration warm-up).
+    ///
+    /// A stage planned longer than configured (`budget_growth`) stretches
+    /// its densification, opacity-reset and SH-degree steps in proportion.
     pub fn stage(&self, iterations: u64, background: [f32; 3], joint: bool) -> StaticConfig {
         let defaults = StaticConfig::default();
+        let configured = if joint {
+            self.iterations
+        } else {
+            self.warmup_iterations
+        };
+        let stretch = (iterations as f64 / configured.max(1) as f64).max(1.0);
+        let stretched = |steps: u64| (steps as f64 * stretch).round() as u64;
         let geometry = if self.regularisers { 1.0 } else { 0.0 };
         StaticConfig {
             iterations,
@@ -626,11 +642,11 @@ impl TrainConfig {
             normal_start: if joint { self.normal_start as f32 } else { 1.0 },
             mask_decay: self.mask_decay,
             depth: self.depth,
-            densify_from: self.densify_from,
-            densify_until: self.densify_until,
-            densify_every: self.densify_every,
-            opacity_reset_every: self.opacity_reset_every,
-            sh_degree_every: self.sh_degree_every,
+            densify_from: stretched(self.densify_from),
+            densify_until: stretched(self.densify_until),
+            densify_every: stretched(self.densify_every),
+            opacity_reset_every: stretched(self.opacity_reset_every),
+            sh_degree_every: stretched(self.sh_degree_every),
             densify: super::DensifySettings {
                 grad_threshold: self.densify_grad_threshold as f32,
                 max_per_pixel: self.max_surfels_per_pixel as f32,
@@ -733,6 +749,28 @@ mod tests {
         let mut explicit = quick;
         explicit.field_time_resolution = 40;
         assert_eq!(time_resolution(&explicit, 200, true), 40);
+    }
+
+    #[test]
+    fn a_grown_stage_stretches_its_schedule_and_a_cut_one_does_not() {
+        let quick = TrainConfig::quick(Capture::DNERF);
+        let as_configured = quick.stage(quick.iterations, [0.0; 3], true);
+        let grown = quick.stage(3 * quick.iterations, [0.0; 3], true);
+        let cut = quick.stage(quick.iterations / 2, [0.0; 3], true);
+        assert_eq!(as_configured.densify_until, quick.densify_until);
+        assert_eq!(cut.densify_until, quick.densify_until);
+        for (stretched, base) in [
+            (grown.densify_from, quick.densify_from),
+            (grown.densify_until, quick.densify_until),
+            (grown.densify_every, quick.densify_every),
+            (grown.opacity_reset_every, quick.opacity_reset_every),
+            (grown.sh_degree_every, quick.sh_degree_every),
+        ] {
+            assert_eq!(stretched, 3 * base);
+        }
+        // The warm-up stretches against its own configured length.
+        let warmup = quick.stage(2 * quick.warmup_iterations, [0.0; 3], false);
+        assert_eq!(warmup.densify_until, 2 * quick.densify_until);
     }
 
     #[test]

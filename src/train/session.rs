@@ -41,6 +41,24 @@ pub struct Session {
     monocular: bool,
     /// Step times (ms) of the current stage's last steps, for the budget.
     recent_ms: std::collections::VecDeque<f64>,
+    /// The warm-up's step time at full resolution (ms), once it ended in this
+    /// process: the budget's estimate of the joint stage's finer levels.
+    warmup_step_ms: Option<f64>,
+    /// The most iterations the budget may give the joint stage: configured,
+    /// until a plan early in the stage grows it (`budget_growth`).
+    joint_ceiling: u64,
+    /// Whether the joint stage's length has been planned.
+    joint_planned: bool,
+}
+
+/// A time budget's plan that grew the joint stage, made once early in it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BudgetPlan {
+    /// Joint iterations as configured and as planned.
+    pub configured: u64,
+    pub planned: u64,
+    /// Estimated mean step time over the stage (ms).
+    pub step_ms: f64,
 }
 
 /// Where a session is, for its checkpoint.
@@ -57,6 +75,12 @@ const BUDGET_WARMUP_STEPS: usize = 10;
 const BUDGET_WINDOW: usize = 32;
 /// The share of a time budget the canonical warm-up may take.
 const BUDGET_WARMUP_SHARE: f64 = 0.25;
+/// The joint stage is planned longer only within its first steps, before
+/// any part of its schedule (densification, curriculum) has moved on.
+const BUDGET_PLAN_WITHIN: u64 = 64;
+/// The share of the time left that a grown joint stage is planned to fill
+/// (its later steps cost more as the surfels grow).
+const BUDGET_PLAN_FILL: f64 = 0.9;
 
 fn stages(
     config: &TrainConfig,
@@ -233,7 +257,11 @@ impl Parts {
         rng: Pcg32,
     ) -> Session {
         let coarse = coarse_levels(config, &self.cameras, &self.images);
+        let joint = self.stages[1].iterations;
         Session {
+            warmup_step_ms: None,
+            joint_ceiling: joint.max(config.iterations),
+            joint_planned: stage > 1 || joint > config.iterations,
             trainer,
             config: config.clone(),
             background,
@@ -359,15 +387,24 @@ impl Session {
     /// Fits the current stage into a wall-clock budget of `budget_s`, of
     /// which `spent_s` is gone and `reserve_s` must stay for what follows
     /// training (evaluation, exports). From the measured step time the stage
-    /// ends where the budget runs out, never later than configured, and its
-    /// schedule (learning-rate and mask decay) compresses to the new length;
-    /// densification stops growing the surfels while the budget affords
-    /// fewer iterations than the stage's configured length or twice its
-    /// densification window, whichever is less (so that at least as many
-    /// steps refine the model as densify it: a bigger model would only get
-    /// fewer steps). The warm-up may take a quarter of the budget.
-    /// Returns the stage's planned length when it changed.
-    pub fn fit_to_budget(&mut self, budget_s: f64, spent_s: f64, reserve_s: f64) -> Option<u64> {
+    /// ends where the budget runs out, and its schedule (learning-rate and
+    /// mask decay) compresses to the new length; densification stops growing
+    /// the surfels while the budget affords fewer iterations than the
+    /// stage's configured length or twice its densification window,
+    /// whichever is less (so that at least as many steps refine the model as
+    /// densify it: a bigger model would only get fewer steps). The warm-up
+    /// may take a quarter of the budget and never runs longer than
+    /// configured. The joint stage is planned once, within its first steps:
+    /// when the budget affords more of it, it grows (up to `budget_growth`
+    /// times) to fill the time, its whole schedule stretched (`stage`).
+    /// Returns the stage's planned length when it changed, and the plan when
+    /// it grew the stage.
+    pub fn fit_to_budget(
+        &mut self,
+        budget_s: f64,
+        spent_s: f64,
+        reserve_s: f64,
+    ) -> Option<(u64, Option<BudgetPlan>)> {
         let ms = self.recent_step_ms()?;
         if self.stage > 1 || (self.stage == 1 && self.trainer.field.is_none()) {
             return None;
@@ -381,17 +418,78 @@ impl Session {
             (self.config.iterations, budget_s - spent_s - reserve_s)
         };
         let done = self.trainer.iteration;
-        let affordable = (left_s.max(0.0) * 1e3 / ms) as u64;
-        let planned = (done + affordable).min(configured);
+        let left_ms = left_s.max(0.0) * 1e3;
+        let mut plan = None;
+        if self.stage == 1 && !self.joint_planned && done <= BUDGET_PLAN_WITHIN {
+            self.joint_planned = true;
+            let ceiling = (configured as f64 * self.config.budget_growth) as u64;
+            let fill = BUDGET_PLAN_FILL * left_ms;
+            let planned = self.affordable(ms, fill, configured.max(done), ceiling);
+            self.joint_ceiling = planned.max(configured);
+            plan = (planned > configured).then(|| BudgetPlan {
+                configured,
+                planned,
+                step_ms: self.stage_cost_ms(ms, planned) / (planned - done).max(1) as f64,
+            });
+        }
+        let ceiling = if self.stage == 1 {
+            self.joint_ceiling
+        } else {
+            configured
+        };
+        let planned = self.affordable(ms, left_ms, done, ceiling);
         let growth_needs = configured.min(2 * self.config.densify_until);
-        self.trainer.surfel_growth = done + affordable >= growth_needs;
+        self.trainer.surfel_growth = planned >= growth_needs;
         let stage = &mut self.stages[self.stage];
-        if planned == stage.iterations {
+        if planned == stage.iterations && plan.is_none() {
             return None;
         }
         stage.iterations = planned;
-        self.trainer.config.iterations = planned;
-        Some(planned)
+        self.trainer.config = self.config.stage(planned, self.background, self.stage == 1);
+        Some((planned, plan))
+    }
+
+    /// The longest the current stage can run, between `least` and `most`
+    /// iterations, with its steps from here costing at most `left_ms`.
+    fn affordable(&self, ms: f64, left_ms: f64, least: u64, most: u64) -> u64 {
+        if most <= least || self.stage_cost_ms(ms, least) > left_ms {
+            return least.min(most).max(self.trainer.iteration);
+        }
+        let (mut lo, mut hi) = (least, most);
+        while lo < hi {
+            let mid = lo + (hi - lo).div_ceil(2);
+            if self.stage_cost_ms(ms, mid) <= left_ms {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        lo
+    }
+
+    /// Estimated time (ms) of the current stage's steps from here to the end
+    /// were it `iterations` long, from `ms`, the recent step time at the
+    /// current resolution level. Finer levels of the coarse-to-fine schedule
+    /// cost the field's share of `ms` plus the rasterizer's at their size:
+    /// the warm-up's full-resolution step time scaled by pixels (without a
+    /// warm-up measured here, `ms` scaled by pixels).
+    fn stage_cost_ms(&self, ms: f64, iterations: u64) -> f64 {
+        let done = self.trainer.iteration;
+        if self.stage != 1 || self.coarse.is_empty() {
+            return iterations.saturating_sub(done) as f64 * ms;
+        }
+        let pixels = |level: usize| 0.25f64.powi(level as i32);
+        let raster = |level: usize| match self.warmup_step_ms {
+            Some(w) => w * pixels(level),
+            None => ms * pixels(level) / pixels(self.level),
+        };
+        let field = (ms - raster(self.level)).max(0.0);
+        (done..iterations)
+            .map(|i| {
+                let progress = (i + 1) as f64 / iterations.max(1) as f64;
+                field + raster(resolution_level(self.config.coarse_to_fine, progress))
+            })
+            .sum()
     }
 
     /// The times the current step may train on, as (centre, reach); None
@@ -432,6 +530,9 @@ impl Session {
                 && (self.stage == 0 || self.trainer.field.is_some())
             {
                 break;
+            }
+            if self.stage == 0 {
+                self.warmup_step_ms = self.recent_step_ms();
             }
             self.recent_ms.clear();
             if self.stage == 0 {

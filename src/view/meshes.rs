@@ -57,14 +57,15 @@ impl Meshes {
             return Ok((mesh.clone(), 0.0));
         }
         let start = std::time::Instant::now();
-        eprintln!(
-            "meshing t = {time:.4} from {} views ({} voxels on the longest side)…",
-            self.views.len(),
-            self.settings.resolution
-        );
-        let (mesh, _) = mesh_at(ctx, model, &self.views, time as f32, &self.settings, || {})?;
+        eprintln!("meshing t = {time:.4} from {} views…", self.views.len());
+        let (mesh, report) = mesh_at(ctx, model, &self.views, time as f32, &self.settings, || {})?;
         let seconds = start.elapsed().as_secs_f64();
-        eprintln!("  {} triangles in {seconds:.1} s", mesh.triangles.len());
+        eprintln!(
+            "  {} triangles in {seconds:.1} s (voxel {:.4}, truncation {:.4})",
+            mesh.triangles.len(),
+            report.voxel,
+            report.trunc
+        );
         let mesh = Arc::new(mesh);
         if self.kept.len() == KEPT {
             self.kept.pop_front();
