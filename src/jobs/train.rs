@@ -419,24 +419,9 @@ fn train_loop(
         }
         if let Some((planned, plan)) = fit_to_budget(run, setup, session, clock) {
             progress.set_total(session.total());
-            if !run.quiet {
-                if let Some(plan) = plan {
-                    eprintln!(
-                        "\ntime budget {}: joint stage planned to {} iterations ({} configured, {:.2}x its schedule) at {:.0} ms per step",
-                        format_duration(config.time_budget * 60.0),
-                        plan.planned,
-                        plan.configured,
-                        plan.planned.max(plan.configured) as f64 / plan.configured.max(1) as f64,
-                        plan.step_ms
-                    );
-                } else if !budget_noted {
-                    budget_noted = true;
-                    eprintln!(
-                        "\ntime budget {}: {stage} stage planned to {planned} iterations at {:.0} ms per step",
-                        format_duration(config.time_budget * 60.0),
-                        session.recent_step_ms().unwrap_or(0.0)
-                    );
-                }
+            if !run.quiet && (plan.is_some() || !budget_noted) {
+                budget_noted |= plan.is_none();
+                note_budget(config, session, stage, planned, plan);
             }
         }
         if crate::interrupt::requested() || run.pause_at == Some(iteration) {
@@ -458,6 +443,30 @@ fn train_loop(
     }
     progress.finish();
     Ok(Stop::Finished)
+}
+
+/// Says how the time budget planned a stage: grown by `plan`, or cut.
+fn note_budget(
+    config: &TrainConfig,
+    session: &Session,
+    stage: &str,
+    planned: u64,
+    plan: Option<BudgetPlan>,
+) {
+    let budget = format_duration(config.time_budget * 60.0);
+    match plan {
+        Some(plan) => eprintln!(
+            "\ntime budget {budget}: joint stage planned to {} iterations ({} configured, its schedule stretched {:.2}x) at {:.0} ms per step",
+            plan.planned,
+            plan.configured,
+            plan.planned as f64 / plan.configured.max(1) as f64,
+            plan.step_ms
+        ),
+        None => eprintln!(
+            "\ntime budget {budget}: {stage} stage planned to {planned} iterations at {:.0} ms per step",
+            session.recent_step_ms().unwrap_or(0.0)
+        ),
+    }
 }
 
 /// Replans the current stage to `time_budget` (`Session::fit_to_budget`):

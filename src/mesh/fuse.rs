@@ -254,7 +254,7 @@ pub fn mesh_at(
         extract: (extracted - fused).as_secs_f64(),
         simplify: extracted.elapsed().as_secs_f64(),
         voxel,
-        trunc: volume.trunc,
+        trunc: volume.grid.trunc,
         voxels: volume.voxels(),
         bytes: grid.voxel_bytes(),
     };

@@ -32,14 +32,22 @@ pub const BLOCK: u32 = 8;
 /// Voxels per block.
 pub const BLOCK_VOXELS: usize = (BLOCK * BLOCK * BLOCK) as usize;
 
+/// Where a volume's voxels are and how far its band reaches.
+#[derive(Clone, Copy, Debug)]
+pub struct VolumeGrid {
+    /// The corner of voxel (0, 0, 0).
+    pub origin: [f32; 3],
+    pub voxel: f32,
+    /// Voxels along each axis, multiples of `BLOCK`.
+    pub dims: [u32; 3],
+    /// Truncation (world units).
+    pub trunc: f32,
+}
+
 /// The first pass: the blocks the views' truncation bands pass through,
 /// marked view by view, then allocated as a `TsdfVolume`.
 pub struct BlockMarks {
-    origin: [f32; 3],
-    voxel: f32,
-    /// Voxels along each axis, multiples of `BLOCK`.
-    dims: [u32; 3],
-    trunc: f32,
+    grid: VolumeGrid,
     /// [blocks of the grid, x fastest] 1 where a view marked the block.
     marks: Buffer<u32>,
     mark: Pipeline<TsdfPush>,
@@ -47,11 +55,7 @@ pub struct BlockMarks {
 
 /// The allocated voxels and the views folded into them.
 pub struct TsdfVolume {
-    pub origin: [f32; 3],
-    pub voxel: f32,
-    /// Voxels along each axis, multiples of `BLOCK`.
-    pub dims: [u32; 3],
-    pub trunc: f32,
+    pub grid: VolumeGrid,
     /// Block coordinates of each slot.
     coords: Vec<[u32; 3]>,
     /// [slots] block coordinates (xyz, 0).
@@ -174,36 +178,35 @@ impl TsdfGrid {
     }
 }
 
-fn push(
-    (origin, voxel, dims, trunc): ([f32; 3], f32, [u32; 3], f32),
-    camera: &Camera,
-    depth: DepthKind,
-) -> TsdfPush {
-    let m = camera.world_to_camera;
-    let row = |r: usize| {
-        [
-            m.x_axis[r] as f32,
-            m.y_axis[r] as f32,
-            m.z_axis[r] as f32,
-            m.w_axis[r] as f32,
-        ]
-    };
-    TsdfPush {
-        row0: row(0),
-        row1: row(1),
-        row2: row(2),
-        intrinsics: [
-            camera.fx as f32,
-            camera.fy as f32,
-            camera.cx as f32,
-            camera.cy as f32,
-        ],
-        origin: [origin[0], origin[1], origin[2], voxel],
-        dims: [dims[0], dims[1], dims[2], camera.width],
-        height: camera.height,
-        trunc,
-        expected_depth: (depth == DepthKind::Expected) as u32,
-        pad: 0,
+impl VolumeGrid {
+    /// The kernels' push constants for one view.
+    fn push(&self, camera: &Camera, depth: DepthKind) -> TsdfPush {
+        let m = camera.world_to_camera;
+        let row = |r: usize| {
+            [
+                m.x_axis[r] as f32,
+                m.y_axis[r] as f32,
+                m.z_axis[r] as f32,
+                m.w_axis[r] as f32,
+            ]
+        };
+        TsdfPush {
+            row0: row(0),
+            row1: row(1),
+            row2: row(2),
+            intrinsics: [
+                camera.fx as f32,
+                camera.fy as f32,
+                camera.cx as f32,
+                camera.cy as f32,
+            ],
+            origin: [self.origin[0], self.origin[1], self.origin[2], self.voxel],
+            dims: [self.dims[0], self.dims[1], self.dims[2], camera.width],
+            height: camera.height,
+            trunc: self.trunc,
+            expected_depth: (depth == DepthKind::Expected) as u32,
+            pad: 0,
+        }
     }
 }
 
@@ -230,10 +233,12 @@ impl BlockMarks {
         rec.fill(&marks, 0);
         rec.submit()?;
         Ok(Self {
-            origin: lo,
-            voxel,
-            dims,
-            trunc,
+            grid: VolumeGrid {
+                origin: lo,
+                voxel,
+                dims,
+                trunc,
+            },
             marks,
             mark: Pipeline::new(ctx, "mesh/tsdf_mark", &Specialization::workgroup(WORKGROUP))?,
         })
@@ -255,11 +260,7 @@ impl BlockMarks {
         depth: DepthKind,
     ) -> gpu::Result<()> {
         let pixels = (camera.width * camera.height) as u64;
-        let push = push(
-            (self.origin, self.voxel, self.dims, self.trunc),
-            camera,
-            depth,
-        );
+        let push = self.grid.push(camera, depth);
         rec.run(
             &self.mark,
             &[maps.bind("Maps"), self.marks.bind("BlockSlot")],
@@ -274,7 +275,7 @@ impl BlockMarks {
     /// the device's buffers.
     pub fn allocate(&self, ctx: &Context) -> gpu::Result<Result<TsdfVolume, BandTooLarge>> {
         let marks = self.marks.download()?;
-        let [bx, by, _] = block_dims(self.dims);
+        let [bx, by, _] = block_dims(self.grid.dims);
         let coords: Vec<[u32; 3]> = marks
             .iter()
             .enumerate()
@@ -296,10 +297,7 @@ impl BlockMarks {
         packed.resize(packed.len().max(1), [0; 4]);
         let n = packed.len() * BLOCK_VOXELS;
         let volume = TsdfVolume {
-            origin: self.origin,
-            voxel: self.voxel,
-            dims: self.dims,
-            trunc: self.trunc,
+            grid: self.grid,
             coords,
             blocks: Buffer::from_slice(ctx, "tsdf blocks", &packed)?,
             tsdf: Buffer::new(ctx, "tsdf", n)?,
@@ -337,11 +335,7 @@ impl TsdfVolume {
         if self.coords.is_empty() {
             return Ok(());
         }
-        let push = push(
-            (self.origin, self.voxel, self.dims, self.trunc),
-            camera,
-            depth,
-        );
+        let push = self.grid.push(camera, depth);
         rec.run(
             &self.integrate,
             &[
@@ -359,15 +353,15 @@ impl TsdfVolume {
 
     pub fn download(&self) -> gpu::Result<TsdfGrid> {
         let n = self.voxels();
-        let [bx, by, bz] = block_dims(self.dims);
+        let [bx, by, bz] = block_dims(self.grid.dims);
         let mut block_slot = vec![0u32; (bx * by * bz) as usize];
         for (slot, c) in self.coords.iter().enumerate() {
             block_slot[((c[2] * by + c[1]) * bx + c[0]) as usize] = slot as u32 + 1;
         }
         Ok(TsdfGrid {
-            origin: self.origin,
-            voxel: self.voxel,
-            dims: self.dims,
+            origin: self.grid.origin,
+            voxel: self.grid.voxel,
+            dims: self.grid.dims,
             blocks: self.coords.clone(),
             block_slot,
             tsdf: self.tsdf.download_prefix(n)?,
