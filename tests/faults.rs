@@ -37,6 +37,7 @@ fn train(data: &Path, run: &Path, wrap: Option<&str>) -> Command {
         for set in [
             "warmup_iterations=40",
             "iterations=40",
+            "time_budget=0",
             "checkpoint_every=7",
             "densify_from=10",
             "densify_every=10",

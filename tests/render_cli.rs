@@ -307,6 +307,8 @@ fn train_builtin_scene_then_render_and_profile_the_run() {
         "--set",
         "iterations=20",
         "--set",
+        "time_budget=0",
+        "--set",
         "densify_from=10",
         "--set",
         "densify_every=10",

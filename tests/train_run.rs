@@ -97,7 +97,7 @@ fn trains_end_to_end_above_a_psnr_bar() {
     )
     .unwrap();
     let mut expected = TrainConfig::quick(st2dgs_vk::data::Capture::PANOPTIC);
-    for o in &overrides {
+    for o in &run.overrides {
         expected.apply_override(o).unwrap();
     }
     assert_eq!(back, expected);

@@ -27,12 +27,19 @@ pub fn dataset(name: &str) -> PathBuf {
     dir
 }
 
+/// A quick-preset run of `overrides` without the preset's time budget (a
+/// budget plans stages from measured step times: the tests that want one
+/// set it).
 pub fn job(data: &Path, out: &Path, overrides: &[&str]) -> TrainRun {
     TrainRun {
         data: Some(data.to_path_buf()),
         out: out.to_path_buf(),
         preset: Some("quick".into()),
-        overrides: overrides.iter().map(|s| s.to_string()).collect(),
+        overrides: ["time_budget=0"]
+            .iter()
+            .chain(overrides)
+            .map(|s| s.to_string())
+            .collect(),
         quiet: true,
         ..TrainRun::default()
     }
