@@ -472,6 +472,84 @@ fn a_time_budget_with_time_to_spare_stretches_the_joint_stage() {
     assert_eq!(summary.iterations, 70);
 }
 
+#[test]
+fn a_time_budget_trains_at_the_loaded_side_where_the_images_hold_more_detail() {
+    let ctx = common::context();
+    let data = dataset("budget-side");
+    // 64x48 images and max_side 32: a budget loads them at 64 and weighs
+    // that side once the warm-up has fitted at 32. The warm-up fits to
+    // about 32 dB, while halving the images loses detail to about 28 dB:
+    // the joint stage trains at 64.
+    let run = |out: &str, resolution: &str| -> TrainRun {
+        let overrides = [
+            "max_side=32",
+            "warmup_iterations=150",
+            "iterations=40",
+            "checkpoint_every=0",
+            "time_budget=10",
+            "budget_growth=1.5",
+            resolution,
+        ];
+        job(&data, &temp(out), &overrides)
+    };
+    let metrics = |run: &TrainRun| -> serde_json::Value {
+        let text = std::fs::read_to_string(run.out.join("metrics.json")).unwrap();
+        serde_json::from_str(&text).unwrap()
+    };
+    let raised = run("budget-side", "budget_resolution=true");
+    // Paused after the plan, resumed at the side it chose.
+    let paused = TrainRun {
+        pause_at: Some(170),
+        ..raised.clone()
+    };
+    assert!(train(&ctx, &paused).unwrap().interrupted);
+    let resumed = TrainRun {
+        resume: true,
+        overrides: Vec::new(),
+        preset: None,
+        ..raised.clone()
+    };
+    let summary = train(&ctx, &resumed).unwrap();
+    assert_eq!(summary.iterations, 150 + 60);
+    let m = metrics(&raised);
+    let finer = &m["budget_plan"]["finer_side"];
+    assert_eq!(finer["side"], 64, "{m}");
+    let (detail, fit) = (
+        finer["detail_db"].as_f64().unwrap(),
+        finer["warmup_fit_db"].as_f64().unwrap(),
+    );
+    assert!(detail < fit - 1.0, "{m}");
+    assert_eq!(finer["chosen"], true, "{m}");
+    assert_eq!(m["train_side"], 64);
+    assert_eq!(m["budget_plan"]["side"], 64);
+    // The checkpoint records the side, so evaluation (and meshing) see the
+    // run at it: eval scores what train scored.
+    let meta = checkpoint::read(&raised.out.join("checkpoint.bin"))
+        .unwrap()
+        .meta;
+    assert_eq!(meta["config"]["max_side"], 64);
+    let report = st2dgs_vk::jobs::eval::eval(
+        &ctx,
+        &st2dgs_vk::jobs::eval::EvalRun {
+            run: raised.out.clone(),
+            data: None,
+            meshes: None,
+            gt: None,
+            points: 1000,
+            mm_per_unit: None,
+            quiet: true,
+        },
+    )
+    .unwrap();
+    assert!((report.psnr - summary.test_psnr).abs() < 1e-6);
+    // budget_resolution=false: loaded and trained at max_side.
+    let kept = run("budget-side-kept", "budget_resolution=false");
+    train(&ctx, &kept).unwrap();
+    let m = metrics(&kept);
+    assert_eq!(m["train_side"], 32, "{m}");
+    assert!(m["budget_plan"]["finer_side"].is_null(), "{m}");
+}
+
 /// Lines of a training log (0 before it exists).
 fn log_lines(log: &std::path::Path) -> usize {
     std::fs::read_to_string(log)

@@ -121,3 +121,22 @@ impl ViewSplit {
         })
     }
 }
+
+impl Views {
+    /// The evaluation views and images at most `max_side` pixels a side
+    /// (0: as loaded): where training settled on a smaller side than they
+    /// were loaded at.
+    pub fn test_at_side(&self, max_side: u32) -> (Vec<View>, Vec<TargetImage>) {
+        let mut views = self.test.clone();
+        limit_side(&mut views, max_side);
+        let images = views
+            .iter()
+            .zip(&self.test_images)
+            .map(|(v, image)| match (v.camera.width, v.camera.height) {
+                (w, h) if (w, h) == (image.width, image.height) => image.clone(),
+                (w, h) => image.resized(w, h),
+            })
+            .collect();
+        (views, images)
+    }
+}

@@ -51,7 +51,7 @@ pub fn eval(ctx: &Context, job: &EvalRun) -> Result<EvalReport, JobError> {
     let run = OpenRun::open(&job.run, job.data.as_deref())?;
     let mut model = run.saved.model(ctx)?;
     // Image metrics on the run's evaluation views.
-    let views = run::load_views(&run.data, run.capture, &run.config)?;
+    let views = run::load_views(&run.data, run.capture, &run.config, run.config.max_side)?;
     let background = run.config.background_colour(run.capture);
     let (psnr, ssim, per_view) = evaluate_views(
         &mut model,

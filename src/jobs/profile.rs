@@ -86,7 +86,7 @@ fn prepare(ctx: &Context, p: &ProfileRun) -> Result<(Trainer, Views), JobError> 
         )?,
     };
     let background = config.background_colour(capture);
-    let views = run::load_views(&data_dir, capture, &config)?;
+    let views = run::load_views(&data_dir, capture, &config, config.max_side)?;
     let cameras: Vec<_> = views.train.iter().map(|v| v.camera.clone()).collect();
     // One densification, at the last measured step, so its passes show.
     let mut stage = config.stage(p.warmup + p.steps, background, p.joint);

@@ -103,24 +103,29 @@ struct Setup {
     views: Views,
 }
 
-/// The checkpoint to continue (`--resume`), the dataset, the config (written
-/// to the run folder) and the views with their images.
-fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, JobError> {
-    let resumed = if run.resume {
-        if run.config_file.is_some() || !run.overrides.is_empty() || run.preset.is_some() {
-            return options(
-                "--resume continues a run with its own config: drop --config, --preset and --set",
-            );
-        }
-        Some(SavedRun::read(&run.out)?)
-    } else {
+/// The run `--resume` continues; none for a fresh run, which must not
+/// overwrite one.
+fn resumed_run(run: &TrainRun) -> Result<Option<SavedRun>, JobError> {
+    if !run.resume {
         if run.out.join(run::CHECKPOINT).exists() {
             return Err(JobError::RunExists {
                 dir: run.out.clone(),
             });
         }
-        None
-    };
+        return Ok(None);
+    }
+    if run.config_file.is_some() || !run.overrides.is_empty() || run.preset.is_some() {
+        return options(
+            "--resume continues a run with its own config: drop --config, --preset and --set",
+        );
+    }
+    Ok(Some(SavedRun::read(&run.out)?))
+}
+
+/// The checkpoint to continue (`--resume`), the dataset, the config (written
+/// to the run folder) and the views with their images.
+fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, JobError> {
+    let resumed = resumed_run(run)?;
     let data = match (&run.data, &resumed) {
         (given, Some(saved)) => saved.dataset(given.as_deref(), "--data")?,
         (Some(d), None) => run::absolute_dataset(d)?,
@@ -159,7 +164,12 @@ fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, JobError> {
         &run.out.join(run::CONFIG),
         run::config_text(&config).as_bytes(),
     )?;
-    let views = run::load_views(&data, capture, &config)?;
+    let views = run::load_views(
+        &data,
+        capture,
+        &config,
+        load_side(&config, resumed.as_ref()),
+    )?;
     let cameras: Vec<Camera> = views.train.iter().map(|v| v.camera.clone()).collect();
     let record = RunRecord {
         // A resumed run's dataset was checked against the recorded fingerprint.
@@ -181,6 +191,16 @@ fn setup(ctx: &Context, run: &TrainRun) -> Result<Setup, JobError> {
         config,
         views,
     })
+}
+
+/// The side the training images load at: a time budget may train the joint
+/// stage at a larger one, chosen once early in it, so a run resumed after
+/// the warm-up trains on at the side it recorded.
+fn load_side(config: &TrainConfig, resumed: Option<&SavedRun>) -> u32 {
+    match resumed {
+        Some(saved) if saved.meta()["stage"].as_u64() != Some(0) => config.max_side,
+        _ => config.load_side(),
+    }
 }
 
 /// A fresh session, its initial surfels reported.
@@ -292,12 +312,13 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, JobError> {
         evaluating: 0.0,
     };
     let save = |session: &Session, elapsed: f64| -> Result<(), JobError> {
-        let meta = setup.record.meta(
-            &setup.config,
+        let mut meta = setup.record.meta(
+            &session.config,
             &session.state(),
             session.iteration(),
             elapsed,
         );
+        meta["budget_plan"] = budget_plan(&setup, session);
         let saved = Checkpoint {
             meta,
             trainer: session.trainer.snapshot()?,
@@ -455,18 +476,58 @@ fn note_budget(
 ) {
     let budget = format_duration(config.time_budget * 60.0);
     match plan {
-        Some(plan) => eprintln!(
-            "\ntime budget {budget}: joint stage planned to {} iterations ({} configured, its schedule stretched {:.2}x) at {:.0} ms per step",
-            plan.planned,
-            plan.configured,
-            plan.planned as f64 / plan.configured.max(1) as f64,
-            plan.step_ms
-        ),
+        Some(plan) => {
+            if let Some(f) = plan.finer {
+                let verdict = match (f.chosen, f.affordable) {
+                    (true, _) => "trains there",
+                    (false, true) => "not worth it",
+                    (false, false) => "not affordable",
+                };
+                eprintln!(
+                    "\ntime budget {budget}: joint stage at {} px: {verdict} (max_side {} loses detail to {:.1} dB, the warm-up fits to {:.1} dB)",
+                    f.side, config.max_side, f.detail_db, f.fit_db
+                );
+            }
+            eprintln!(
+                "\ntime budget {budget}: joint stage planned to {} iterations at {} px ({} configured, its schedule stretched {:.2}x) at {:.0} ms per step",
+                plan.planned,
+                plan.side,
+                plan.configured,
+                plan.planned as f64 / plan.configured.max(1) as f64,
+                plan.step_ms
+            )
+        }
         None => eprintln!(
             "\ntime budget {budget}: {stage} stage planned to {planned} iterations at {:.0} ms per step",
             session.recent_step_ms().unwrap_or(0.0)
         ),
     }
+}
+
+/// The joint stage's plan as `metrics.json` and checkpoints record it:
+/// this process's, or the resumed checkpoint's (null when none was made).
+fn budget_plan(setup: &Setup, session: &Session) -> Value {
+    match (session.plan, &setup.resumed) {
+        (Some(plan), _) => plan_json(plan),
+        (None, Some(c)) => c.meta["budget_plan"].clone(),
+        (None, None) => Value::Null,
+    }
+}
+
+fn plan_json(plan: BudgetPlan) -> Value {
+    json!({
+        "configured_iterations": plan.configured,
+        "planned_iterations": plan.planned,
+        "step_ms": plan.step_ms,
+        "side": plan.side,
+        "finer_side": plan.finer.map(|f| json!({
+            "side": f.side,
+            "detail_db": f.detail_db,
+            "warmup_fit_db": f.fit_db,
+            "affordable": f.affordable,
+            "chosen": f.chosen,
+        })),
+    })
 }
 
 /// Replans the current stage to `time_budget` (`Session::fit_to_budget`):
@@ -505,11 +566,11 @@ fn evaluate_now(
 ) -> Result<(), JobError> {
     let snapshot = session.trainer.snapshot()?;
     let mut model = snapshot.model(ctx, setup.record.background)?;
-    let views = &setup.views;
+    let (test, test_images) = setup.views.test_at_side(session.train_side());
     let (psnr, ssim, _) = evaluate_views(
         &mut model,
-        &views.test,
-        &views.test_images,
+        &test,
+        &test_images,
         setup.record.background,
         None,
     )?;
@@ -546,6 +607,18 @@ fn export_frames(
     Ok(())
 }
 
+/// Masked training targets scored against unmasked evaluation views.
+fn warn_of_unmasked_evaluation(views: &Views) {
+    if views.train_images.iter().all(|i| i.has_mask)
+        && views.test_images.iter().any(|i| !i.has_mask)
+    {
+        eprintln!(
+            "warning: training targets are masked foregrounds but some evaluation views have no mask, so their \
+             PSNR compares against the full image (background included); holdout=N evaluates on masked training cameras"
+        );
+    }
+}
+
 fn finish_run(
     ctx: &Context,
     run: &TrainRun,
@@ -561,10 +634,12 @@ fn finish_run(
     if !run.quiet {
         eprintln!("rendering {} evaluation views", views.test.len());
     }
+    let side = session.train_side();
+    let (test, test_images) = views.test_at_side(side);
     let (test_psnr, test_ssim, per_view) = evaluate_views(
         &mut model,
-        &views.test,
-        &views.test_images,
+        &test,
+        &test_images,
         background,
         Some(&run.out.join("test")),
     )?;
@@ -572,14 +647,7 @@ fn finish_run(
         let path = run.out.join(run::EVALUATION_LOG);
         run::append_evaluation(&path, iterations, train_seconds, test_psnr, test_ssim)?;
     }
-    if views.train_images.iter().all(|i| i.has_mask)
-        && views.test_images.iter().any(|i| !i.has_mask)
-    {
-        eprintln!(
-            "warning: training targets are masked foregrounds but some evaluation views have no mask, so their \
-             PSNR compares against the full image (background included); holdout=N evaluates on masked training cameras"
-        );
-    }
+    warn_of_unmasked_evaluation(views);
     let metrics = json!({
         "test_psnr": test_psnr,
         "test_ssim": test_ssim,
@@ -594,6 +662,8 @@ fn finish_run(
             "joint": session.state().stage_iterations[1],
         },
         "time_budget_minutes": config.time_budget,
+        "train_side": side,
+        "budget_plan": budget_plan(setup, session),
         "surfels": snapshot.surfels.len(),
         "train_seconds": train_seconds,
         "preset": config.preset.name(),

@@ -426,9 +426,15 @@ pub fn session_state(
     Ok((state, done))
 }
 
-/// A run's views and images: the split its `holdout` gives; a static fit of
-/// multi-view data (`iterations` 0) is scored at the timestamp it fits.
-pub fn load_views(dir: &Path, capture: Capture, config: &TrainConfig) -> Result<Views, DataError> {
+/// A run's views and images, at most `max_side` pixels a side: the split
+/// its `holdout` gives; a static fit of multi-view data (`iterations` 0) is
+/// scored at the timestamp it fits.
+pub fn load_views(
+    dir: &Path,
+    capture: Capture,
+    config: &TrainConfig,
+    max_side: u32,
+) -> Result<Views, DataError> {
     let mut split = data::split_views(dir, capture, config.holdout)?;
     if !capture.monocular && config.iterations == 0 {
         let times = data::distinct_times(&split.train);
@@ -436,5 +442,5 @@ pub fn load_views(dir: &Path, capture: Capture, config: &TrainConfig) -> Result<
             split.evaluate_at(t, dir)?;
         }
     }
-    split.load(config.max_side)
+    split.load(max_side)
 }

@@ -315,6 +315,10 @@ train_config! {
     /// the most a time budget may stretch the joint stage: its iterations and, in proportion,
     /// its densification, opacity-reset and SH-degree steps (1 = never longer than configured)
     budget_growth: f64,
+    /// a time budget may train the joint stage at twice max_side (the images loaded that large
+    /// when the data has them): chosen where the budget affords the configured joint iterations
+    /// there and the images hold more detail than the model's warm-up error at max_side
+    budget_resolution: bool,
     /// random seed: same seed and data, same run
     seed: u64,
 }
@@ -377,6 +381,7 @@ impl TrainConfig {
             eval_every: 0,
             time_budget: 0.0,
             budget_growth: 4.0,
+            budget_resolution: true,
             seed: 0,
         }
     }
@@ -668,7 +673,18 @@ impl TrainConfig {
         }
     }
 
-    /// The field for a scene box and `timestamps` distinct training times.
+    /// The longest side the training images are loaded at: twice
+    /// `max_side` where a time budget may train there (`budget_resolution`),
+    /// else `max_side` (0: native).
+    pub fn load_side(&self) -> u32 {
+        let may_raise =
+            self.time_budget > 0.0 && self.budget_growth > 1.0 && self.budget_resolution;
+        match self.max_side {
+            side if side > 0 && may_raise => 2 * side,
+            side => side,
+        }
+    }
+
     /// The timestamp index the warm-up fits among `timestamps`.
     pub fn warmup_index(&self, timestamps: usize) -> usize {
         match self.warmup_frame {
@@ -683,6 +699,7 @@ impl TrainConfig {
         self.field(([0.0; 3], [1.0; 3]), timestamps, monocular)
     }
 
+    /// The field for a scene box and `timestamps` distinct training times.
     pub fn field(
         &self,
         aabb: ([f32; 3], [f32; 3]),

@@ -29,9 +29,17 @@ pub struct Session {
     views: Vec<View>,
     images: Vec<TargetImage>,
     times: Vec<f64>,
-    /// The views downscaled for `coarse_to_fine`: level k (1, 2) at 1/2^k,
-    /// empty when the schedule is off.
-    coarse: Vec<Vec<(Camera, TargetImage)>>,
+    /// The views at resolution level k >= 1, the images at 1/2^k of their
+    /// loaded side: the side the warm-up trains at when they were loaded at
+    /// twice it (`base`), and the levels of `coarse_to_fine` below the side
+    /// a stage trains at (`top`).
+    smaller: Vec<Vec<(Camera, TargetImage)>>,
+    /// The level at `max_side`: 1 when the images were loaded at twice it
+    /// for a time budget that may train there (`budget_resolution`), else 0.
+    base: usize,
+    /// The level the current stage trains at (its finest): `base`, until
+    /// the joint stage's plan chooses the loaded side.
+    top: usize,
     /// The resolution level of the last step.
     level: usize,
     stages: [Stage; 2],
@@ -39,19 +47,27 @@ pub struct Session {
     stage: usize,
     rng: Pcg32,
     monocular: bool,
-    /// Step times (ms) of the current stage's last steps, for the budget.
-    recent_ms: std::collections::VecDeque<f64>,
-    /// The warm-up's step time at full resolution (ms), once it ended in this
-    /// process: the budget's estimate of the joint stage's finer levels.
+    /// Step times (ms) and PSNRs of the current stage's last steps, for the
+    /// budget.
+    recent: std::collections::VecDeque<(f64, f64)>,
+    /// The warm-up's step time at its resolution (ms) and its mean squared
+    /// error there, once it ended in this process: the budget's estimate of
+    /// the joint stage's finer levels, and the fit a finer side is weighed
+    /// against.
     warmup_step_ms: Option<f64>,
+    warmup_mse: Option<f64>,
     /// The most iterations the budget may give the joint stage: configured,
     /// until a plan early in the stage grows it (`budget_growth`).
     joint_ceiling: u64,
     /// Whether the joint stage's length has been planned.
     joint_planned: bool,
+    /// The joint stage's plan, when this process made one that grew the
+    /// stage or weighed a finer side.
+    pub plan: Option<BudgetPlan>,
 }
 
-/// A time budget's plan that grew the joint stage, made once early in it.
+/// A time budget's plan of the joint stage, made once early in it, when it
+/// grew the stage or weighed a finer side.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BudgetPlan {
     /// Joint iterations as configured and as planned.
@@ -59,6 +75,28 @@ pub struct BudgetPlan {
     pub planned: u64,
     /// Estimated mean step time over the stage (ms).
     pub step_ms: f64,
+    /// The longest image side the stage trains at.
+    pub side: u32,
+    /// The side the images were loaded at, twice `max_side`, when the plan
+    /// weighed it.
+    pub finer: Option<FinerSide>,
+}
+
+/// What a plan weighed for training the joint stage at the images' loaded
+/// side, twice `max_side`: it pays when the images lose more detail at
+/// `max_side` than the warm-up's fit there errs, and is chosen when it also
+/// affords the configured iterations.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FinerSide {
+    pub side: u32,
+    /// PSNR (dB) of the images at `max_side` (2x2 means) against themselves
+    /// at `side`: the detail `max_side` loses.
+    pub detail_db: f64,
+    /// The warm-up's PSNR (dB) over its last steps.
+    pub fit_db: f64,
+    /// Whether the budget affords the configured joint iterations at `side`.
+    pub affordable: bool,
+    pub chosen: bool,
 }
 
 /// Where a session is, for its checkpoint.
@@ -131,29 +169,77 @@ fn resolution_level(coarse_to_fine: f64, progress: f64) -> usize {
     COARSEST_LEVEL - part.min(COARSEST_LEVEL - 1)
 }
 
-/// Each view at every coarse level, when the schedule is on.
-fn coarse_levels(
-    config: &TrainConfig,
+/// The level of `max_side` among images loaded with `cameras`: 1 when they
+/// were loaded at twice it for a budget that may train there
+/// (`TrainConfig::load_side`), else 0.
+fn base_level(config: &TrainConfig, cameras: &[Camera]) -> usize {
+    let loaded = cameras.iter().map(|c| c.width.max(c.height)).max();
+    let raised = config.load_side() > config.max_side;
+    usize::from(raised && loaded == Some(config.load_side()))
+}
+
+/// A view at resolution level `level` (> 0): its side at 1/2^level.
+fn at_level(camera: &Camera, image: &TargetImage, level: usize) -> (Camera, TargetImage) {
+    let small = camera.scaled(0.5f64.powi(level as i32));
+    let image = image.resized(small.width, small.height);
+    (small, image)
+}
+
+/// Each view at levels 1..=`levels`.
+fn smaller_levels(
+    levels: usize,
     cameras: &[Camera],
     images: &[TargetImage],
 ) -> Vec<Vec<(Camera, TargetImage)>> {
-    if config.coarse_to_fine <= 0.0 {
-        return Vec::new();
-    }
-    (1..=COARSEST_LEVEL)
+    (1..=levels)
         .map(|level| {
-            let factor = 0.5f64.powi(level as i32);
             cameras
                 .iter()
                 .zip(images)
-                .map(|(camera, image)| {
-                    let small = camera.scaled(factor);
-                    let image = image.resized(small.width, small.height);
-                    (small, image)
-                })
+                .map(|(camera, image)| at_level(camera, image, level))
                 .collect()
         })
         .collect()
+}
+
+/// Pixels of the largest view at `level`.
+fn level_pixels(cameras: &[Camera], smaller: &[Vec<(Camera, TargetImage)>], level: usize) -> usize {
+    let pixels = |c: &Camera| (c.width * c.height) as usize;
+    match level {
+        0 => cameras.iter().map(pixels).max(),
+        _ => smaller[level - 1].iter().map(|(c, _)| pixels(c)).max(),
+    }
+    .unwrap_or(1)
+}
+
+/// Mean squared error of `images` against their own 2x2 means (in the
+/// colours over `background` that training compares): the detail that half
+/// their side loses. Every `stride`-th image.
+fn detail_mse(images: &[TargetImage], background: [f32; 3], stride: usize) -> f64 {
+    let (mut sum, mut count) = (0.0, 0usize);
+    for image in images.iter().step_by(stride.max(1)) {
+        let (w, h) = (image.width as usize, image.height as usize);
+        let planes = image.planes(background);
+        for plane in planes.chunks_exact(w * h).take(3) {
+            for y in (0..h - h % 2).step_by(2) {
+                for x in (0..w - w % 2).step_by(2) {
+                    let block = [
+                        plane[y * w + x],
+                        plane[y * w + x + 1],
+                        plane[(y + 1) * w + x],
+                        plane[(y + 1) * w + x + 1],
+                    ];
+                    let mean = block.iter().sum::<f32>() / 4.0;
+                    sum += block
+                        .iter()
+                        .map(|v| ((v - mean) as f64).powi(2))
+                        .sum::<f64>();
+                    count += 4;
+                }
+            }
+        }
+    }
+    sum / count.max(1) as f64
 }
 
 /// How far from the warm-up's time `t0` a step trains at `progress` (0..1)
@@ -256,12 +342,22 @@ impl Parts {
         stage: usize,
         rng: Pcg32,
     ) -> Session {
-        let coarse = coarse_levels(config, &self.cameras, &self.images);
+        let base = base_level(config, &self.cameras);
+        let coarse = if config.coarse_to_fine > 0.0 {
+            COARSEST_LEVEL
+        } else {
+            0
+        };
+        let smaller = smaller_levels(base + coarse, &self.cameras, &self.images);
         let joint = self.stages[1].iterations;
+        let mut trainer = trainer;
+        trainer.image_pixels = level_pixels(&self.cameras, &smaller, base);
         Session {
             warmup_step_ms: None,
+            warmup_mse: None,
             joint_ceiling: joint.max(config.iterations),
             joint_planned: stage > 1 || joint > config.iterations,
+            plan: None,
             trainer,
             config: config.clone(),
             background,
@@ -269,13 +365,15 @@ impl Parts {
             views: self.views,
             images: self.images,
             times: self.times,
-            coarse,
-            level: 0,
+            smaller,
+            base,
+            top: base,
+            level: base,
             stages: self.stages,
             stage,
             rng,
             monocular: self.monocular,
-            recent_ms: Default::default(),
+            recent: Default::default(),
         }
     }
 }
@@ -300,9 +398,16 @@ impl Session {
         let (times, monocular) = (parts.times.len(), parts.monocular);
         check_fits_device(ctx, config, times, monocular)?;
         let mut rng = Pcg32::new(config.seed);
-        let warm = &parts.stages[0].views;
-        let warm_cams: Vec<Camera> = warm.iter().map(|&i| parts.cameras[i].clone()).collect();
-        let warm_imgs: Vec<TargetImage> = warm.iter().map(|&i| parts.images[i].clone()).collect();
+        // The warm-up's views at the side it trains at.
+        let base = base_level(config, &parts.cameras);
+        let (warm_cams, warm_imgs): (Vec<Camera>, Vec<TargetImage>) = parts.stages[0]
+            .views
+            .iter()
+            .map(|&i| match base {
+                0 => (parts.cameras[i].clone(), parts.images[i].clone()),
+                _ => at_level(&parts.cameras[i], &parts.images[i], base),
+            })
+            .unzip();
         // A point cloud of one moment of a rig's video (Dynamic 3D Gaussians'
         // frame 0): `auto` takes it only when the warm-up fits that moment.
         let warm_time = parts.times[config.warmup_index(times)];
@@ -380,8 +485,29 @@ impl Session {
 
     /// Mean time of the current stage's recent steps (ms), once measured.
     pub fn recent_step_ms(&self) -> Option<f64> {
-        (self.recent_ms.len() >= BUDGET_WARMUP_STEPS)
-            .then(|| self.recent_ms.iter().sum::<f64>() / self.recent_ms.len() as f64)
+        self.recent_mean(|(ms, _)| ms)
+    }
+
+    /// The mean of `f` over the current stage's recent steps, once measured.
+    fn recent_mean(&self, f: impl Fn((f64, f64)) -> f64) -> Option<f64> {
+        let n = self.recent.len();
+        (n >= BUDGET_WARMUP_STEPS)
+            .then(|| self.recent.iter().copied().map(f).sum::<f64>() / n as f64)
+    }
+
+    /// The longest image side the current stage trains at.
+    pub fn train_side(&self) -> u32 {
+        self.side_at(self.top)
+    }
+
+    /// The longest image side at resolution level `level`.
+    fn side_at(&self, level: usize) -> u32 {
+        let side = |c: &Camera| c.width.max(c.height);
+        match level {
+            0 => self.cameras.iter().map(side).max(),
+            _ => self.smaller[level - 1].iter().map(|(c, _)| side(c)).max(),
+        }
+        .unwrap_or(0)
     }
 
     /// Fits the current stage into a wall-clock budget of `budget_s`, of
@@ -422,22 +548,14 @@ impl Session {
         let mut plan = None;
         if self.stage == 1 && !self.joint_planned && done <= BUDGET_PLAN_WITHIN {
             self.joint_planned = true;
-            let ceiling = (configured as f64 * self.config.budget_growth) as u64;
-            let fill = BUDGET_PLAN_FILL * left_ms;
-            let planned = self.affordable(ms, fill, configured.max(done), ceiling);
-            self.joint_ceiling = planned.max(configured);
-            plan = (planned > configured).then(|| BudgetPlan {
-                configured,
-                planned,
-                step_ms: self.stage_cost_ms(ms, planned) / (planned - done).max(1) as f64,
-            });
+            plan = self.plan_joint(ms, BUDGET_PLAN_FILL * left_ms);
         }
         let ceiling = if self.stage == 1 {
             self.joint_ceiling
         } else {
             configured
         };
-        let planned = self.affordable(ms, left_ms, done, ceiling);
+        let planned = self.affordable(self.top, ms, left_ms, done, ceiling);
         let growth_needs = configured.min(2 * self.config.densify_until);
         self.trainer.surfel_growth = planned >= growth_needs;
         let stage = &mut self.stages[self.stage];
@@ -449,16 +567,61 @@ impl Session {
         Some((planned, plan))
     }
 
-    /// The longest the current stage can run, between `least` and `most`
-    /// iterations, with its steps from here costing at most `left_ms`.
-    fn affordable(&self, ms: f64, left_ms: f64, least: u64, most: u64) -> u64 {
-        if most <= least || self.stage_cost_ms(ms, least) > left_ms {
+    /// The joint stage's plan, from the recent step time `ms`, within
+    /// `fill_ms`: at the loaded side where that pays and affords the
+    /// configured iterations (`FinerSide`), then as long as the time
+    /// affords, up to `budget_growth` times the configured iterations.
+    fn plan_joint(&mut self, ms: f64, fill_ms: f64) -> Option<BudgetPlan> {
+        let configured = self.config.iterations;
+        let done = self.trainer.iteration;
+        let finer = self.weigh_finer_side(ms, fill_ms);
+        if finer.is_some_and(|f| f.chosen) {
+            self.top = 0;
+            self.config.max_side = self.train_side();
+            self.trainer.image_pixels = level_pixels(&self.cameras, &self.smaller, 0);
+        }
+        let ceiling = (configured as f64 * self.config.budget_growth) as u64;
+        let planned = self.affordable(self.top, ms, fill_ms, configured.max(done), ceiling);
+        self.joint_ceiling = planned.max(configured);
+        let step_ms = self.stage_cost_ms(self.top, ms, planned) / (planned - done).max(1) as f64;
+        self.plan = (planned > configured || finer.is_some()).then(|| BudgetPlan {
+            configured,
+            planned,
+            step_ms,
+            side: self.train_side(),
+            finer,
+        });
+        self.plan
+    }
+
+    /// The loaded side as the joint stage's, weighed when the images were
+    /// loaded at twice `max_side` and the warm-up's fit was measured here.
+    fn weigh_finer_side(&self, ms: f64, fill_ms: f64) -> Option<FinerSide> {
+        let fit_mse = self.warmup_mse.filter(|_| self.top == 1)?;
+        // Up to 32 images, spread over the views.
+        let detail = detail_mse(&self.images, self.background, self.images.len() / 32);
+        let configured = self.config.iterations.max(self.trainer.iteration);
+        let affordable = self.stage_cost_ms(0, ms, configured) <= fill_ms;
+        Some(FinerSide {
+            side: self.side_at(0),
+            detail_db: crate::metrics::psnr_of_mse(detail),
+            fit_db: crate::metrics::psnr_of_mse(fit_mse),
+            affordable,
+            chosen: affordable && detail >= fit_mse,
+        })
+    }
+
+    /// The longest the current stage can run with its finest level `top`,
+    /// between `least` and `most` iterations, with its steps from here
+    /// costing at most `left_ms`.
+    fn affordable(&self, top: usize, ms: f64, left_ms: f64, least: u64, most: u64) -> u64 {
+        if most <= least || self.stage_cost_ms(top, ms, least) > left_ms {
             return least.min(most).max(self.trainer.iteration);
         }
         let (mut lo, mut hi) = (least, most);
         while lo < hi {
             let mid = lo + (hi - lo).div_ceil(2);
-            if self.stage_cost_ms(ms, mid) <= left_ms {
+            if self.stage_cost_ms(top, ms, mid) <= left_ms {
                 lo = mid;
             } else {
                 hi = mid - 1;
@@ -468,28 +631,37 @@ impl Session {
     }
 
     /// Estimated time (ms) of the current stage's steps from here to the end
-    /// were it `iterations` long, from `ms`, the recent step time at the
-    /// current resolution level. Finer levels of the coarse-to-fine schedule
-    /// cost the field's share of `ms` plus the rasterizer's at their size:
-    /// the warm-up's full-resolution step time scaled by pixels (without a
+    /// were it `iterations` long with its finest level `top`, from `ms`, the
+    /// recent step time at the current level. Other levels (coarse-to-fine's,
+    /// a finer side) cost the field's share of `ms` plus the rasterizer's at
+    /// their size: the warm-up's step time scaled by pixels (without a
     /// warm-up measured here, `ms` scaled by pixels).
-    fn stage_cost_ms(&self, ms: f64, iterations: u64) -> f64 {
+    fn stage_cost_ms(&self, top: usize, ms: f64, iterations: u64) -> f64 {
         let done = self.trainer.iteration;
-        if self.stage != 1 || self.coarse.is_empty() {
+        if self.stage != 1 {
             return iterations.saturating_sub(done) as f64 * ms;
         }
         let pixels = |level: usize| 0.25f64.powi(level as i32);
         let raster = |level: usize| match self.warmup_step_ms {
-            Some(w) => w * pixels(level),
+            Some(w) => w * pixels(level) / pixels(self.base),
             None => ms * pixels(level) / pixels(self.level),
         };
         let field = (ms - raster(self.level)).max(0.0);
         (done..iterations)
             .map(|i| {
                 let progress = (i + 1) as f64 / iterations.max(1) as f64;
-                field + raster(resolution_level(self.config.coarse_to_fine, progress))
+                field + raster(top + self.coarse_level(progress))
             })
             .sum()
+    }
+
+    /// The coarse-to-fine level (0 the stage's finest) of a joint step at
+    /// `progress` through the stage.
+    fn coarse_level(&self, progress: f64) -> usize {
+        match self.config.coarse_to_fine {
+            c if c > 0.0 => resolution_level(c, progress),
+            _ => 0,
+        }
     }
 
     /// The times the current step may train on, as (centre, reach); None
@@ -533,8 +705,9 @@ impl Session {
             }
             if self.stage == 0 {
                 self.warmup_step_ms = self.recent_step_ms();
+                self.warmup_mse = self.recent_mean(|(_, psnr)| 10f64.powf(-psnr / 10.0));
             }
-            self.recent_ms.clear();
+            self.recent.clear();
             if self.stage == 0 {
                 self.stage = 1;
                 if self.stages[1].iterations > 0 {
@@ -574,16 +747,16 @@ impl Session {
             .map(|_| views[self.rng.below(views.len() as u32) as usize])
             .collect();
         let level = match self.stage {
-            1 if !self.coarse.is_empty() => {
+            1 => {
                 let progress = (self.trainer.iteration + 1) as f64 / stage.iterations.max(1) as f64;
-                resolution_level(self.config.coarse_to_fine, progress)
+                self.top + self.coarse_level(progress)
             }
-            _ => 0,
+            _ => self.top,
         };
         if level != self.level {
             // Steps at another resolution take another time: the budget
             // measures them afresh.
-            self.recent_ms.clear();
+            self.recent.clear();
             self.level = level;
         }
         let step_views: Vec<StepView> = batch
@@ -592,7 +765,7 @@ impl Session {
                 let (camera, image) = match level {
                     0 => (&self.cameras[i], &self.images[i]),
                     _ => {
-                        let (camera, image) = &self.coarse[level - 1][i];
+                        let (camera, image) = &self.smaller[level - 1][i];
                         (camera, image)
                     }
                 };
@@ -611,10 +784,10 @@ impl Session {
             iteration: self.iteration(),
             source: Box::new(source),
         })?;
-        if self.recent_ms.len() == BUDGET_WINDOW {
-            self.recent_ms.pop_front();
+        if self.recent.len() == BUDGET_WINDOW {
+            self.recent.pop_front();
         }
-        self.recent_ms.push_back(entry.step_ms);
+        self.recent.push_back((entry.step_ms, entry.psnr));
         Ok((self.iteration(), name, entry))
     }
 }

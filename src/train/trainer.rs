@@ -138,8 +138,10 @@ pub struct Trainer {
     pub last_times: Vec<crate::gpu::ScopeTime>,
     /// Surfel-tile pairs of the last frame.
     pub last_pairs: u32,
-    /// Pixels of the largest training image.
-    max_pixels: usize,
+    /// Pixels of the largest image it trains on, which the per-pixel
+    /// surfel limit counts: its cameras' largest until a session trains a
+    /// stage at a smaller side.
+    pub image_pixels: usize,
     /// Whether densification may add surfels (a time budget stops it).
     pub surfel_growth: bool,
     /// The most surfels the device's buffers hold (0: no limit): see
@@ -213,7 +215,7 @@ impl Trainer {
             iteration: 0,
             last_times: Vec::new(),
             last_pairs: 0,
-            max_pixels,
+            image_pixels: max_pixels,
             surfel_growth: true,
             device_surfels: 0,
         })
@@ -230,7 +232,7 @@ impl Trainer {
         let per_pixel = self.config.densify.max_per_pixel as f64;
         let limits = [
             if per_pixel > 0.0 {
-                ((per_pixel * self.max_pixels as f64) as usize).max(1)
+                ((per_pixel * self.image_pixels as f64) as usize).max(1)
             } else {
                 0
             },
