@@ -1,8 +1,12 @@
-/* The C ABI end to end: train the built-in scene for a few steps, render a
- * view, check it is not blank, mesh a timestamp, exercise the error paths,
- * free everything. Usage: c_api SCRATCH_FOLDER. Exit status 0 on success. */
+/* The C ABI end to end: train the built-in scene for a few steps, cancel
+ * training from another thread, render a view, check it is not blank, mesh
+ * a timestamp, exercise the error paths, free everything.
+ * Usage: c_api SCRATCH_FOLDER. Exit status 0 on success. */
 #include "st2dgs.h"
 
+#include <pthread.h>
+#include <sched.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -31,6 +35,51 @@ static int on_progress(void *user, const st2dgs_progress *p) {
     return p->iteration >= p->total; /* never cancels before the end */
 }
 
+/* A long step on one thread, cancelled from another once it has begun. */
+struct canceller {
+    st2dgs_trainer *trainer;
+    atomic_int started;
+    int status;
+};
+
+static int mark_started(void *user, const st2dgs_progress *p) {
+    (void)p;
+    atomic_store(&((struct canceller *)user)->started, 1);
+    return 0;
+}
+
+static void *cancel_once_started(void *user) {
+    struct canceller *c = user;
+    while (!atomic_load(&c->started)) sched_yield();
+    c->status = st2dgs_trainer_cancel(c->trainer);
+    return NULL;
+}
+
+/* A cancel sent before a step stops that step (and only that one); one sent
+ * from another thread stops the running step. */
+static int cancels(st2dgs_dataset *data) {
+    st2dgs_trainer *trainer = NULL;
+    CHECK(st2dgs_trainer_create(data, "{\"preset\": \"quick\", \"warmup_iterations\": 100000}", &trainer));
+    uint64_t done = 0, total = 0;
+    CHECK(st2dgs_trainer_cancel(trainer));
+    EXPECT(st2dgs_trainer_step(trainer, 5, NULL, NULL) == ST2DGS_CANCELLED);
+    CHECK(st2dgs_trainer_progress(trainer, &done, &total));
+    EXPECT(done == 0);
+    CHECK(st2dgs_trainer_step(trainer, 2, NULL, NULL));
+    struct canceller c = {trainer, 0, -1};
+    pthread_t thread;
+    EXPECT(pthread_create(&thread, NULL, cancel_once_started, &c) == 0);
+    int status = st2dgs_trainer_step(trainer, 100000, mark_started, &c);
+    EXPECT(pthread_join(thread, NULL) == 0);
+    EXPECT(status == ST2DGS_CANCELLED && c.status == ST2DGS_OK);
+    CHECK(st2dgs_trainer_progress(trainer, &done, &total));
+    printf("cancelled from another thread after %llu of %llu iterations\n", (unsigned long long)done,
+           (unsigned long long)total);
+    EXPECT(done > 2 && done < total);
+    st2dgs_trainer_destroy(trainer);
+    return 0;
+}
+
 int main(int argc, char **argv) {
     if (argc < 2) {
         fprintf(stderr, "usage: %s SCRATCH_FOLDER\n", argv[0]);
@@ -45,12 +94,15 @@ int main(int argc, char **argv) {
     st2dgs_context *ctx = NULL;
     CHECK(st2dgs_context_create(NULL, 1, &ctx));
 
-    /* Error paths: null handles, a missing folder, bad config JSON. */
+    /* Error paths: null handles, a missing folder, a folder that is not a
+     * dataset, bad config JSON. */
     st2dgs_dataset *bad = NULL;
     EXPECT(st2dgs_dataset_open(NULL, scene, 0, &bad) == ST2DGS_INVALID_ARGUMENT);
     EXPECT(strstr(st2dgs_last_error(), "context") != NULL);
     EXPECT(st2dgs_dataset_open(ctx, missing, 0, &bad) == ST2DGS_IO && bad == NULL);
     EXPECT(strstr(st2dgs_last_error(), "no-such-dataset") != NULL);
+    EXPECT(st2dgs_dataset_open(ctx, argv[1], 0, &bad) == ST2DGS_DATA && bad == NULL);
+    EXPECT(strstr(st2dgs_last_error(), "not a dataset folder") != NULL);
     EXPECT(st2dgs_dataset_open(ctx, missing, 1, &bad) == ST2DGS_INVALID_ARGUMENT && bad == NULL);
     EXPECT(strstr(st2dgs_last_error(), "max_side 1") != NULL);
     EXPECT(st2dgs_trainer_step(NULL, 1, NULL, NULL) == ST2DGS_INVALID_ARGUMENT);
@@ -62,13 +114,14 @@ int main(int argc, char **argv) {
     EXPECT(views == 32);
 
     st2dgs_trainer *trainer = NULL;
-    EXPECT(st2dgs_trainer_create(data, "{\"iterations\": 10, \"colour\": 1}", &trainer) == ST2DGS_INVALID_ARGUMENT);
+    EXPECT(st2dgs_trainer_create(data, "{\"iterations\": 10, \"colour\": 1}", &trainer) == ST2DGS_CONFIG);
     EXPECT(strstr(st2dgs_last_error(), "colour") != NULL && trainer == NULL);
-    EXPECT(st2dgs_trainer_create(data, "{not json", &trainer) == ST2DGS_INVALID_ARGUMENT);
+    EXPECT(st2dgs_trainer_create(data, "{not json", &trainer) == ST2DGS_CONFIG);
     CHECK(st2dgs_trainer_create(data,
                                 "{\"preset\": \"quick\", \"warmup_iterations\": 30, \"iterations\": 30, "
                                 "\"densify_from\": 10, \"densify_every\": 10}",
                                 &trainer));
+    EXPECT(cancels(data) == 0);
     int calls = 0;
     CHECK(st2dgs_trainer_step(trainer, 40, on_progress, &calls));
     EXPECT(calls == 40);

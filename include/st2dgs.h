@@ -21,7 +21,8 @@
  * - A context and every object made from it may be used by one thread at a
  *   time: calls on objects of one context must not overlap, except
  *   st2dgs_trainer_cancel, which may be called from any thread while
- *   st2dgs_trainer_step runs. Different contexts are independent.
+ *   st2dgs_trainer_step runs (not while the trainer is destroyed).
+ *   Different contexts are independent.
  * - Objects keep their context alive internally: destroying a context
  *   before its objects is allowed.
  */
@@ -37,11 +38,13 @@ extern "C" {
 
 typedef enum st2dgs_status {
     ST2DGS_OK = 0,
-    ST2DGS_INVALID_ARGUMENT = 1, /* NULL, wrong size, bad JSON or value */
-    ST2DGS_IO = 2,               /* missing or malformed files or datasets */
-    ST2DGS_DEVICE = 3,           /* Vulkan device missing, lacking a feature or failing; training diverged */
+    ST2DGS_INVALID_ARGUMENT = 1, /* NULL, wrong size, an argument out of range */
+    ST2DGS_IO = 2,               /* a file or folder missing or unreadable */
+    ST2DGS_DEVICE = 3,           /* Vulkan device missing, lacking a feature, too small or failing; training diverged */
     ST2DGS_CANCELLED = 4,        /* st2dgs_trainer_cancel or the progress callback stopped training */
-    ST2DGS_INTERNAL = 5          /* a bug: please report the message */
+    ST2DGS_INTERNAL = 5,         /* a bug: please report the message */
+    ST2DGS_CONFIG = 6,           /* config_json: not JSON, an unknown key, a wrong type or value */
+    ST2DGS_DATA = 7              /* files that read but do not make a dataset (or its initialisation) */
 } st2dgs_status;
 
 typedef struct st2dgs_context st2dgs_context;
@@ -99,6 +102,8 @@ int st2dgs_trainer_create(st2dgs_dataset *dataset, const char *config_json, st2d
 /* Runs up to `iterations` more iterations (fewer when training ends);
  * progress may be NULL. */
 int st2dgs_trainer_step(st2dgs_trainer *trainer, uint32_t iterations, st2dgs_progress_fn progress, void *user_data);
+/* Stops the running st2dgs_trainer_step before its next iteration, or the
+ * next call when none runs (ST2DGS_CANCELLED); each cancel stops one call. */
 int st2dgs_trainer_cancel(st2dgs_trainer *trainer);
 int st2dgs_trainer_progress(st2dgs_trainer *trainer, uint64_t *out_done, uint64_t *out_total);
 /* The model as trained so far (a copy; training may go on). */

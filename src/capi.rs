@@ -4,20 +4,19 @@
 //! errors. tests/c_api.rs checks the header against this file.
 #![allow(clippy::missing_safety_doc)]
 use crate::camera::Camera;
-use crate::data::{self, Capture, Split, TargetImage, View};
+use crate::data::{self, Capture, DataError, Split, TargetImage, View};
 use crate::gpu::{Context, ContextOptions};
 use crate::mesh::TriMesh;
 use crate::mesh::{mesh_at, FusionSettings, MAX_RESOLUTION};
 use crate::model::Model;
 use crate::run::checkpoint;
 use crate::train::session::Session;
-use crate::train::{TrainConfig, TrainerSnapshot};
-use std::cell::RefCell;
+use crate::train::{ConfigError, InitError, TrainConfig, TrainError, TrainerSnapshot};
+use std::cell::{RefCell, UnsafeCell};
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 pub const ST2DGS_OK: c_int = 0;
 pub const ST2DGS_INVALID_ARGUMENT: c_int = 1;
@@ -25,6 +24,8 @@ pub const ST2DGS_IO: c_int = 2;
 pub const ST2DGS_DEVICE: c_int = 3;
 pub const ST2DGS_CANCELLED: c_int = 4;
 pub const ST2DGS_INTERNAL: c_int = 5;
+pub const ST2DGS_CONFIG: c_int = 6;
+pub const ST2DGS_DATA: c_int = 7;
 
 thread_local! {
     static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
@@ -44,6 +45,50 @@ fn io(message: impl std::fmt::Display) -> Failure {
 
 fn device(message: impl std::fmt::Display) -> Failure {
     Failure(ST2DGS_DEVICE, message.to_string())
+}
+
+impl From<DataError> for Failure {
+    /// Files that cannot be read are I/O; files that read but do not make a
+    /// dataset are data.
+    fn from(e: DataError) -> Self {
+        let code = match e {
+            DataError::File(_) => ST2DGS_IO,
+            _ => ST2DGS_DATA,
+        };
+        Failure(code, e.to_string())
+    }
+}
+
+impl From<ConfigError> for Failure {
+    fn from(e: ConfigError) -> Self {
+        Failure(ST2DGS_CONFIG, e.to_string())
+    }
+}
+
+impl From<TrainError> for Failure {
+    /// The one mapping of what stops training to a status: the config, the
+    /// data (its initialisation included), or the device.
+    fn from(e: TrainError) -> Self {
+        let message = e.to_string();
+        let mut cause = &e;
+        while let TrainError::Step { source, .. } = cause {
+            cause = source;
+        }
+        let code = match cause {
+            TrainError::Config(_) | TrainError::Field(_) | TrainError::NoSuchWarmupFrame { .. } => {
+                ST2DGS_CONFIG
+            }
+            TrainError::Data(DataError::File(_))
+            | TrainError::Init(InitError::Data(DataError::File(_))) => ST2DGS_IO,
+            TrainError::Data(_) | TrainError::Init(_) | TrainError::NoImages => ST2DGS_DATA,
+            TrainError::Finished => ST2DGS_INVALID_ARGUMENT,
+            TrainError::Gpu(_)
+            | TrainError::TooLargeForDevice { .. }
+            | TrainError::Diverged { .. }
+            | TrainError::Step { .. } => ST2DGS_DEVICE,
+        };
+        Failure(code, message)
+    }
 }
 
 /// Frees a handle its create function returned (NULL is a no-op).
@@ -170,10 +215,27 @@ pub struct St2dgsDataset {
     dir: Option<PathBuf>,
 }
 
+/// A trainer handle. `st2dgs_trainer_cancel` may run on another thread
+/// while a call holds the handle, so no call forms a `&mut` to the whole
+/// handle: cancel touches only the flag, the other calls reach the session
+/// through the cell (the header's contract keeps them from overlapping).
 pub struct St2dgsTrainer {
+    /// A pending cancel: kept until a step sees it.
+    cancel: AtomicBool,
+    inner: UnsafeCell<TrainerState>,
+}
+
+struct TrainerState {
     ctx: Context,
     session: Session,
-    cancel: Arc<AtomicBool>,
+}
+
+/// The trainer behind `p`: its cancel flag and its state.
+unsafe fn trainer<'a>(
+    p: *mut St2dgsTrainer,
+) -> Result<(&'a AtomicBool, &'a mut TrainerState), Failure> {
+    let t = p.as_ref().ok_or_else(|| invalid("trainer is NULL"))?;
+    Ok((&t.cancel, &mut *t.inner.get()))
 }
 
 pub struct St2dgsModel {
@@ -239,10 +301,10 @@ fn load_training_views(
             "max_side {max_side}: 0 (native resolution) or at least 16 pixels"
         )));
     }
-    let capture = data::detect(dir).map_err(|e| io(e.to_string()))?;
-    let mut views = data::load_views(dir, Split::Train).map_err(|e| io(e.to_string()))?;
+    let capture = data::detect(dir)?;
+    let mut views = data::load_views(dir, Split::Train)?;
     data::limit_side(&mut views, max_side);
-    let images = data::load_images(&views).map_err(|e| io(e.to_string()))?;
+    let images = data::load_images(&views)?;
     Ok((views, images, capture))
 }
 
@@ -416,13 +478,12 @@ pub unsafe extern "C" fn st2dgs_trainer_create(
         };
         let config = if config_json.is_null() || text(config_json, "config_json")?.trim().is_empty()
         {
-            TrainConfig::preset(default_preset, capture).map_err(invalid)?
+            TrainConfig::preset(default_preset, capture)?
         } else {
             let s = text(config_json, "config_json")?;
             let value: serde_json::Value = serde_json::from_str(s)
-                .map_err(|e| invalid(format!("config_json: not valid JSON: {e}")))?;
-            TrainConfig::from_json(&value, default_preset, capture, "config_json")
-                .map_err(invalid)?
+                .map_err(|e| Failure(ST2DGS_CONFIG, format!("config_json: not valid JSON: {e}")))?;
+            TrainConfig::from_json(&value, default_preset, capture, "config_json")?
         };
         let background = config.background_colour(capture);
         let (session, _, _) = Session::new(
@@ -433,12 +494,13 @@ pub unsafe extern "C" fn st2dgs_trainer_create(
             d.dir.as_deref(),
             d.views.clone(),
             d.images.clone(),
-        )
-        .map_err(device)?;
+        )?;
         let trainer = St2dgsTrainer {
-            ctx: d.ctx.clone(),
-            session,
-            cancel: Arc::new(AtomicBool::new(false)),
+            cancel: AtomicBool::new(false),
+            inner: UnsafeCell::new(TrainerState {
+                ctx: d.ctx.clone(),
+                session,
+            }),
         };
         out(out_trainer, trainer, "out_trainer")
     })
@@ -452,13 +514,21 @@ pub unsafe extern "C" fn st2dgs_trainer_step(
     user_data: *mut c_void,
 ) -> c_int {
     guard(|| {
-        let t = handle(trainer, "trainer")?;
-        t.cancel.store(false, Ordering::SeqCst);
+        let (cancel, t) = self::trainer(trainer)?;
+        let cancelled = |done: u64| {
+            Failure(
+                ST2DGS_CANCELLED,
+                format!("cancelled after iteration {done}"),
+            )
+        };
         for _ in 0..iterations {
             if t.session.finished() {
                 break;
             }
-            let (iteration, _, log) = t.session.step().map_err(device)?;
+            if cancel.swap(false, Ordering::SeqCst) {
+                return Err(cancelled(t.session.iteration()));
+            }
+            let (iteration, _, log) = t.session.step()?;
             if let Some(callback) = progress {
                 let p = St2dgsProgress {
                     iteration,
@@ -468,21 +538,16 @@ pub unsafe extern "C" fn st2dgs_trainer_step(
                     surfels: log.surfels as u64,
                 };
                 if callback(user_data, &p) != 0 {
-                    t.cancel.store(true, Ordering::SeqCst);
+                    return Err(cancelled(iteration));
                 }
-            }
-            if t.cancel.load(Ordering::SeqCst) {
-                return Err(Failure(
-                    ST2DGS_CANCELLED,
-                    format!("cancelled after iteration {iteration}"),
-                ));
             }
         }
         Ok(())
     })
 }
 
-/// Safe from any thread while `st2dgs_trainer_step` runs on another.
+/// Safe from any thread, while `st2dgs_trainer_step` runs on another or
+/// before it: the step stops at its next iteration.
 #[no_mangle]
 pub unsafe extern "C" fn st2dgs_trainer_cancel(trainer: *mut St2dgsTrainer) -> c_int {
     guard(|| {
@@ -499,7 +564,7 @@ pub unsafe extern "C" fn st2dgs_trainer_progress(
     out_total: *mut u64,
 ) -> c_int {
     guard(|| {
-        let t = handle(trainer, "trainer")?;
+        let (_, t) = self::trainer(trainer)?;
         *out_done
             .as_mut()
             .ok_or_else(|| invalid("out_done is NULL"))? = t.session.iteration();
@@ -516,7 +581,7 @@ pub unsafe extern "C" fn st2dgs_trainer_model(
     out_model: *mut *mut St2dgsModel,
 ) -> c_int {
     guard(|| {
-        let t = handle(trainer, "trainer")?;
+        let (_, t) = self::trainer(trainer)?;
         let snapshot = t
             .session
             .trainer

@@ -113,6 +113,8 @@ fn header_matches_the_rust_exports() {
         ("ST2DGS_DEVICE", st2dgs_vk::capi::ST2DGS_DEVICE),
         ("ST2DGS_CANCELLED", st2dgs_vk::capi::ST2DGS_CANCELLED),
         ("ST2DGS_INTERNAL", st2dgs_vk::capi::ST2DGS_INTERNAL),
+        ("ST2DGS_CONFIG", st2dgs_vk::capi::ST2DGS_CONFIG),
+        ("ST2DGS_DATA", st2dgs_vk::capi::ST2DGS_DATA),
     ] {
         assert!(
             header.contains(&format!("{name} = {value}")),
@@ -150,7 +152,7 @@ fn c_example_trains_renders_and_meshes() {
     let exe = scratch.join("c_api");
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     let status = Command::new(&cc)
-        .args(["-std=c11", "-Wall", "-Wextra", "-Werror", "-I"])
+        .args(["-std=c11", "-pthread", "-Wall", "-Wextra", "-Werror", "-I"])
         .arg(root().join("include"))
         .arg(root().join("examples/c_api.c"))
         .arg("-L")
