@@ -45,10 +45,10 @@ fn main() {
             shaderc::TargetEnv::Vulkan,
             shaderc::EnvVersion::Vulkan1_2 as u32,
         );
-        // SPIR-V 1.3: spirv-reflect 0.2 cannot parse the 1.4+ entry-point interface lists.
+        // SPIR-V 1.3: every Vulkan 1.1+ driver takes it.
         options.set_target_spirv(shaderc::SpirvVersion::V1_3);
         options.set_optimization_level(shaderc::OptimizationLevel::Performance);
-        options.set_generate_debug_info(); // keeps block member names for spirv-reflect
+        options.set_generate_debug_info(); // keeps block member names for `src/gpu/reflect.rs`
         let inc = include_dir.clone();
         options.set_include_callback(move |requested, _kind, requester, _depth| {
             let file = inc.join(requested);

@@ -1,8 +1,8 @@
 //! st2dgs-vk: Space-time 2D Gaussian Splatting on raw Vulkan.
 //!
-//! Layers, bottom up: `gpu` (the only code that touches ash), `prims` (scan,
-//! radix sort, compaction on the GPU), and the CPU `reference` oracles the GPU
-//! kernels are tested against.
+//! The modules and how they depend on each other are drawn in README.md
+//! (*Layout*); `gpu` is the only code that touches ash, and the method they
+//! implement is `docs/method.md`.
 pub mod bench;
 pub mod camera;
 pub mod capi;
@@ -20,6 +20,9 @@ pub mod model;
 pub mod optim;
 pub mod prims;
 pub mod progress;
+/// The f64 oracles the GPU kernels are tested against: built for the tests
+/// and benchmarks (the `oracles` feature), not shipped.
+#[cfg(feature = "oracles")]
 pub mod reference;
 pub mod render;
 pub mod rng;

@@ -3,10 +3,47 @@
 //! model scored on a set of views.
 use crate::data::{TargetImage, View};
 use crate::model::Model;
-use crate::reference::loss::blur;
 use crate::render::{write_images, DepthKind, RenderError, RenderedImage};
 use serde_json::{json, Value};
 use std::path::Path;
+
+pub const SSIM_WINDOW: usize = 11;
+pub const SSIM_SIGMA: f64 = 1.5;
+
+/// The normalised 1D Gaussian of the SSIM window.
+pub fn gaussian_taps() -> [f64; SSIM_WINDOW] {
+    let mut g = [0.0; SSIM_WINDOW];
+    let half = (SSIM_WINDOW / 2) as f64;
+    for (i, v) in g.iter_mut().enumerate() {
+        let d = i as f64 - half;
+        *v = (-d * d / (2.0 * SSIM_SIGMA * SSIM_SIGMA)).exp();
+    }
+    let sum: f64 = g.iter().sum();
+    g.map(|v| v / sum)
+}
+
+/// 11x11 Gaussian filter with zero padding (as 3DGS's conv2d with padding 5).
+pub fn blur(p: &[f64], w: usize, h: usize) -> Vec<f64> {
+    let g = gaussian_taps();
+    let r = SSIM_WINDOW as isize / 2;
+    let pass = |src: &[f64], dx: isize, dy: isize| -> Vec<f64> {
+        let mut out = vec![0.0; w * h];
+        for y in 0..h as isize {
+            for x in 0..w as isize {
+                let mut s = 0.0;
+                for k in -r..=r {
+                    let (sx, sy) = (x + k * dx, y + k * dy);
+                    if sx >= 0 && sy >= 0 && sx < w as isize && sy < h as isize {
+                        s += g[(k + r) as usize] * src[sy as usize * w + sx as usize];
+                    }
+                }
+                out[y as usize * w + x as usize] = s;
+            }
+        }
+        out
+    };
+    pass(&pass(p, 1, 0), 0, 1)
+}
 
 /// Mean squared error over the RGB planes (3 x pixels, planar) of `a`
 /// against `b`; further planes are ignored.

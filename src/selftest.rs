@@ -1,8 +1,8 @@
 //! `st2dgs-vk selftest`: runs each GPU primitive on random data, compares it
 //! with the CPU reference and reports GPU time from timestamps.
 use crate::gpu::{Buffer, Context, Recorder, Result};
+use crate::prims::cpu;
 use crate::prims::{Compact, Count, RadixSort, Scan, ScanConfig, SortConfig};
-use crate::reference;
 use crate::rng::Pcg32;
 
 pub struct CheckResult {
@@ -46,7 +46,7 @@ pub fn run(ctx: &Context, n: usize) -> Result<Vec<CheckResult>> {
     results.push(CheckResult {
         name: "exclusive scan".into(),
         elements: n,
-        ok: out.download()? == reference::prims::exclusive_scan(&input),
+        ok: out.download()? == cpu::exclusive_scan(&input),
         gpu_ms: gpu_ms(&times, "scan"),
     });
 
@@ -59,7 +59,7 @@ pub fn run(ctx: &Context, n: usize) -> Result<Vec<CheckResult>> {
     sort.record(&mut rec, &keys, &values, Count::Host(n as u32), 32)?;
     rec.end_scope();
     let times = rec.submit()?;
-    let expected = reference::prims::sort_pairs(&keys_host, &values_host, 32);
+    let expected = cpu::sort_pairs(&keys_host, &values_host, 32);
     results.push(CheckResult {
         name: "radix sort (32-bit keys + values)".into(),
         elements: n,
@@ -76,7 +76,7 @@ pub fn run(ctx: &Context, n: usize) -> Result<Vec<CheckResult>> {
     compact.record(&mut rec, &flags, &packed, &kept, Count::Host(n as u32))?;
     rec.end_scope();
     let times = rec.submit()?;
-    let expected = reference::prims::compact(&flags_host);
+    let expected = cpu::compact(&flags_host);
     let kept_n = kept.download()?[0] as usize;
     results.push(CheckResult {
         name: "stream compaction".into(),

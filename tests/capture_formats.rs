@@ -351,6 +351,20 @@ fn bad_colmap_models_fail_naming_file_and_field() {
     std::fs::write(&images, text.replacen("\n1 ", "\n1 nan ", 1)).unwrap();
     let e = error(&dir);
     assert!(e.contains("images.txt") && e.contains("line 4"), "{e}");
+    // Without the 2D points line after each image, every other image would
+    // be taken for points: refused, naming the line.
+    let image_lines: String = text
+        .lines()
+        .filter(|l| l.starts_with('#') || l.contains("cam"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert!(image_lines.lines().filter(|l| l.contains("cam")).count() >= 2);
+    std::fs::write(&images, image_lines).unwrap();
+    let e = error(&dir);
+    assert!(
+        e.contains("images.txt") && e.contains("line 5") && e.contains("2D points"),
+        "{e}"
+    );
 }
 
 #[test]

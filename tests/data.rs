@@ -86,28 +86,41 @@ fn synthetic_panoptic_cameras_reproduce_their_images() {
     }
 }
 
+/// The real datasets beside the repository (`ST2DGS_SHARED_DATA`, default
+/// `../shared/data`). Their tests are ignored by default, so a clone without
+/// them cannot pass by skipping; `.ci/test` runs them where the folder is.
+fn shared_data(name: &str) -> PathBuf {
+    let root = std::env::var_os("ST2DGS_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
+    let dir = root.join(name);
+    assert!(
+        dir.is_dir(),
+        "{} is missing: set ST2DGS_SHARED_DATA to the folder holding {name}",
+        dir.display()
+    );
+    dir
+}
+
 #[test]
-fn shared_real_datasets_load_when_present() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
-    let jj = root.join("dnerf/jumpingjacks");
-    if jj.is_dir() {
-        let test = load_views(&jj, Split::Test).unwrap();
-        assert!(!test.is_empty());
-        assert_eq!((test[0].camera.width, test[0].camera.height), (800, 800));
-        assert!(test.iter().all(|v| v.image.is_file()));
-    } else {
-        eprintln!("skipped: {} not present", jj.display());
-    }
-    let pan = root.join("panoptic-basketball-24");
-    if pan.is_dir() {
-        let train = load_views(&pan, Split::Train).unwrap();
-        assert_eq!(train.len(), 24 * 27);
-        assert!(train.iter().all(|v| v.image.is_file() && v.mask.is_some()));
-        let test = load_views(&pan, Split::Test).unwrap();
-        assert_eq!(test.len(), 24 * 4);
-    } else {
-        eprintln!("skipped: {} not present", pan.display());
-    }
+#[ignore = "needs the real D-NeRF data (ST2DGS_SHARED_DATA); .ci/test runs it when present"]
+fn real_dnerf_scene_loads() {
+    let jj = shared_data("dnerf/jumpingjacks");
+    let test = load_views(&jj, Split::Test).unwrap();
+    assert!(!test.is_empty());
+    assert_eq!((test[0].camera.width, test[0].camera.height), (800, 800));
+    assert!(test.iter().all(|v| v.image.is_file()));
+}
+
+#[test]
+#[ignore = "needs the real Panoptic clip (ST2DGS_SHARED_DATA); .ci/test runs it when present"]
+fn real_panoptic_clip_loads() {
+    let pan = shared_data("panoptic-basketball-24");
+    let train = load_views(&pan, Split::Train).unwrap();
+    assert_eq!(train.len(), 24 * 27);
+    assert!(train.iter().all(|v| v.image.is_file() && v.mask.is_some()));
+    let test = load_views(&pan, Split::Test).unwrap();
+    assert_eq!(test.len(), 24 * 4);
 }
 
 fn error(dir: &Path) -> String {

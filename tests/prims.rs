@@ -1,8 +1,8 @@
 //! GPU scan, radix sort and compaction against the CPU reference (lavapipe).
 mod common;
 use st2dgs_vk::gpu::{Buffer, Context, Recorder};
+use st2dgs_vk::prims::cpu;
 use st2dgs_vk::prims::{Compact, Count, RadixSort, Scan, ScanConfig, SortConfig};
-use st2dgs_vk::reference::prims as cpu;
 use st2dgs_vk::rng::Pcg32;
 
 const SIZES: &[usize] = &[0, 1, 7, 255, 256, 257, 100_000, (1 << 20) + 3];

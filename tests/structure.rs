@@ -1,7 +1,8 @@
 //! The crate's shape, read from its sources: the top-level modules of
 //! `src/` import each other without cycles, the C ABI is a leaf nothing
-//! imports, the jobs are imported by the C ABI alone, and functions stay
-//! short (a ratchet: the listed long ones may only shrink).
+//! imports, the jobs are imported by the C ABI alone, functions stay short,
+//! nothing cites a file outside the repository, and the README stays an
+//! entry point whose links (and those of `docs/`) resolve.
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
@@ -248,4 +249,137 @@ fn function_lengths_are_read_from_rustfmt_layout() {
         function_lengths(text),
         [("a".to_string(), 3), ("b".to_string(), 5)]
     );
+}
+
+/// Every text file of the repository a maintainer reads: sources, kernels,
+/// tests, scripts and documents.
+fn repository_texts() -> Vec<(PathBuf, String)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = vec![
+        root.join("README.md"),
+        root.join("build.rs"),
+        root.join("Cargo.toml"),
+    ];
+    let mut folders: Vec<PathBuf> = [
+        "src", "glsl", "tests", "benches", "examples", "include", "docs", ".ci",
+    ]
+    .iter()
+    .map(|d| root.join(d))
+    .collect();
+    while let Some(folder) = folders.pop() {
+        for entry in std::fs::read_dir(&folder).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                folders.push(path);
+            } else {
+                files.push(path);
+            }
+        }
+    }
+    files.sort();
+    // Pictures and other binary files are not text: skipped.
+    files
+        .into_iter()
+        .filter_map(|p| std::fs::read_to_string(&p).ok().map(|t| (p, t)))
+        .collect()
+}
+
+#[test]
+fn nothing_cites_a_file_outside_the_repository() {
+    // The method's sources outside the project; docs/method.md is its account.
+    let outside = [
+        "NOTES §",
+        "NOTES.md",
+        "shared/method",
+        "paper.tex",
+        "ENGINE.md",
+        "STYLE.md",
+    ];
+    let me = Path::new(file!()).file_name().unwrap();
+    let mut problems = Vec::new();
+    for (path, text) in repository_texts() {
+        if path.file_name() == Some(me) {
+            continue;
+        }
+        for (i, line) in text.lines().enumerate() {
+            if let Some(word) = outside.iter().find(|w| line.contains(*w)) {
+                problems.push(format!("{}:{}: cites {word}", path.display(), i + 1));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+}
+
+/// GitHub's anchor of a heading: lower case, punctuation dropped, spaces as
+/// hyphens.
+fn anchor(heading: &str) -> String {
+    heading
+        .trim()
+        .to_lowercase()
+        .chars()
+        .filter(|c| c.is_alphanumeric() || *c == ' ' || *c == '-' || *c == '_')
+        .map(|c| if c == ' ' { '-' } else { c })
+        .collect()
+}
+
+/// The relative link targets of a Markdown text (`](target)`), without
+/// web addresses.
+fn links(text: &str) -> Vec<String> {
+    text.split("](")
+        .skip(1)
+        .filter_map(|rest| rest.split(')').next())
+        .filter(|t| !t.contains("://") && !t.starts_with("mailto:"))
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn the_readme_is_short_and_every_document_link_resolves() {
+    assert_eq!(anchor("4. Meshing and metrics"), "4-meshing-and-metrics");
+    assert_eq!(
+        anchor("Viewer (`view`, `src/view/`)"),
+        "viewer-view-srcview"
+    );
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let lines = readme.lines().count();
+    assert!(
+        lines <= 300,
+        "README.md has {lines} lines: at most 300 (details go to docs/)"
+    );
+    let mut documents = vec![root.join("README.md")];
+    for entry in std::fs::read_dir(root.join("docs")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "md") {
+            documents.push(path);
+        }
+    }
+    let mut problems = Vec::new();
+    for doc in &documents {
+        let text = std::fs::read_to_string(doc).unwrap();
+        for link in links(&text) {
+            let (file, fragment) = link.split_once('#').unwrap_or((&link, ""));
+            let target = if file.is_empty() {
+                doc.clone()
+            } else {
+                doc.parent().unwrap().join(file)
+            };
+            if !target.exists() {
+                problems.push(format!("{}: {link}: no such file", doc.display()));
+                continue;
+            }
+            if fragment.is_empty() {
+                continue;
+            }
+            let headings = std::fs::read_to_string(&target).unwrap_or_default();
+            let found = headings
+                .lines()
+                .filter(|l| l.starts_with('#'))
+                .any(|l| anchor(l.trim_start_matches('#')) == fragment);
+            if !found {
+                problems.push(format!("{}: {link}: no such heading", doc.display()));
+            }
+        }
+    }
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
 }

@@ -6,7 +6,7 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) writeonly buffer Out { float result[]; };
+layout(set = 0, binding = 0) writeonly buffer Out { float result[]; };  // [invocations] one sum each
 layout(push_constant) uniform Push { uint iterations; float seed; } pc;
 
 void main() {

@@ -24,14 +24,19 @@
 #include "surfel_buffers.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Planes { vec4 planes4[]; };
+// N = surfels (pc.count). The field's planes and MLP, read, laid out as in forward.comp.
+layout(set = 0, binding = 0) readonly buffer Planes { vec4 planes4[]; };  // [plane floats / 4]
+// the flat MLP array as MLP_CHUNKS consecutive 64 KiB uniform blocks
 layout(set = 0, binding = 1) uniform MlpChunk { vec4 v[MLP_CHUNK_VEC4S]; } mlp_chunk[MLP_CHUNKS];
-layout(set = 0, binding = 2) readonly buffer Means { float means[]; };
-layout(set = 0, binding = 3) readonly buffer OpacityLogits { float opacity_logits[]; };
+layout(set = 0, binding = 2) readonly buffer Means { float means[]; };  // [N, 3] canonical, world space
+layout(set = 0, binding = 3) readonly buffer OpacityLogits { float opacity_logits[]; };  // [N] canonical
+// Bindings 4..7: dL/d(deformed geometry), read; 8..11: dL/d(canonical geometry), +=
+// (shapes in surfel_buffers.glsl).
 SURFEL_GEOMETRY_OF(4, readonly, VOut, v_out_)
 SURFEL_GEOMETRY_OF(8, , V, v_)
-layout(set = 0, binding = 12) buffer VPlanes { float v_planes[]; };
-layout(set = 0, binding = 13) buffer VMlp { float v_mlp[]; };
+layout(set = 0, binding = 12) buffer VPlanes { float v_planes[]; };  // [plane floats] dL/dplanes, += atomics
+layout(set = 0, binding = 13) buffer VMlp { float v_mlp[]; };        // [MLP floats] dL/dMLP, += atomics
+// [slots, N] vec4, slot-major: the forward's activations at the same parameters and time (act_at)
 layout(set = 0, binding = 14) readonly buffer Activations { vec4 activations[]; };
 
 const uint STAGE = 8192u;

@@ -16,10 +16,17 @@
 #include "surfel_buffers.glsl"
 layout(local_size_x_id = 0) in;
 
+// N = surfels (pc.count). The field's parameters (layouts in field.glsl). Planes: [plane floats / 4]
+// vec4, levels x 6 planes back to back, texel (i, j) channel c at the plane's offset + (j w + i) C + c
 layout(set = 0, binding = 0) readonly buffer Planes { vec4 planes4[]; };
+// the flat MLP array (FieldConfig::mlp_layout), bound as MLP_CHUNKS consecutive 64 KiB uniform blocks
 layout(set = 0, binding = 1) uniform MlpChunk { vec4 v[MLP_CHUNK_VEC4S]; } mlp_chunk[MLP_CHUNKS];
+// Bindings 2..5: canonical geometry (world space), read; 6..9: the deformed geometry, overwritten
+// (shapes in surfel_buffers.glsl).
 SURFEL_GEOMETRY(2, readonly)
 SURFEL_GEOMETRY_OF(6, writeonly, Out, out_)
+// [slots, N] vec4, slots = FieldConfig::activation_floats / 4, slot-major (act_at, field.glsl):
+// what the backward reads; written only when store_activations = 1 (else a 4-float dummy)
 layout(set = 0, binding = 10) writeonly buffer Activations { vec4 activations[]; };
 
 // Each invocation deforms SPI surfels (workgroup-size apart), so every

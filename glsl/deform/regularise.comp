@@ -1,6 +1,6 @@
 #version 450
 // One invocation per plane float (level, plane, texel, channel): adds the
-// gradient of the plane regularisers (4DGaussians; NOTES §3) to v_planes and
+// gradient of the plane regularisers (4DGaussians; docs/method.md §3) to v_planes and
 // the loss to loss[0] (subgroup sum, one atomic per subgroup):
 // smoothness = mean over a plane of the squared second difference along its
 // height axis (spatial weight for xy/xz/yz, time weight for xt/yt/zt), plus
@@ -12,9 +12,10 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Planes { float planes[]; };
-layout(set = 0, binding = 1) buffer VPlanes { float v_planes[]; };
-layout(set = 0, binding = 2) buffer Loss { float loss[]; };
+// The field's plane array: pc.total floats, every level's six planes (layout in field.glsl).
+layout(set = 0, binding = 0) readonly buffer Planes { float planes[]; };  // [total]
+layout(set = 0, binding = 1) buffer VPlanes { float v_planes[]; };        // [total] dL/dplanes, +=
+layout(set = 0, binding = 2) buffer Loss { float loss[]; };  // [1] the regulariser loss, += (its own buffer)
 layout(push_constant) uniform Push {
     uvec4 spatial_res;
     uint time_res;

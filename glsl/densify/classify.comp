@@ -1,6 +1,6 @@
 #version 450
 // One invocation per surfel: decides what densification makes of it (2DGS,
-// NOTES §2) and writes how many surfels it becomes (out_counts, the scan's
+// docs/method.md §2) and writes how many surfels it becomes (out_counts, the scan's
 // input) and how (actions: 1 = keep a copy, 2 = add a clone, 4 = replace it
 // by two split children). Opacity below min_opacity prunes everything it
 // would become; a kept copy is also pruned when too large in the world or
@@ -8,13 +8,15 @@
 // pruned when too large in the world (they have no screen radius yet).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "densify.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer LogScales { vec2 log_scales[]; };
-layout(set = 0, binding = 1) readonly buffer OpacityLogits { float opacity_logits[]; };
-layout(set = 0, binding = 2) readonly buffer Stats { float stats[]; };
-layout(set = 0, binding = 3) writeonly buffer OutCounts { uint out_counts[]; };
-layout(set = 0, binding = 4) writeonly buffer Actions { uint actions[]; };
+// N = surfels (pc.count).
+layout(set = 0, binding = 0) readonly buffer LogScales { vec2 log_scales[]; };          // [N] world units
+layout(set = 0, binding = 1) readonly buffer OpacityLogits { float opacity_logits[]; };  // [N]
+layout(set = 0, binding = 2) readonly buffer Stats { float stats[]; };  // [N, STATS_FLOATS] (STATS_*)
+layout(set = 0, binding = 3) writeonly buffer OutCounts { uint out_counts[]; };  // [N] 0..2, the scan's input
+layout(set = 0, binding = 4) writeonly buffer Actions { uint actions[]; };       // [N] ACTION_* bits
 layout(push_constant) uniform Push {
     uint count;
     float grad_threshold;
@@ -28,8 +30,8 @@ layout(push_constant) uniform Push {
 void main() {
     uint i = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
     if (i >= pc.count) return;
-    float seen = stats[3u * i + 1u];
-    float grad = seen > 0.0 ? stats[3u * i] / seen : 0.0;
+    float seen = stats[STATS_FLOATS * i + STATS_SEEN];
+    float grad = seen > 0.0 ? stats[STATS_FLOATS * i] / seen : 0.0;  // STATS_GRAD (offset 0)
     bool candidate = grad >= pc.grad_threshold;
     vec2 s = exp(log_scales[i]);
     float largest = max(s.x, s.y);
@@ -37,16 +39,17 @@ void main() {
     bool split = candidate && !clone;
     float opacity = 1.0 / (1.0 + exp(-opacity_logits[i]));
     bool too_big = largest > pc.max_world_scale;
-    bool screen_big = pc.max_screen > 0.0 && stats[3u * i + 2u] > pc.max_screen;
+    bool screen_big = pc.max_screen > 0.0 && stats[STATS_FLOATS * i + STATS_MAX_RADIUS] > pc.max_screen;
     uint a = 0u;
     if (opacity >= pc.min_opacity) {
         if (split) {
-            if (!(largest / pc.split_shrink > pc.max_world_scale)) a = 4u;
+            if (!(largest / pc.split_shrink > pc.max_world_scale)) a = ACTION_SPLIT;
         } else {
-            if (!too_big && !screen_big) a |= 1u;
-            if (clone && !too_big) a |= 2u;
+            if (!too_big && !screen_big) a |= ACTION_KEEP;
+            if (clone && !too_big) a |= ACTION_CLONE;
         }
     }
     actions[i] = a;
+    // One per kept copy and clone, two for a split (the bits of ACTION_*).
     out_counts[i] = (a & 1u) + ((a >> 1u) & 1u) + 2u * ((a >> 2u) & 1u);
 }

@@ -6,9 +6,10 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) buffer OpacityLogits { float opacity_logits[]; };
-layout(set = 0, binding = 1) buffer Moment1 { float m1[]; };
-layout(set = 0, binding = 2) buffer Moment2 { float m2[]; };
+// N = surfels (pc.count); the opacity group's parameters and Adam moments, updated in place.
+layout(set = 0, binding = 0) buffer OpacityLogits { float opacity_logits[]; };  // [N] clamped to max_logit
+layout(set = 0, binding = 1) buffer Moment1 { float m1[]; };                    // [N] zeroed
+layout(set = 0, binding = 2) buffer Moment2 { float m2[]; };                    // [N] zeroed
 layout(push_constant) uniform Push { uint count; float max_logit; } pc;
 
 void main() {

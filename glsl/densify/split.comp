@@ -6,16 +6,19 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "surfel.glsl"
+#include "densify.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer OldMeans { float old_means[]; };
-layout(set = 0, binding = 1) readonly buffer OldQuats { vec4 old_quats[]; };
-layout(set = 0, binding = 2) readonly buffer OldLogScales { vec2 old_log_scales[]; };
-layout(set = 0, binding = 3) buffer NewMeans { float new_means[]; };
-layout(set = 0, binding = 4) buffer NewLogScales { vec2 new_log_scales[]; };
-layout(set = 0, binding = 5) readonly buffer Sources { uint sources[]; };
-layout(set = 0, binding = 6) readonly buffer Kinds { uint kinds[]; };
-layout(set = 0, binding = 7) readonly buffer NewCount { uint new_count[]; };
+// N = old surfels, M = new_count[0]; the old parameters (world space) and the gathered new ones,
+// of which split children's means and log-scales are overwritten.
+layout(set = 0, binding = 0) readonly buffer OldMeans { float old_means[]; };          // [N, 3]
+layout(set = 0, binding = 1) readonly buffer OldQuats { vec4 old_quats[]; };           // [N] (w, x, y, z)
+layout(set = 0, binding = 2) readonly buffer OldLogScales { vec2 old_log_scales[]; };  // [N]
+layout(set = 0, binding = 3) buffer NewMeans { float new_means[]; };                   // [M, 3]
+layout(set = 0, binding = 4) buffer NewLogScales { vec2 new_log_scales[]; };           // [M]
+layout(set = 0, binding = 5) readonly buffer Sources { uint sources[]; };   // [M] old index (expand.comp)
+layout(set = 0, binding = 6) readonly buffer Kinds { uint kinds[]; };       // [M] KIND_*
+layout(set = 0, binding = 7) readonly buffer NewCount { uint new_count[]; };  // [1] M
 layout(push_constant) uniform Push { uint seed; float split_shrink; } pc;
 
 uint pcg_hash(uint v) {
@@ -28,9 +31,9 @@ float uniform01(uint v) { return (float(pcg_hash(v) >> 8u) + 0.5) / 16777216.0; 
 
 void main() {
     uint j = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
-    if (j >= new_count[0] || kinds[j] < 2u) return;
+    if (j >= new_count[0] || kinds[j] < KIND_SPLIT_0) return;
     uint parent = sources[j];
-    uint key = pcg_hash(pc.seed ^ pcg_hash(parent * 2u + (kinds[j] - 2u)));
+    uint key = pcg_hash(pc.seed ^ pcg_hash(parent * 2u + (kinds[j] - KIND_SPLIT_0)));
     // Box-Muller: two independent standard normals.
     float r = sqrt(-2.0 * log(uniform01(key)));
     float phi = 6.28318530718 * uniform01(key + 1u);

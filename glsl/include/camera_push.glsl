@@ -3,8 +3,8 @@
 layout(push_constant) uniform Push {
     mat4 world_to_camera;
     vec4 intrinsics;  // fx, fy, cx, cy with the principal point shifted by -0.5
-    uint count;
-    uint sh_degree;
+    uint count;      // surfels N
+    uint sh_degree;  // active SH degree, 0..3
     uint color_stride;  // 48: SH coefficients; 3: RGB used as is
     uint width;
     uint height;

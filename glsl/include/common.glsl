@@ -17,4 +17,11 @@ uvec3 split_groups(uint groups) {
     return uvec3(groups == 0u ? 0u : ceil_div(groups, y), y, 1u);
 }
 
+// The record prims/dispatch_args.comp writes at `at` (5 u32; host:
+// prims::GridFromCount::meta, at 0): an indirect dispatch's arguments, then
+// what the dispatched kernels read back as their element count.
+const uint ARGS_GRID = 0u;     // [0..3) workgroups x, y, z (split_groups)
+const uint ARGS_DERIVED = 3u;  // groups * multiplier (the radix sort's histogram length)
+const uint ARGS_COUNT = 4u;    // the element count, clamped to the capacity
+
 #endif

@@ -1,4 +1,4 @@
-// The deformation field's layout and sampling (NOTES §3), mirrored by
+// The deformation field's layout and sampling (docs/method.md §3), mirrored by
 // src/deform/mod.rs (FieldConfig::plane_layout, mlp_layout) and
 // src/reference/deform.rs.
 #ifndef FIELD_GLSL
@@ -13,13 +13,13 @@ const uint HEAD_OUT[4] = uint[4](3u, 4u, 2u, 1u);
 
 layout(push_constant) uniform Push {
     vec4 aabb_min;      // xyz; w = the time t in [0, 1]
-    vec4 aabb_max;
-    uvec4 spatial_res;  // per level
-    uint time_res;
-    uint channels;
+    vec4 aabb_max;      // xyz; w unused
+    uvec4 spatial_res;  // texels along x, y, z per level (levels <= 4)
+    uint time_res;      // texels along t
+    uint channels;      // C per texel and level, a multiple of 4
     uint levels;
     uint width;         // MLP width W
-    uint count;
+    uint count;         // surfels N
     uint opacity_mode;
     uint store_activations;  // forward only: 1 = keep what the backward reads
 } pc;

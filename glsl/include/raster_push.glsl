@@ -4,7 +4,7 @@ layout(push_constant) uniform Push {
     uint height;
     uint tiles_x;
     uint tiles_y;
-    vec4 background;
+    vec4 background;  // RGB composited under the remaining transmittance; w unused
 } pc;
 
 // The pixel this invocation owns in its 16x16 tile (one workgroup per tile).

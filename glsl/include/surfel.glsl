@@ -1,4 +1,4 @@
-// Surfel maths shared by the raster kernels (NOTES §1, 2DGS). Mirrors
+// Surfel maths shared by the raster kernels (docs/method.md §1, 2DGS). Mirrors
 // src/splat/mod.rs (constants) and src/reference/raster.rs (formulas).
 #ifndef SURFEL_GLSL
 #define SURFEL_GLSL
@@ -23,7 +23,8 @@ float hit_depth(vec2 uv, vec3 tw, bool surfel_branch) {
     return surfel_branch ? uv.x * tw.x + uv.y * tw.y + tw.z : tw.z;
 }
 
-// Output planes (src/splat/mod.rs `channel`).
+// Output planes (src/splat/mod.rs `channel`): `maps` is [ALL = 14, H, W] planar,
+// plane k of pixel (x, y) at k * H*W + y * W + x; `v_maps` holds the first 10.
 const uint CH_RED = 0u;
 const uint CH_ALPHA = 3u;
 const uint CH_DEPTH = 4u;
@@ -35,18 +36,35 @@ const uint CH_M1 = 11u;
 const uint CH_M2 = 12u;
 const uint CH_M_SHIFT = 13u;
 
-// What preprocess hands the rasterizer, per surfel (80 bytes).
+// What preprocess hands the rasterizer, per surfel (80 bytes = 20 floats:
+// src/splat/raster.rs PROJECTED_FLOATS). Tu, Tv map to pixels (pixel centres
+// at integers), Tw to camera depth.
 struct Projected {
-    vec4 tu_cx;         // row Tu of the ray-splat transform, 2D centre x
-    vec4 tv_cy;         // row Tv, 2D centre y
-    vec4 tw_opacity;    // row Tw (camera depth row), opacity
+    vec4 tu_cx;         // row Tu of the ray-splat transform, 2D centre x (pixels)
+    vec4 tv_cy;         // row Tv, 2D centre y (pixels)
+    vec4 tw_opacity;    // row Tw (camera depth row), opacity (activated)
     vec4 color_radius;  // RGB, screen radius in pixels
     vec4 normal_depth;  // view-space normal facing the camera, camera z of the centre
 };
 
-// Floats per surfel of the raster backward's accumulators:
-// dL/dTu, dL/dTv, dL/dTw, dL/dcentre, dL/dopacity, dL/dcolor, dL/dnormal.
-const uint V_PROJECTED = 18u;
+// The raster backward's per-surfel gradient record in `v_projected`
+// (V_PROJECTED floats per surfel, zeroed by the host, summed over pixels with
+// float atomics by raster/backward.comp, read by raster/preprocess_backward.comp;
+// host: src/splat/raster.rs V_PROJECTED). Offsets of its fields:
+const uint VP_TU = 0u;        // dL/dTu, 3 floats
+const uint VP_TV = 3u;        // dL/dTv, 3 floats
+const uint VP_TW = 6u;        // dL/dTw, 3 floats
+const uint VP_CENTRE = 9u;    // dL/d(2D centre), 2 floats (pixels)
+const uint VP_OPACITY = 11u;  // dL/dopacity (activated, not the logit)
+const uint VP_COLOR = 12u;    // dL/d(RGB), 3 floats
+const uint VP_NORMAL = 15u;   // dL/d(view-space normal), 3 floats
+const uint V_PROJECTED = 18u; // floats per surfel
+
+// Slots of the raster's `counts` (3 u32, host-zeroed per frame; read back by
+// Rasterizer::finish_frame, slot 1 feeds the tile sort's count).
+const uint COUNT_PAIRS_WANTED = 0u;   // pairs the frame needs (emit_keys)
+const uint COUNT_PAIRS_WRITTEN = 1u;  // pairs emitted, at most the capacity (emit_keys)
+const uint COUNT_LONGEST_TILE = 2u;   // longest tile list (forward, atomicMax)
 
 // Columns: tangent u, tangent v, normal; q = (w, x, y, z), unit.
 mat3 quat_to_rotation(vec4 q) {
@@ -152,8 +170,9 @@ uvec4 tile_box(vec2 lo, vec2 hi, uvec2 tiles) {
 // the row. Like 2DGS's rounding of the box, f32 may move a tile at the
 // edge, where alpha is at its cutoff; both passes evaluate rows with
 // `precise`, so they agree on every tile.
+// 64 bytes = 16 u32 per surfel (src/splat/raster.rs allocates capacity * 16).
 struct TileCover {
-    uvec4 rect;
+    uvec4 rect;    // tiles [x0, y0, x1, y1)
     vec4 ellipse;  // centre, half-height (< 0: no ellipse, whole rows), alpha
     vec4 shape;    // beta, gamma, y of its rightmost and leftmost points (relative)
     vec4 disk;     // centre, radius^2

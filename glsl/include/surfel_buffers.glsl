@@ -5,6 +5,13 @@
 // SURFEL_GEOMETRY declares blocks Means .. OpacityLogits holding means ..
 // opacity_logits; SURFEL_GEOMETRY_OF(FIRST, ACCESS, Out, out_) declares
 // OutMeans .. holding out_means .. (glslang pastes onto a named prefix only).
+// N = surfels (the set's count; buffers may be larger). Per binding:
+//   FIRST      Means          float [N, 3] interleaved xyz, world space
+//   FIRST + 1  Quats          vec4  [N] rotation (w, x, y, z), not normalised
+//   FIRST + 2  LogScales      vec2  [N] log of the tangent-plane scales (s_u, s_v), world units
+//   FIRST + 3  OpacityLogits  float [N] opacity before the sigmoid
+// The same shapes hold for gradient sets (dL/d of each array; kernels ADD into
+// read-write ones).
 #ifndef SURFEL_BUFFERS_GLSL
 #define SURFEL_BUFFERS_GLSL
 

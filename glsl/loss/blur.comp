@@ -15,8 +15,8 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Src { float src[]; };    // [planes][height][width]
-layout(set = 0, binding = 1) writeonly buffer Dst { float dst[]; };   // [planes][height][width]
+layout(set = 0, binding = 0) readonly buffer Src { float src[]; };    // [planes, H, W] planar
+layout(set = 0, binding = 1) writeonly buffer Dst { float dst[]; };   // [planes, H, W] planar, overwritten
 #include "loss_push.glsl"
 
 const float TAPS[11] = float[11](

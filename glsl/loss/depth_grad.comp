@@ -6,10 +6,13 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "surfel.glsl"
+#include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };
-layout(set = 0, binding = 1) readonly buffer DPoints { float dpoints[]; };
+// n = H*W pixels, every image buffer planar.
+layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };        // [14, H, W] raster planes CH_*
+layout(set = 0, binding = 1) readonly buffer DPoints { float dpoints[]; };  // [DPOINTS_PLANES, H, W]
+// [10, H, W] dL/d(raster plane): += into CH_MEDIAN_DEPTH, or CH_DEPTH and CH_ALPHA
 layout(set = 0, binding = 2) buffer VMaps { float v_maps[]; };
 #include "loss_push.glsl"
 
@@ -25,8 +28,8 @@ void main() {
     if (p >= n) return;
     int x = int(p % pc.width), y = int(p / pc.width);
     // dx(x') = P(x'+1) - P(x'-1): P(x) enters dx(x-1) with + and dx(x+1) with -.
-    vec3 v_point = stored(0u, x - 1, y, n) - stored(0u, x + 1, y, n)
-                 + stored(3u, x, y - 1, n) - stored(3u, x, y + 1, n);
+    vec3 v_point = stored(DPOINTS_DX, x - 1, y, n) - stored(DPOINTS_DX, x + 1, y, n)
+                 + stored(DPOINTS_DY, x, y - 1, n) - stored(DPOINTS_DY, x, y + 1, n);
     vec2 uv = (vec2(x, y) + 0.5 - pc.intrinsics.zw) / pc.intrinsics.xy;
     float v_depth = dot(v_point, vec3(uv, 1.0));
     if (pc.median_depth != 0u) {

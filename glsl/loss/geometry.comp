@@ -1,5 +1,5 @@
 #version 450
-// One invocation per pixel: the geometry and mask losses (NOTES §2) and
+// One invocation per pixel: the geometry and mask losses (docs/method.md §2) and
 // their gradients into v_maps. Normal consistency: 1 - N·(n_d·alpha) with N
 // the rendered normal, n_d the normal of the back-projected depth map (central
 // differences, facing the camera, zero on the border), alpha detached;
@@ -13,13 +13,17 @@
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
 #include "surfel.glsl"
+#include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };
-layout(set = 0, binding = 1) readonly buffer Target { float target[]; };  // plane 3: mask
+// n = H*W pixels, every image buffer planar.
+layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };      // [14, H, W] raster planes CH_*
+layout(set = 0, binding = 1) readonly buffer Target { float target[]; };  // [4, H, W]; reads TARGET_MASK
+// [10, H, W] dL/d(raster plane): overwrites CH_ALPHA .. CH_DISTORTION (depth_grad.comp then adds);
+// photometric_grad.comp writes RGB
 layout(set = 0, binding = 2) writeonly buffer VMaps { float v_maps[]; };
-layout(set = 0, binding = 3) writeonly buffer DPoints { float dpoints[]; };
-layout(set = 0, binding = 4) buffer Loss { float loss[]; };
+layout(set = 0, binding = 3) writeonly buffer DPoints { float dpoints[]; };  // [DPOINTS_PLANES, H, W]
+layout(set = 0, binding = 4) buffer Loss { float loss[]; };  // [slot::COUNT], += slots 1..3 (LOSS_*)
 #include "loss_push.glsl"
 
 float depth_at(uint p, uint n) {
@@ -63,12 +67,12 @@ void main() {
         }
         for (uint k = 0u; k < 3u; ++k) {
             v_maps[(CH_NORMAL + k) * n + p] = v_n[k];
-            dpoints[k * n + p] = v_dx[k];
-            dpoints[(3u + k) * n + p] = v_dy[k];
+            dpoints[k * n + p] = v_dx[k];  // DPOINTS_DX (plane 0)
+            dpoints[(DPOINTS_DY + k) * n + p] = v_dy[k];
         }
         float v_alpha = 0.0;
         if (pc.use_mask != 0u) {
-            float d = alpha - target[3u * n + p];
+            float d = alpha - target[TARGET_MASK * n + p];
             mask_loss = abs(d) * inv;
             v_alpha = pc.mask_weight * sign(d) * inv;
         }
@@ -80,8 +84,8 @@ void main() {
     }
     vec3 sums = subgroupAdd(vec3(normal_loss, mask_loss, distortion));
     if (subgroupElect()) {
-        atomicAdd(loss[1], sums.x);
-        atomicAdd(loss[2], sums.y);
-        atomicAdd(loss[3], sums.z);
+        atomicAdd(loss[LOSS_NORMAL], sums.x);
+        atomicAdd(loss[LOSS_MASK], sums.y);
+        atomicAdd(loss[LOSS_DISTORTION], sums.z);
     }
 }

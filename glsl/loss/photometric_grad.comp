@@ -7,13 +7,17 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
+#include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };
-layout(set = 0, binding = 1) readonly buffer Target { float target[]; };
+// n = H*W pixels, every image buffer planar.
+layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };     // [14, H, W] raster planes, RGB read
+layout(set = 0, binding = 1) readonly buffer Target { float target[]; }; // [4, H, W] RGB, mask; reads RGB
+// [3 * SSIM_PARTIALS, H, W] the SSIM partials after the blur (SSIM_D_*)
 layout(set = 0, binding = 2) readonly buffer Blurred { float blurred[]; };
+// [10, H, W] dL/d(raster plane): overwrites planes 0..2 (RGB); geometry.comp writes the rest
 layout(set = 0, binding = 3) writeonly buffer VMaps { float v_maps[]; };
-layout(set = 0, binding = 4) buffer Loss { float loss[]; };
+layout(set = 0, binding = 4) buffer Loss { float loss[]; };  // [slot::COUNT], += loss[LOSS_PHOTOMETRIC]
 #include "loss_push.glsl"
 
 void main() {
@@ -25,11 +29,12 @@ void main() {
         float l1 = 1.0 - pc.ssim_weight;
         for (uint c = 0u; c < 3u; ++c) {
             float x = maps[c * n + p], y = target[c * n + p];
-            uint at = 3u * c * n + p;
+            uint at = SSIM_PARTIALS * c * n + p;  // plane SSIM_D_MU_X; SSIM_D_XX is the next
             mine += l1 * abs(x - y) / count;
-            v_maps[c * n + p] = l1 * sign(x - y) / count + blurred[at] + 2.0 * x * blurred[at + n] + y * blurred[at + 2u * n];
+            v_maps[c * n + p] = l1 * sign(x - y) / count + blurred[at] + 2.0 * x * blurred[at + n]
+                              + y * blurred[at + SSIM_D_XY * n];
         }
     }
     float sum = subgroupAdd(mine);
-    if (subgroupElect() && sum != 0.0) atomicAdd(loss[0], sum);
+    if (subgroupElect() && sum != 0.0) atomicAdd(loss[LOSS_PHOTOMETRIC], sum);
 }

@@ -9,11 +9,13 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
+#include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Stats { float stats[]; };
-layout(set = 0, binding = 1) writeonly buffer Partials { float partials[]; };
-layout(set = 0, binding = 2) buffer Loss { float loss[]; };
+// n = H*W pixels, every image buffer planar.
+layout(set = 0, binding = 0) readonly buffer Stats { float stats[]; };  // [3 * SSIM_STATS, H, W] window means
+layout(set = 0, binding = 1) writeonly buffer Partials { float partials[]; };  // [3 * SSIM_PARTIALS, H, W]
+layout(set = 0, binding = 2) buffer Loss { float loss[]; };  // [slot::COUNT], += loss[LOSS_PHOTOMETRIC]
 #include "loss_push.glsl"
 
 const float C1 = 0.0001;
@@ -27,21 +29,21 @@ void main() {
         float count = 3.0 * float(n);
         float v = -pc.ssim_weight / count;
         for (uint c = 0u; c < 3u; ++c) {
-            uint base = 5u * c * n + p;
+            uint base = SSIM_STATS * c * n + p;  // plane SSIM_X; SSIM_Y is the next
             float mx = stats[base], my = stats[base + n];
-            float sxx = stats[base + 2u * n] - mx * mx;
-            float syy = stats[base + 3u * n] - my * my;
-            float sxy = stats[base + 4u * n] - mx * my;
+            float sxx = stats[base + SSIM_XX * n] - mx * mx;
+            float syy = stats[base + SSIM_YY * n] - my * my;
+            float sxy = stats[base + SSIM_XY * n] - mx * my;
             float a1 = 2.0 * mx * my + C1, a2 = 2.0 * sxy + C2;
             float b1 = mx * mx + my * my + C1, b2 = sxx + syy + C2;
             float s = a1 * a2 / (b1 * b2);
             mine += pc.ssim_weight * (1.0 - s) / count;
-            uint at = 3u * c * n + p;
+            uint at = SSIM_PARTIALS * c * n + p;  // plane SSIM_D_MU_X; SSIM_D_XX is the next
             partials[at] = v * (2.0 * my * (a2 - a1) / (b1 * b2) - 2.0 * mx * s / b1 + 2.0 * mx * s / b2);
             partials[at + n] = v * (-s / b2);
-            partials[at + 2u * n] = v * (2.0 * a1 / (b1 * b2));
+            partials[at + SSIM_D_XY * n] = v * (2.0 * a1 / (b1 * b2));
         }
     }
     float sum = subgroupAdd(mine);
-    if (subgroupElect() && sum != 0.0) atomicAdd(loss[0], sum);
+    if (subgroupElect() && sum != 0.0) atomicAdd(loss[LOSS_PHOTOMETRIC], sum);
 }

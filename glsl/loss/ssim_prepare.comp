@@ -4,11 +4,13 @@
 // render and y the target.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };
-layout(set = 0, binding = 1) readonly buffer Target { float target[]; };
-layout(set = 0, binding = 2) writeonly buffer Stats { float stats[]; };
+// n = H*W pixels, every buffer planar.
+layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };     // [14, H, W] raster planes, RGB read
+layout(set = 0, binding = 1) readonly buffer Target { float target[]; }; // [4, H, W] RGB, mask; reads RGB
+layout(set = 0, binding = 2) writeonly buffer Stats { float stats[]; };  // [3 * SSIM_STATS, H, W] SSIM_*
 #include "loss_push.glsl"
 
 void main() {
@@ -17,11 +19,11 @@ void main() {
     if (p >= n) return;
     for (uint c = 0u; c < 3u; ++c) {
         float x = maps[c * n + p], y = target[c * n + p];
-        uint base = 5u * c * n + p;
+        uint base = SSIM_STATS * c * n + p;  // plane SSIM_X; SSIM_Y is the next
         stats[base] = x;
         stats[base + n] = y;
-        stats[base + 2u * n] = x * x;
-        stats[base + 3u * n] = y * y;
-        stats[base + 4u * n] = x * y;
+        stats[base + SSIM_XX * n] = x * x;
+        stats[base + SSIM_YY * n] = y * y;
+        stats[base + SSIM_XY * n] = x * y;
     }
 }

@@ -10,11 +10,12 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
+// One view's rendered planes, H x W = pc.height x pc.dims.w; voxel buffers per slot, x fastest in a block.
 layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };     // [planes, H, W] splat::channel
-layout(set = 0, binding = 1) readonly buffer Blocks { uvec4 blocks[]; }; // [slots] block coordinates xyz
-layout(set = 0, binding = 2) buffer Tsdf { float tsdf[]; };              // [slots, BLOCK^3]
-layout(set = 0, binding = 3) buffer Weight { float weight[]; };          // [slots, BLOCK^3]
-layout(set = 0, binding = 4) buffer Colour { uint colour[]; };           // [slots, BLOCK^3] RGBA8, running mean
+layout(set = 0, binding = 1) readonly buffer Blocks { uvec4 blocks[]; }; // [slots] block coordinates (xyz, 0)
+layout(set = 0, binding = 2) buffer Tsdf { float tsdf[]; };              // [slots, BLOCK^3] sdf / trunc, mean
+layout(set = 0, binding = 3) buffer Weight { float weight[]; };          // [slots, BLOCK^3] views folded in
+layout(set = 0, binding = 4) buffer Colour { uint colour[]; };           // [slots, BLOCK^3] RGBA8, mean
 #include "tsdf.glsl"
 
 void main() {

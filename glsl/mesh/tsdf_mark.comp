@@ -8,8 +8,9 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
+// One view's rendered planes, H x W = pc.height x pc.dims.w; B* = blocks along each axis (dims / BLOCK).
 layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };     // [planes, H, W] splat::channel
-layout(set = 0, binding = 1) buffer BlockSlot { uint block_slot[]; };    // [Bz, By, Bx] 0 or 1
+layout(set = 0, binding = 1) buffer BlockSlot { uint block_slot[]; };    // [Bz, By, Bx] set to 1 where marked
 #include "tsdf.glsl"
 
 // World position of camera-space point c: R^T (c - t).

@@ -10,10 +10,12 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) buffer Params { float params[]; };
-layout(set = 0, binding = 1) buffer Grads { float grads[]; };
-layout(set = 0, binding = 2) buffer Moment1 { float m1[]; };
-layout(set = 0, binding = 3) buffer Moment2 { float m2[]; };
+// One group's flat arrays, count = pc.count floats (count / per_item items, e.g. surfels).
+layout(set = 0, binding = 0) buffer Params { float params[]; };   // [count] updated in place
+layout(set = 0, binding = 1) buffer Grads { float grads[]; };     // [count] read, then zeroed
+layout(set = 0, binding = 2) buffer Moment1 { float m1[]; };      // [count] Adam first moment
+layout(set = 0, binding = 3) buffer Moment2 { float m2[]; };      // [count] second moment
+// [items] 0: skip the item; read only when use_mask = 1 (else a 1-element dummy)
 layout(set = 0, binding = 4) readonly buffer Mask { uint mask[]; };
 layout(push_constant) uniform Push {
     uint count;

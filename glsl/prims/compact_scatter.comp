@@ -7,14 +7,15 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Flags { uint flags[]; };
-layout(set = 0, binding = 1) readonly buffer Positions { uint positions[]; };
-layout(set = 0, binding = 2) writeonly buffer Packed { uint index_from_packed[]; };
-layout(set = 0, binding = 3) writeonly buffer OutCount { uint out_count[]; };
-layout(set = 0, binding = 4) readonly buffer Meta { uint meta[]; };
+// n = meta[ARGS_COUNT] elements.
+layout(set = 0, binding = 0) readonly buffer Flags { uint flags[]; };                // [n] 0 or 1
+layout(set = 0, binding = 1) readonly buffer Positions { uint positions[]; };        // [n] scan of flags
+layout(set = 0, binding = 2) writeonly buffer Packed { uint index_from_packed[]; };  // [kept] indices
+layout(set = 0, binding = 3) writeonly buffer OutCount { uint out_count[]; };        // [1] kept
+layout(set = 0, binding = 4) readonly buffer Meta { uint meta[]; };  // dispatch-args record (common.glsl)
 
 void main() {
-    uint n = meta[4];
+    uint n = meta[ARGS_COUNT];
     uint i = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
     if (i >= n) return;
     bool keep = flags[i] != 0u;

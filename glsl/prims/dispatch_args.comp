@@ -7,8 +7,8 @@
 #include "common.glsl"
 layout(local_size_x = 1) in;
 
-layout(set = 0, binding = 0) readonly buffer Count { uint count[]; };
-layout(set = 0, binding = 1) writeonly buffer Out { uint args[]; };
+layout(set = 0, binding = 0) readonly buffer Count { uint count[]; };  // any u32 array, count at count_index
+layout(set = 0, binding = 1) writeonly buffer Out { uint args[]; };    // [at, at + 5): ARGS_* (common.glsl)
 layout(push_constant) uniform Push {
     uint count_index;
     uint max_count;  // the consumer's capacity: larger counts are clamped
@@ -24,6 +24,6 @@ void main() {
     args[pc.at] = grid.x;
     args[pc.at + 1u] = grid.y;
     args[pc.at + 2u] = grid.z;
-    args[pc.at + 3u] = groups * pc.multiplier;
-    args[pc.at + 4u] = n;
+    args[pc.at + ARGS_DERIVED] = groups * pc.multiplier;
+    args[pc.at + ARGS_COUNT] = n;
 }

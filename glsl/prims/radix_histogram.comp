@@ -9,9 +9,9 @@
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint ITEMS = 4u;
 
-layout(set = 0, binding = 0) readonly buffer Keys { uint keys[]; };
-layout(set = 0, binding = 1) writeonly buffer Hist { uint hist[]; };
-layout(set = 0, binding = 2) readonly buffer Meta { uint meta[]; };
+layout(set = 0, binding = 0) readonly buffer Keys { uint keys[]; };    // [n] keys of this pass
+layout(set = 0, binding = 1) writeonly buffer Hist { uint hist[]; };   // [RADIX, blocks] digit-major counts
+layout(set = 0, binding = 2) readonly buffer Meta { uint meta[]; };    // dispatch args, n at META_COUNT
 layout(push_constant) uniform Push { uint shift; uint digit_mask; } pc;
 
 shared uint digit_counts[RADIX];

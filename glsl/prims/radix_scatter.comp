@@ -16,12 +16,13 @@
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint ITEMS = 4u;
 
-layout(set = 0, binding = 0) readonly buffer KeysIn { uint keys_in[]; };
-layout(set = 0, binding = 1) readonly buffer ValuesIn { uint values_in[]; };
-layout(set = 0, binding = 2) writeonly buffer KeysOut { uint keys_out[]; };
-layout(set = 0, binding = 3) writeonly buffer ValuesOut { uint values_out[]; };
+layout(set = 0, binding = 0) readonly buffer KeysIn { uint keys_in[]; };        // [n]
+layout(set = 0, binding = 1) readonly buffer ValuesIn { uint values_in[]; };    // [n]
+layout(set = 0, binding = 2) writeonly buffer KeysOut { uint keys_out[]; };     // [n] ping-pong partner
+layout(set = 0, binding = 3) writeonly buffer ValuesOut { uint values_out[]; }; // [n]
+// [RADIX, blocks] digit-major scanned histogram: each (digit, block)'s first output slot
 layout(set = 0, binding = 4) readonly buffer Offsets { uint digit_offsets[]; };
-layout(set = 0, binding = 5) readonly buffer Meta { uint meta[]; };
+layout(set = 0, binding = 5) readonly buffer Meta { uint meta[]; };  // dispatch args, n at META_COUNT
 layout(push_constant) uniform Push { uint shift; uint digit_mask; } pc;
 
 // [subgroup][digit]: at most RADIX_MAX_WORKGROUP / 4 subgroups.

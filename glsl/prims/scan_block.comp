@@ -9,10 +9,12 @@
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint ITEMS = 4u;
 
-layout(set = 0, binding = 0) readonly buffer Input { uint data_in[]; };
-layout(set = 0, binding = 1) writeonly buffer Output { uint data_out[]; };
+// n = meta[level] (scan meta, scan_setup.comp) elements of this level.
+layout(set = 0, binding = 0) readonly buffer Input { uint data_in[]; };     // [n]
+layout(set = 0, binding = 1) writeonly buffer Output { uint data_out[]; };  // [n] exclusive prefix sums
+// [blocks] the level above's scanned block sums, added when use_offsets = 1 (else any buffer)
 layout(set = 0, binding = 2) readonly buffer Offsets { uint block_offsets[]; };
-layout(set = 0, binding = 3) readonly buffer Meta { uint meta[]; };
+layout(set = 0, binding = 3) readonly buffer Meta { uint meta[]; };  // scan meta: n at [level]
 layout(push_constant) uniform Push { uint level; uint use_offsets; } pc;
 
 void main() {

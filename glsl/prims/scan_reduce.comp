@@ -8,9 +8,10 @@
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint ITEMS = 4u;
 
-layout(set = 0, binding = 0) readonly buffer Input { uint data_in[]; };
-layout(set = 0, binding = 1) writeonly buffer Sums { uint block_sums[]; };
-layout(set = 0, binding = 2) readonly buffer Meta { uint meta[]; };
+// n = meta[level] (scan meta, scan_setup.comp) elements of this level.
+layout(set = 0, binding = 0) readonly buffer Input { uint data_in[]; };     // [n]
+layout(set = 0, binding = 1) writeonly buffer Sums { uint block_sums[]; };  // [blocks] each block's total
+layout(set = 0, binding = 2) readonly buffer Meta { uint meta[]; };  // scan meta: n at [level]
 layout(push_constant) uniform Push { uint level; } pc;
 
 void main() {

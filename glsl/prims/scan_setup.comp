@@ -8,8 +8,8 @@
 #include "common.glsl"
 layout(local_size_x = 1) in;
 
-layout(set = 0, binding = 0) readonly buffer Count { uint count[]; };
-layout(set = 0, binding = 1) writeonly buffer Meta { uint meta[]; };
+layout(set = 0, binding = 0) readonly buffer Count { uint count[]; };  // any u32 array, count at count_index
+layout(set = 0, binding = 1) writeonly buffer Meta { uint meta[]; };    // [META_ARGS + 4 * 7], as above
 layout(push_constant) uniform Push {
     uint count_index;  // where the element count sits in `count`
     uint max_count;    // the scan's capacity: larger counts are clamped
@@ -17,15 +17,18 @@ layout(push_constant) uniform Push {
     uint block;        // elements per workgroup
 } pc;
 
+// Where level k's dispatch args start: META_ARGS + 4 k (prims::scan META_ARGS).
+const uint META_ARGS = 8u;
+
 void main() {
     uint n = min(count[pc.count_index], pc.max_count);
     for (uint k = 0u; k < pc.levels; ++k) {
         meta[k] = n;
         uint groups = ceil_div(n, pc.block);
         uvec3 grid = split_groups(groups);
-        meta[8u + 4u * k] = grid.x;
-        meta[8u + 4u * k + 1u] = grid.y;
-        meta[8u + 4u * k + 2u] = grid.z;
+        meta[META_ARGS + 4u * k] = grid.x;
+        meta[META_ARGS + 4u * k + 1u] = grid.y;
+        meta[META_ARGS + 4u * k + 2u] = grid.z;
         n = groups;
     }
 }

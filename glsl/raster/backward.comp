@@ -21,12 +21,16 @@
 #include "surfel.glsl"
 layout(local_size_x_id = 0) in;  // TILE * TILE / PIXELS
 
-layout(set = 0, binding = 0) readonly buffer In { Projected projected[]; };
-layout(set = 0, binding = 1) readonly buffer EntrySurfels { uint surfel_from_entry[]; };
-layout(set = 0, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
-layout(set = 0, binding = 3) readonly buffer Maps { float maps[]; };
-layout(set = 0, binding = 4) readonly buffer Contributors { uint contributors[]; };
+// The forward's inputs and outputs (forward.comp has their shapes), the
+// cotangents, and the accumulators. N = surfels, H x W pixels.
+layout(set = 0, binding = 0) readonly buffer In { Projected projected[]; };               // [N]
+layout(set = 0, binding = 1) readonly buffer EntrySurfels { uint surfel_from_entry[]; };  // [pairs]
+layout(set = 0, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };                  // [tiles + 1]
+layout(set = 0, binding = 3) readonly buffer Maps { float maps[]; };                      // [14, H, W]
+layout(set = 0, binding = 4) readonly buffer Contributors { uint contributors[]; };       // [2, H, W]
+// [10, H, W] planar dL/d(output plane), planes CH_RED .. CH_DISTORTION (channel::OUTPUTS)
 layout(set = 0, binding = 5) readonly buffer Cotangents { float v_maps[]; };
+// [N, V_PROJECTED] per-surfel gradient records (VP_*, surfel.glsl), += by float atomics; host-zeroed
 layout(set = 0, binding = 6) buffer VProjected { float v_projected[]; };
 #include "raster_push.glsl"
 
@@ -43,6 +47,8 @@ shared uint max_last;
 
 // Sums a vec4 of gradients over the subgroup; lanes 0..n-1 add one
 // component each to v_projected[base + at ..] (one atomic instruction, not n).
+// main() writes the record's fields (VP_*) in order as vec4 chunks at 0, 4,
+// 8, 12 and 16, which straddle the fields.
 void add4(uint base, uint at, vec4 v, uint n) {
     vec4 sum = subgroupAdd(v);
     uint lane = gl_SubgroupInvocationID;
@@ -215,11 +221,11 @@ void main() {
             Grad g = Grad(vec3(0.0), vec3(0.0), vec3(0.0), vec3(0.0), vec3(0.0), vec2(0.0), 0.0);
             FOR_PIXEL(q) backprop(s, entry, hits[q], px[q], g);
             uint base = batch_ids[j] * V_PROJECTED;
-            add4(base, 0u, vec4(g.tu, g.tv.x), 4u);
-            add4(base, 4u, vec4(g.tv.yz, g.tw.xy), 4u);
-            add4(base, 8u, vec4(g.tw.z, g.centre, g.opacity), 4u);
-            add4(base, 12u, vec4(g.color, g.normal.x), 4u);
-            add4(base, 16u, vec4(g.normal.yz, 0.0, 0.0), 2u);
+            add4(base, VP_TU, vec4(g.tu, g.tv.x), 4u);
+            add4(base, VP_TV + 1u, vec4(g.tv.yz, g.tw.xy), 4u);
+            add4(base, VP_TW + 2u, vec4(g.tw.z, g.centre, g.opacity), 4u);
+            add4(base, VP_COLOR, vec4(g.color, g.normal.x), 4u);
+            add4(base, VP_NORMAL + 1u, vec4(g.normal.yz, 0.0, 0.0), 2u);
         }
         barrier();
         batch_end = batch_start;

@@ -12,16 +12,19 @@
 #include "surfel.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer SurfelIds { uint surfel_ids[]; };
-layout(set = 0, binding = 1) readonly buffer TouchedSorted { uint touched_sorted[]; };
-layout(set = 0, binding = 2) readonly buffer Offsets { uint offsets[]; };
-layout(set = 0, binding = 3) readonly buffer Covers { TileCover covers[]; };
+// N = surfels, indexed by depth-sorted position i unless said; capacity = the pair capacity.
+layout(set = 0, binding = 0) readonly buffer SurfelIds { uint surfel_ids[]; };          // [N] surfel id
+layout(set = 0, binding = 1) readonly buffer TouchedSorted { uint touched_sorted[]; };  // [N] its tiles
+layout(set = 0, binding = 2) readonly buffer Offsets { uint offsets[]; };     // [N] scan of touched_sorted
+layout(set = 0, binding = 3) readonly buffer Covers { TileCover covers[]; };  // [N] by surfel id
+// [capacity] tile y * tiles_x + x of each pair (tiles_x * tiles_y: the sentinel), the tile sort's keys
 layout(set = 0, binding = 4) writeonly buffer TileKeys { uint tile_keys[]; };
+// [capacity] surfel id of each pair, the tile sort's values
 layout(set = 0, binding = 5) writeonly buffer EntrySurfels { uint surfel_from_entry[]; };
-layout(set = 0, binding = 6) buffer Counts { uint counts[]; };
+layout(set = 0, binding = 6) buffer Counts { uint counts[]; };  // [3] COUNT_* (surfel.glsl); writes [0], [1]
 layout(push_constant) uniform Push {
     uint count;
-    uint capacity;
+    uint capacity;  // pairs the key buffers hold
     uint tiles_x;
     uint tiles_y;
 } pc;
@@ -32,8 +35,8 @@ void main() {
     uint touched = touched_sorted[i];
     uint offset = offsets[i];
     if (i == pc.count - 1u) {
-        counts[0] = offset + touched;
-        counts[1] = min(offset + touched, pc.capacity);
+        counts[COUNT_PAIRS_WANTED] = offset + touched;
+        counts[COUNT_PAIRS_WRITTEN] = min(offset + touched, pc.capacity);
     }
     if (touched == 0u) return;
     uint id = surfel_ids[i];

@@ -12,12 +12,18 @@
 #include "surfel.glsl"
 layout(local_size_x = 256) in;
 
+// N = surfels, H x W pixels, pairs = sorted (tile, surfel) pairs (at most the pair capacity).
+// [N] by surfel id (surfel.glsl); only visible surfels' records are current
 layout(set = 0, binding = 0) readonly buffer In { Projected projected[]; };
+// [pairs] surfel id of each pair, sorted by tile, then front to back
 layout(set = 0, binding = 1) readonly buffer EntrySurfels { uint surfel_from_entry[]; };
+// [tiles + 1] (start, end) of each tile's pairs (tile_ranges.comp; + 1: the sentinel tile)
 layout(set = 0, binding = 2) readonly buffer Ranges { uvec2 ranges[]; };
+// [14, H, W] planar output planes CH_* (surfel.glsl), overwritten for in-image pixels
 layout(set = 0, binding = 3) writeonly buffer Maps { float maps[]; };
+// [2, H, W]: last, then median-depth contributor, as 1-based positions in the tile's list (0: none)
 layout(set = 0, binding = 4) writeonly buffer Contributors { uint contributors[]; };
-layout(set = 0, binding = 5) buffer Counts { uint counts[]; };  // [2]: longest tile list
+layout(set = 0, binding = 5) buffer Counts { uint counts[]; };  // [3] COUNT_* (surfel.glsl); max into [2]
 #include "raster_push.glsl"
 
 const uint BATCH = 256u;
@@ -32,7 +38,7 @@ void main() {
     uvec2 range = ranges[tile];
     if (gl_LocalInvocationID.x == 0u) {
         pixels_done = 0u;
-        if (range.y > range.x) atomicMax(counts[2], range.y - range.x);
+        if (range.y > range.x) atomicMax(counts[COUNT_LONGEST_TILE], range.y - range.x);
     }
     barrier();
     bool done = !inside;
@@ -71,7 +77,7 @@ void main() {
                 break;
             }
             float w = alpha * t;
-            // Distortion, NOTES §1: one pass with A = 1 - T, M1, M2, on m
+            // Distortion, docs/method.md §1: one pass with A = 1 - T, M1, M2, on m
             // shifted by the first contributor's (differences are what count).
             float m = FAR_PLANE / (FAR_PLANE - NEAR_PLANE) * (1.0 - NEAR_PLANE / z);
             if (last == 0u) shift = m;

@@ -6,9 +6,10 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer SurfelIds { uint surfel_ids[]; };
-layout(set = 0, binding = 1) readonly buffer TilesTouched { uint tiles_touched[]; };
-layout(set = 0, binding = 2) writeonly buffer TouchedSorted { uint touched_sorted[]; };
+// N = surfels.
+layout(set = 0, binding = 0) readonly buffer SurfelIds { uint surfel_ids[]; };          // [N] id by depth
+layout(set = 0, binding = 1) readonly buffer TilesTouched { uint tiles_touched[]; };    // [N] by surfel id
+layout(set = 0, binding = 2) writeonly buffer TouchedSorted { uint touched_sorted[]; }; // [N] by depth
 layout(push_constant) uniform Push { uint count; } pc;
 
 void main() {

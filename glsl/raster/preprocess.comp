@@ -16,13 +16,17 @@
 #include "surfel_buffers.glsl"
 layout(local_size_x_id = 0) in;
 
+// N = surfels. Bindings 0..3: the set's geometry, world space (shapes in surfel_buffers.glsl).
 SURFEL_GEOMETRY(0, readonly)
+// [N, color_stride]: 48 = SH coefficient k, channel c at 48 n + 3 k + c (coefficient-major); 3 = RGB
 layout(set = 0, binding = 4) readonly buffer Colors { float colors[]; };
-layout(set = 0, binding = 5) writeonly buffer Out { Projected projected[]; };
-layout(set = 0, binding = 6) writeonly buffer TilesTouched { uint tiles_touched[]; };
+layout(set = 0, binding = 5) writeonly buffer Out { Projected projected[]; };  // [N], visible surfels only
+layout(set = 0, binding = 6) writeonly buffer TilesTouched { uint tiles_touched[]; };  // [N] 0: culled
+// [N] camera z as float bits (0xffffffff: culled), the depth sort's keys
 layout(set = 0, binding = 7) writeonly buffer DepthKeys { uint depth_keys[]; };
+// [N] n, the depth sort's values (sorted in place into depth order)
 layout(set = 0, binding = 8) writeonly buffer SurfelIds { uint surfel_ids[]; };
-layout(set = 0, binding = 9) writeonly buffer Covers { TileCover covers[]; };
+layout(set = 0, binding = 9) writeonly buffer Covers { TileCover covers[]; };  // [N], visible surfels only
 #include "camera_push.glsl"
 
 vec3 surfel_color(uint n, vec3 mean) {
@@ -38,7 +42,7 @@ vec3 surfel_color(uint n, vec3 mean) {
     return max(c, vec3(0.0));
 }
 
-// The screen box (NOTES §1: from T alone) of the surfel's ellipse |uv|^2 <=
+// The screen box (docs/method.md §1: from T alone) of the surfel's ellipse |uv|^2 <=
 // r2: its centre and half-sides; false when degenerate.
 bool screen_box(vec3 tu, vec3 tv, vec3 tw, float r2, out vec2 centre, out vec2 extent) {
     vec3 tvec = vec3(r2, r2, -1.0);

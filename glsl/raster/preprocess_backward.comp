@@ -9,17 +9,23 @@
 #include "common.glsl"
 #include "surfel.glsl"
 #include "surfel_buffers.glsl"
+#include "densify.glsl"
 layout(local_size_x_id = 0) in;
 
-layout(set = 0, binding = 0) readonly buffer Means { float means[]; };
-layout(set = 0, binding = 1) readonly buffer Quats { vec4 quats[]; };
-layout(set = 0, binding = 2) readonly buffer LogScales { vec2 log_scales[]; };
-layout(set = 0, binding = 3) readonly buffer Colors { float colors[]; };
-layout(set = 0, binding = 4) readonly buffer In { Projected projected[]; };
-layout(set = 0, binding = 5) readonly buffer TilesTouched { uint tiles_touched[]; };
+// N = surfels; the forward's surfel set and outputs (shapes as in preprocess.comp).
+layout(set = 0, binding = 0) readonly buffer Means { float means[]; };         // [N, 3] world space
+layout(set = 0, binding = 1) readonly buffer Quats { vec4 quats[]; };          // [N] (w, x, y, z)
+layout(set = 0, binding = 2) readonly buffer LogScales { vec2 log_scales[]; }; // [N]
+layout(set = 0, binding = 3) readonly buffer Colors { float colors[]; };       // [N, color_stride]
+layout(set = 0, binding = 4) readonly buffer In { Projected projected[]; };    // [N]
+layout(set = 0, binding = 5) readonly buffer TilesTouched { uint tiles_touched[]; };  // [N] 0: culled
+// [N, V_PROJECTED] the raster backward's gradient records (VP_*, surfel.glsl)
 layout(set = 0, binding = 6) readonly buffer VProjected { float v_projected[]; };
+// Bindings 7..10: dL/d geometry, [N] each as in surfel_buffers.glsl, += (views accumulate).
 SURFEL_GEOMETRY_OF(7, , V, v_)
-layout(set = 0, binding = 11) buffer VColors { float v_colors[]; };
+layout(set = 0, binding = 11) buffer VColors { float v_colors[]; };  // [N, color_stride] dL/dcolors, +=
+// [N, STATS_FLOATS] densification statistics (STATS_*, densify.glsl): += gradient norm and view
+// count, max= screen radius
 layout(set = 0, binding = 12) buffer Stats { float densify_stats[]; };
 #include "camera_push.glsl"
 
@@ -62,10 +68,10 @@ void main() {
     uint base = n * V_PROJECTED;
     vec3 tu = s.tu_cx.xyz, tv = s.tv_cy.xyz, tw = s.tw_opacity.xyz;
     vec2 centre = vec2(s.tu_cx.w, s.tv_cy.w);
-    vec3 v_tu = vp3(base, 0u), v_tv = vp3(base, 3u), v_tw = vp3(base, 6u);
-    vec2 v_centre = vec2(v_projected[base + 9u], v_projected[base + 10u]);
-    float v_opacity = v_projected[base + 11u];
-    vec3 v_color = vp3(base, 12u), v_normal = vp3(base, 15u);
+    vec3 v_tu = vp3(base, VP_TU), v_tv = vp3(base, VP_TV), v_tw = vp3(base, VP_TW);
+    vec2 v_centre = vec2(v_projected[base + VP_CENTRE], v_projected[base + (VP_CENTRE + 1u)]);
+    float v_opacity = v_projected[base + VP_OPACITY];
+    vec3 v_color = vp3(base, VP_COLOR), v_normal = vp3(base, VP_NORMAL);
 
     // centre = (f·(Tu∘Tw), f·(Tv∘Tw)), f = tvec / (tvec·(Tw∘Tw))
     vec3 tvec = vec3(CUTOFF * CUTOFF, CUTOFF * CUTOFF, -1.0);
@@ -77,9 +83,10 @@ void main() {
     v_tw += v_centre.x * f * tu + v_centre.y * f * tv + v_d * 2.0 * tvec * tw;
 
     vec2 v_ndc = vec2(v_tu.z * float(pc.width), v_tv.z * float(pc.height)) * (0.5 * tw.z);
-    densify_stats[3u * n] += length(v_ndc);
-    densify_stats[3u * n + 1u] += 1.0;
-    densify_stats[3u * n + 2u] = max(densify_stats[3u * n + 2u], s.color_radius.w);
+    densify_stats[STATS_FLOATS * n] += length(v_ndc);  // STATS_GRAD (offset 0)
+    densify_stats[STATS_FLOATS * n + STATS_SEEN] += 1.0;
+    densify_stats[STATS_FLOATS * n + STATS_MAX_RADIUS] =
+        max(densify_stats[STATS_FLOATS * n + STATS_MAX_RADIUS], s.color_radius.w);
 
     // Tu = fx (a.x, b.x, c.x) + cx Tw, Tv = fy (a.y, b.y, c.y) + cy Tw, Tw = (a.z, b.z, c.z)
     vec4 k = pc.intrinsics;

@@ -6,12 +6,15 @@
 #include "common.glsl"
 layout(local_size_x_id = 0) in;
 
+// [pairs] tile index of each (tile, surfel) pair, sorted by tile; tiles_x * tiles_y is the sentinel
 layout(set = 0, binding = 0) readonly buffer TileKeys { uint tile_keys[]; };
+// [tiles + 1, 2] (start, end) of each tile's run of pairs; host-zeroed, set where a tile has pairs
 layout(set = 0, binding = 1) writeonly buffer Ranges { uint ranges[]; };
+// the dispatch-args record (common.glsl) of the pair count, counts[COUNT_PAIRS_WRITTEN]
 layout(set = 0, binding = 2) readonly buffer Meta { uint meta[]; };
 
 void main() {
-    uint n = meta[4];
+    uint n = meta[ARGS_COUNT];
     uint i = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
     if (i >= n) return;
     uint tile = tile_keys[i];

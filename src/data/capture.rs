@@ -107,7 +107,7 @@ impl Capture {
         }
     }
 
-    /// A box the scene is known to lie in (D-NeRF's, NOTES §2), for a random
+    /// A box the scene is known to lie in (D-NeRF's, docs/method.md §2), for a random
     /// initialisation; None: the region the cameras look at.
     pub fn scene_box(self) -> Option<([f32; 3], [f32; 3])> {
         match self.format {

@@ -327,14 +327,22 @@ fn images_txt(path: &Path) -> Result<Vec<ColmapImage>, DataError> {
     let lines = text_lines(path)?;
     let mut images = Vec::new();
     let mut rows = lines.iter();
-    // Two lines an image; the second (its 2D points) may be empty.
+    // Two lines an image; the second (its 2D points) may be empty, but
+    // COLMAP always writes it, so a file without them is refused rather than
+    // read as every other image.
     while let Some((line, text)) = rows.next() {
         if text.is_empty() {
             continue;
         }
-        rows.next();
-        let f: Vec<&str> = text.split_whitespace().collect();
         let bad = |p: String| invalid(path)(format!("line {line}: {p}"));
+        if let Some((points_line, points)) = rows.next() {
+            if !is_points_line(points) {
+                return Err(invalid(path)(format!(
+                    "line {points_line}: expected the 2D points of the image on line {line} (X Y POINT3D_ID, repeated, or empty); COLMAP writes such a line after every image"
+                )));
+            }
+        }
+        let f: Vec<&str> = text.split_whitespace().collect();
         if f.len() < 10 {
             return Err(bad(
                 "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME".into()
@@ -353,6 +361,13 @@ fn images_txt(path: &Path) -> Result<Vec<ColmapImage>, DataError> {
         });
     }
     Ok(images)
+}
+
+/// Whether `text` has the shape of an image's 2D points: (X Y POINT3D_ID)
+/// triples of numbers, or nothing.
+fn is_points_line(text: &str) -> bool {
+    let fields: Vec<&str> = text.split_whitespace().collect();
+    fields.len().is_multiple_of(3) && fields.iter().all(|f| f.parse::<f64>().is_ok())
 }
 
 fn points_txt(path: &Path) -> Result<Vec<[f32; 6]>, DataError> {

@@ -1,6 +1,6 @@
 //! D-NeRF: transforms_{train,val,test}.json with camera_angle_x and frames
 //! {file_path (no extension), time, transform_matrix = camera-to-world in
-//! OpenGL axes}; RGBA PNGs whose size gives the intrinsics (NOTES §5).
+//! OpenGL axes}; RGBA PNGs whose size gives the intrinsics (docs/formats.md).
 use super::json::{self, Fields};
 use super::{check_camera, world_to_camera_from_opengl, DataError, Split, View};
 use crate::camera::Camera;

@@ -1,7 +1,7 @@
 //! Datasets as the trainer and the `render` command see them: views (a
 //! camera, a timestamp in [0, 1], an image file and an optional mask file).
 //! Formats: D-NeRF (monocular) and the Dynamic 3D Gaussians / CMU Panoptic
-//! layout (multi-view), NOTES §5; plus single camera files.
+//! layout (multi-view), docs/formats.md; plus single camera files.
 mod capture;
 mod check;
 mod colmap;

@@ -1,6 +1,6 @@
 //! The Dynamic 3D Gaussians layout of CMU Panoptic: {train,test}_meta.json
 //! with w, h, k[T][C] (3x3), w2c[T][C] (4x4, OpenCV axes), fn[T][C] (image
-//! names under ims/), cam_id[T][C]; masks under seg/ as PNG (NOTES §5).
+//! names under ims/), cam_id[T][C]; masks under seg/ as PNG (docs/formats.md).
 use super::json::{self, Fields};
 use super::{check_camera, DataError, Split, View};
 use crate::camera::Camera;

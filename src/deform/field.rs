@@ -58,7 +58,7 @@ impl FieldBuffers {
     }
 }
 
-/// Weights of the plane regularisers (NOTES §3 defaults: 1e-4, 1e-2, 1e-4).
+/// Weights of the plane regularisers (docs/method.md §3 defaults: 1e-4, 1e-2, 1e-4).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RegulariserWeights {
     pub spatial_smoothness: f32,

@@ -1,4 +1,4 @@
-//! The space-time deformation field (NOTES §3, as 4DGaussians): six feature
+//! The space-time deformation field (docs/method.md §3, as 4DGaussians): six feature
 //! planes over (x, y, z, t) at several resolutions, multiplied within a level
 //! and concatenated across levels, decoded by a small MLP into deltas of
 //! position, rotation, log-scales and an opacity term, applied to the
@@ -21,7 +21,7 @@ pub use field::{
 #[error("{0}")]
 pub struct UnsupportedField(pub String);
 
-/// How the opacity term Θ changes a canonical opacity logit o (paper §3).
+/// How the opacity term Θ changes a canonical opacity logit o (docs/method.md §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OpacityMode {
     /// σ(o): no opacity deformation.
@@ -84,7 +84,7 @@ pub struct FieldConfig {
 }
 
 impl FieldConfig {
-    /// NOTES §3 defaults for D-NeRF scenes (C 32, W 64); `time_resolution`
+    /// docs/method.md §3 defaults for D-NeRF scenes (C 32, W 64); `time_resolution`
     /// per scene (25..100; 50 is a middle default).
     pub fn dnerf(time_resolution: u32, aabb: ([f32; 3], [f32; 3])) -> Self {
         Self {
@@ -98,7 +98,7 @@ impl FieldConfig {
         }
     }
 
-    /// NOTES §3 defaults for multi-view data (C 16, W 128, time 150).
+    /// docs/method.md §3 defaults for multi-view data (C 16, W 128, time 150).
     pub fn multiview(aabb: ([f32; 3], [f32; 3])) -> Self {
         Self {
             channels: 16,
@@ -239,7 +239,7 @@ pub struct MlpLayout {
     pub len: usize,
 }
 
-/// Initial parameters (NOTES §3): time planes one, spatial planes uniform in
+/// Initial parameters (docs/method.md §3): time planes one, spatial planes uniform in
 /// [0.1, 0.5], MLP weights Xavier-uniform, biases zero.
 pub fn init_params(config: &FieldConfig, rng: &mut crate::rng::Pcg32) -> (Vec<f32>, Vec<f32>) {
     let mut planes = vec![0.0f32; config.plane_floats()];

@@ -1,5 +1,5 @@
 //! Compute pipelines built from the build-time SPIR-V table. Descriptor-set
-//! layouts and push-constant ranges come from spirv-reflect, and the push
+//! layouts and push-constant ranges come from the SPIR-V itself (`reflect.rs`), and the push
 //! constant block is checked member by member against the host struct, so a
 //! layout drift between Rust and GLSL fails at creation, never at dispatch.
 use super::context::{Context, DeviceInfo, Shared};

@@ -1,5 +1,6 @@
 //! The commands, one module each: what `main.rs` parses turns into one of
-//! these jobs, and the C ABI drives the same code.
+//! these jobs. The C ABI does not go through them: it drives the training
+//! session and the model directly.
 pub mod eval;
 pub mod mesh;
 pub mod profile;

@@ -3,7 +3,7 @@
 //! canonical surfels, test renders, metrics and optionally per-timestamp
 //! deformed surfels.
 //!
-//! Stages (paper §3, NOTES §2): a canonical warm-up without deformation (all
+//! Stages (docs/method.md §2): a canonical warm-up without deformation (all
 //! frames of monocular data, one timestamp of multi-view data), then joint
 //! training of surfels and deformation field on random (camera, time) views.
 use super::{options, JobError};
@@ -619,6 +619,8 @@ fn warn_of_unmasked_evaluation(views: &Views) {
     }
 }
 
+/// After the last step: `surfels.ply`, the evaluation views rendered and
+/// scored at the side the run trained at, `metrics.json` and the exports.
 fn finish_run(
     ctx: &Context,
     run: &TrainRun,

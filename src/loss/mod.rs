@@ -1,4 +1,4 @@
-//! Training losses on the GPU (NOTES §2), each with its gradient image:
+//! Training losses on the GPU (docs/method.md §2), each with its gradient image:
 //! photometric (1 - λ)·L1 + λ·(1 - SSIM) with the 11x11 Gaussian window,
 //! normal consistency against normals of the rendered depth, the alpha-mask
 //! L1, and the depth distortion. One `record` writes dL/d(plane) for every
@@ -48,7 +48,7 @@ pub struct LossWeights {
 }
 
 impl Default for LossWeights {
-    /// The paper's weights (NOTES §2).
+    /// The paper's weights (docs/method.md §2).
     fn default() -> Self {
         Self {
             ssim: 0.2,

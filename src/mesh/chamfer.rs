@@ -1,4 +1,4 @@
-//! Chamfer distances between point sets (NOTES §4): accuracy = mean distance
+//! Chamfer distances between point sets (docs/method.md §4): accuracy = mean distance
 //! from predicted points to the ground truth, completeness = mean distance
 //! from the ground truth to the prediction, overall = their mean. Nearest
 //! neighbours by a k-d tree, queried in parallel.

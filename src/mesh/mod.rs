@@ -1,4 +1,4 @@
-//! Per-frame surfaces (NOTES §4): rendered depth fused into a truncated
+//! Per-frame surfaces (docs/method.md §4): rendered depth fused into a truncated
 //! signed distance volume on the GPU (`tsdf`), a triangle mesh extracted
 //! from it (`extract`), cleaned by connected components, written as PLY, and
 //! compared with ground truth by Chamfer distances (`chamfer`); `fuse`

@@ -23,7 +23,7 @@ crate::shader_struct! {
 pub struct AdamSettings {
     pub beta1: f64,
     pub beta2: f64,
-    /// 1e-15 in 2DGS (NOTES §2).
+    /// 1e-15 in 2DGS (docs/method.md §2).
     pub epsilon: f64,
 }
 

@@ -3,7 +3,7 @@ mod adam;
 
 pub use adam::{Adam, AdamGroup, AdamPush, AdamSettings, ParamGroup};
 
-/// Log-linear interpolation from `start` to `end` over `steps` (NOTES §2:
+/// Log-linear interpolation from `start` to `end` over `steps` (docs/method.md §2:
 /// position, grid and MLP learning rates), constant `end` afterwards.
 pub fn log_linear(start: f64, end: f64, step: u64, steps: u64) -> f64 {
     if steps == 0 || start <= 0.0 || end <= 0.0 {

@@ -3,6 +3,7 @@
 //! Each takes its element count either from the host or from a GPU buffer
 //! written by an earlier pass, so they chain without a host round trip.
 mod compact;
+pub mod cpu;
 mod scan;
 mod sort;
 

@@ -1,46 +1,10 @@
-//! f64 oracles of the training losses (NOTES §2) and their image gradients.
+//! f64 oracles of the training losses (docs/method.md §2) and their image gradients.
 //! Planes are row-major H x W; RGB images are three planes.
 use crate::camera::Camera;
+use crate::metrics::blur;
 
-pub const SSIM_WINDOW: usize = 11;
-pub const SSIM_SIGMA: f64 = 1.5;
 const C1: f64 = 0.01 * 0.01;
 const C2: f64 = 0.03 * 0.03;
-
-/// The normalised 1D Gaussian of the SSIM window.
-pub fn gaussian_taps() -> [f64; SSIM_WINDOW] {
-    let mut g = [0.0; SSIM_WINDOW];
-    let half = (SSIM_WINDOW / 2) as f64;
-    for (i, v) in g.iter_mut().enumerate() {
-        let d = i as f64 - half;
-        *v = (-d * d / (2.0 * SSIM_SIGMA * SSIM_SIGMA)).exp();
-    }
-    let sum: f64 = g.iter().sum();
-    g.map(|v| v / sum)
-}
-
-/// 11x11 Gaussian filter with zero padding (as 3DGS's conv2d with padding 5).
-pub fn blur(p: &[f64], w: usize, h: usize) -> Vec<f64> {
-    let g = gaussian_taps();
-    let r = SSIM_WINDOW as isize / 2;
-    let pass = |src: &[f64], dx: isize, dy: isize| -> Vec<f64> {
-        let mut out = vec![0.0; w * h];
-        for y in 0..h as isize {
-            for x in 0..w as isize {
-                let mut s = 0.0;
-                for k in -r..=r {
-                    let (sx, sy) = (x + k * dx, y + k * dy);
-                    if sx >= 0 && sy >= 0 && sx < w as isize && sy < h as isize {
-                        s += g[(k + r) as usize] * src[sy as usize * w + sx as usize];
-                    }
-                }
-                out[y as usize * w + x as usize] = s;
-            }
-        }
-        out
-    };
-    pass(&pass(p, 1, 0), 0, 1)
-}
 
 /// 0.8·L1 + 0.2·(1 - SSIM), means over all 3·H·W values, and dL/d(render).
 pub fn photometric(
@@ -154,7 +118,7 @@ fn depth_normal(
     (c.map(|v| -v / len.max(1e-20)), dx, dy, len)
 }
 
-/// Normal consistency, NOTES §2: mean over pixels of 1 - N·(n_d·alpha), N the
+/// Normal consistency, docs/method.md §2: mean over pixels of 1 - N·(n_d·alpha), N the
 /// rendered (view-space, unnormalised) normal, n_d the normal of the depth
 /// map (zero on the border), alpha detached. Returns the loss and dL/dN
 /// (3 planes) and dL/d(depth).

@@ -4,5 +4,4 @@
 pub mod deform;
 pub mod loss;
 pub mod optim;
-pub mod prims;
 pub mod raster;

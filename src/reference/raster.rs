@@ -1,4 +1,4 @@
-//! f64 oracle of the surfel rasterizer, forward and backward (NOTES §1).
+//! f64 oracle of the surfel rasterizer, forward and backward (docs/method.md §1).
 //!
 //! Written for clarity, not speed: every pixel walks its surfels front to
 //! back, and the backward differentiates the closed forms (w_i = α_i T_i,
@@ -325,7 +325,7 @@ pub fn tile_box(lo: DVec2, hi: DVec2, tiles: (u32, u32)) -> [u32; 4] {
 }
 
 /// The screen box (centre, half-sides) of a splat's ellipse |uv|² <= r2,
-/// from its transform alone (NOTES §1, the bounding-box formula).
+/// from its transform alone (docs/method.md §1, the bounding-box formula).
 fn screen_box(t: &[DVec3; 3], r2: f64) -> Option<(DVec2, DVec2)> {
     let tvec = DVec3::new(r2, r2, -1.0);
     let d = tvec.dot(t[2] * t[2]);

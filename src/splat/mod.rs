@@ -1,12 +1,13 @@
-//! 2D Gaussian surfels and their rasterizer (NOTES §1, 2DGS).
+//! 2D Gaussian surfels and their rasterizer (docs/method.md §1, 2DGS).
 //!
 //! Conventions, fixed here and tested:
 //! - Cameras are OpenCV pinholes (`crate::camera`); pixel (i, j) covers
 //!   [i, i+1) x [j, j+1) in the intrinsics' frame, so its centre is (i+0.5, j+0.5).
 //!   The rasterizer shifts the principal point by -0.5 ([`PIXEL_CENTRE`]) so that
 //!   pixel centres are integers, which is exactly 2DGS's ndc2pix.
-//! - Depth is camera z (not ray length), taken at the ray-splat intersection for
-//!   every surfel-pixel pair, also where the screen-space low-pass wins.
+//! - Depth is camera z (not ray length), taken at the ray-splat intersection
+//!   where the surfel's own Gaussian wins the min, and at the surfel centre
+//!   where the screen-space low-pass wins (docs/method.md §1.4).
 //! - Median depth is the depth of the last surfel met while transmittance > 0.5
 //!   (0 where there is none).
 //! - Normals are view-space (camera axes), each flipped to face the camera,

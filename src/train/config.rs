@@ -327,7 +327,7 @@ train_config! {
 const SAMPLES_PER_TIME_TEXEL: u64 = 140;
 
 impl TrainConfig {
-    /// The paper's settings (NOTES §2, §3) for `capture`.
+    /// The paper's settings (docs/method.md §2, §3) for `capture`.
     pub fn paper(capture: Capture) -> Self {
         let monocular = capture.monocular;
         let s = StaticConfig::default();
@@ -708,7 +708,7 @@ impl TrainConfig {
     ) -> FieldConfig {
         let time_resolution = match self.field_time_resolution {
             0 => {
-                // NOTES §3's per-scene D-NeRF values are half the training
+                // docs/method.md §3's per-scene D-NeRF values are half the training
                 // timestamps (lego 50 → 25, jumpingjacks 200 → 100).
                 let t = if monocular {
                     timestamps / 2
@@ -751,7 +751,7 @@ mod tests {
     #[test]
     fn automatic_time_resolution_follows_data_and_schedule() {
         let paper = TrainConfig::paper(Capture::DNERF);
-        // NOTES §3's D-NeRF values: half the timestamps.
+        // docs/method.md §3's D-NeRF values: half the timestamps.
         assert_eq!(time_resolution(&paper, 50, true), 25);
         assert_eq!(time_resolution(&paper, 200, true), 100);
         assert_eq!(time_resolution(&paper, 300, false), 150);

@@ -1,4 +1,4 @@
-//! Densification on the GPU (2DGS, NOTES §2): classify every surfel (keep,
+//! Densification on the GPU (2DGS, docs/method.md §2): classify every surfel (keep,
 //! clone, split, prune), scan the output counts, expand into (source, kind)
 //! per new slot, gather every parameter and optimiser array into new
 //! buffers (moments of new surfels zeroed), move split children. No
@@ -31,7 +31,7 @@ crate::shader_struct! { pub struct GatherPush { pub per: u32, pub zero_new: u32 
 crate::shader_struct! { pub struct SplitPush { pub seed: u32, pub split_shrink: f32 } }
 crate::shader_struct! { pub struct ResetPush { pub count: u32, pub max_logit: f32 } }
 
-/// NOTES §2 defaults; sizes are fractions of the scene extent.
+/// docs/method.md §2 defaults; sizes are fractions of the scene extent.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DensifySettings {
     /// Mean NDC centre-gradient norm from which a surfel densifies.

@@ -1,4 +1,4 @@
-//! Initial surfels (NOTES §2): from a point cloud (scales from the mean
+//! Initial surfels (docs/method.md §2): from a point cloud (scales from the mean
 //! distance to the 3 nearest neighbours), random points in a box, or a visual
 //! hull carved from foreground masks when a dataset has neither.
 use super::camera_extent;

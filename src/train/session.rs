@@ -1,6 +1,6 @@
 //! A space-time training session: the two stages (canonical warm-up, then
 //! joint training with the field), the view sampler and the trainer,
-//! stepped one iteration at a time. `train` (run.rs) drives it with logs and
+//! stepped one iteration at a time. `train` (`jobs/train.rs`) drives it with logs and
 //! checkpoints; the C ABI drives it directly.
 use super::{
     field_box, initial_surfels, Init, StepLog, StepView, TrainConfig, TrainError, Trainer,

@@ -17,7 +17,7 @@ use crate::optim::{log_linear, Adam, AdamGroup, AdamSettings, ParamGroup};
 use crate::rng::Pcg32;
 use crate::splat::{channel, Rasterizer, RenderSettings, SurfelBuffers, SurfelSet, Surfels};
 
-/// Schedule and weights; defaults are 2DGS's and the paper's (NOTES §2).
+/// Schedule and weights; defaults are 2DGS's and the paper's (docs/method.md §2).
 #[derive(Clone, Debug, PartialEq)]
 pub struct StaticConfig {
     pub iterations: u64,
@@ -387,8 +387,6 @@ impl Trainer {
         })
     }
 
-    /// Records (field forward →) render → losses → backward (→ field
-    /// backward) of one view, gradients added to the accumulated ones.
     /// The view's image on the background as the loss's target planes
     /// (cached per view on the host).
     fn upload_target(&mut self, view: &StepView) -> gpu::Result<()> {
@@ -401,6 +399,8 @@ impl Trainer {
         self.target.upload(planes)
     }
 
+    /// Records (field forward →) render → losses → backward (→ field
+    /// backward) of one view, gradients added to the accumulated ones.
     fn record_view(
         &mut self,
         view: &StepView,

@@ -1,4 +1,5 @@
-//! CPU oracles of `prims`.
+//! The primitives on the CPU: what `selftest` and the tests check the GPU
+//! against (short and obviously right).
 
 pub fn exclusive_scan(input: &[u32]) -> Vec<u32> {
     let mut sum = 0u32;
