@@ -242,7 +242,7 @@ struct MeshArgs {
     #[arg(long, default_value = "auto")]
     resolution: String,
     /// TSDF truncation in voxels (at least a pixel's footprint), or auto:
-    /// four pixel footprints, which averages the rendered depth's noise.
+    /// six pixel footprints, which averages the rendered depth's noise.
     #[arg(long, default_value = "auto")]
     trunc: String,
     /// Pseudo views between neighbouring cameras: on or off.

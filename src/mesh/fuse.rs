@@ -18,7 +18,7 @@ pub struct FusionSettings {
     /// Voxels along the longest side of the surfels' box (None: a voxel of
     /// half a pixel's footprint, `voxel_and_truncation`).
     pub resolution: Option<u32>,
-    /// Truncation in voxels, at least a pixel's footprint (None: four
+    /// Truncation in voxels, at least a pixel's footprint (None: six
     /// pixels' footprints).
     pub trunc_voxels: Option<f32>,
     /// Keep this many largest connected components (0: all).
@@ -48,11 +48,14 @@ impl Default for FusionSettings {
 
 /// The most voxels along the box's longest side.
 pub const MAX_RESOLUTION: u32 = 2048;
-/// The automatic truncation, in pixel footprints (issue 38: walkers at 200
-/// px, t = 0.52, Chamfer against the truncation in footprints: 1.8: 36.4 mm,
+/// The automatic truncation, in pixel footprints (issue 38, Chamfer against
+/// the truncation in footprints. Walkers at 200 px, t = 0.52: 1.8: 36.4 mm,
 /// 2.5: 32.7, 3.6: 28.7, 7.1: 27.3, 10.7: 44.5 mm, where it starts to merge
-/// the two sides of limbs; the voxel mattered far less).
-const TRUNC_FOOTPRINTS: f64 = 4.0;
+/// the two sides of limbs. At 400 px, 4 / 6 / 8 footprints: walkers seed 0
+/// 22.6 / 20.0 / 18.6 mm, seed 1 24.4 / 21.4 / 19.5 mm, occlusion 43.5 /
+/// 41.9 / 40.6 mm. Six gains at both sides without nearing the merge; the
+/// voxel mattered far less).
+const TRUNC_FOOTPRINTS: f64 = 6.0;
 /// The automatic voxel, in pixel footprints.
 const VOXEL_FOOTPRINTS: f64 = 0.5;
 
@@ -268,8 +271,8 @@ mod tests {
     #[test]
     fn automatic_voxels_and_truncation_follow_the_pixel_footprint() {
         let auto = FusionSettings::default();
-        // Half a footprint, four footprints.
-        assert_eq!(voxel_and_truncation(&auto, 2.0, 0.01), (0.005, 0.04));
+        // Half a footprint, six footprints.
+        assert_eq!(voxel_and_truncation(&auto, 2.0, 0.01), (0.005, 0.06));
         // Never finer than MAX_RESOLUTION voxels on the side.
         let (voxel, trunc) = voxel_and_truncation(&auto, 2.0, 1e-6);
         assert_eq!(voxel, 2.0 / MAX_RESOLUTION as f32);
