@@ -6,12 +6,13 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+/// Every file below `dir`, depth first.
+fn files_under(dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         if path.is_dir() {
-            rust_files(&path, out);
-        } else if path.extension().is_some_and(|e| e == "rs") {
+            files_under(&path, out);
+        } else {
             out.push(path);
         }
     }
@@ -20,7 +21,8 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
 fn sources() -> Vec<(String, String)> {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut files = Vec::new();
-    rust_files(&src, &mut files);
+    files_under(&src, &mut files);
+    files.retain(|p| p.extension().is_some_and(|e| e == "rs"));
     files.sort();
     files
         .iter()
@@ -260,21 +262,10 @@ fn repository_texts() -> Vec<(PathBuf, String)> {
         root.join("build.rs"),
         root.join("Cargo.toml"),
     ];
-    let mut folders: Vec<PathBuf> = [
+    for folder in [
         "src", "glsl", "tests", "benches", "examples", "include", "docs", ".ci",
-    ]
-    .iter()
-    .map(|d| root.join(d))
-    .collect();
-    while let Some(folder) = folders.pop() {
-        for entry in std::fs::read_dir(&folder).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                folders.push(path);
-            } else {
-                files.push(path);
-            }
-        }
+    ] {
+        files_under(&root.join(folder), &mut files);
     }
     files.sort();
     // Pictures and other binary files are not text: skipped.
