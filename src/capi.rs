@@ -10,8 +10,8 @@ use crate::mesh::TriMesh;
 use crate::mesh::{mesh_at, FusionSettings, MAX_RESOLUTION};
 use crate::model::Model;
 use crate::run::checkpoint;
-use crate::train::session::Session;
 use crate::train::{ConfigError, InitError, TrainConfig, TrainError, TrainerSnapshot};
+use crate::train::{Session, SessionData, Start};
 use std::cell::{RefCell, UnsafeCell};
 use std::ffi::{c_char, c_int, c_void, CStr, CString};
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -485,16 +485,15 @@ pub unsafe extern "C" fn st2dgs_trainer_create(
                 .map_err(|e| Failure(ST2DGS_CONFIG, format!("config_json: not valid JSON: {e}")))?;
             TrainConfig::from_json(&value, default_preset, capture, "config_json")?
         };
-        let background = config.background_colour(capture);
-        let (session, _, _) = Session::new(
-            &d.ctx,
-            &config,
-            background,
+        let data = SessionData {
+            config: &config,
+            background: config.background_colour(capture),
             capture,
-            d.dir.as_deref(),
-            d.views.clone(),
-            d.images.clone(),
-        )?;
+            views: d.views.clone(),
+            images: d.images.clone(),
+        };
+        let dir = d.dir.as_deref();
+        let session = Session::start(&d.ctx, data, Start::New { dir })?;
         let trainer = St2dgsTrainer {
             cancel: AtomicBool::new(false),
             inner: UnsafeCell::new(TrainerState {
@@ -528,17 +527,17 @@ pub unsafe extern "C" fn st2dgs_trainer_step(
             if cancel.swap(false, Ordering::SeqCst) {
                 return Err(cancelled(t.session.iteration()));
             }
-            let (iteration, _, log) = t.session.step()?;
+            let step = t.session.step()?;
             if let Some(callback) = progress {
                 let p = St2dgsProgress {
-                    iteration,
+                    iteration: step.iteration,
                     total: t.session.total(),
-                    loss: log.loss,
-                    psnr: log.psnr,
-                    surfels: log.surfels as u64,
+                    loss: step.log.loss,
+                    psnr: step.log.psnr,
+                    surfels: step.log.surfels as u64,
                 };
                 if callback(user_data, &p) != 0 {
-                    return Err(cancelled(iteration));
+                    return Err(cancelled(step.iteration));
                 }
             }
         }
@@ -582,12 +581,8 @@ pub unsafe extern "C" fn st2dgs_trainer_model(
 ) -> c_int {
     guard(|| {
         let (_, t) = self::trainer(trainer)?;
-        let snapshot = t
-            .session
-            .trainer
-            .snapshot()
-            .map_err(|e| device(e.to_string()))?;
-        let background = t.session.background;
+        let snapshot = t.session.snapshot().map_err(|e| device(e.to_string()))?;
+        let background = t.session.background();
         let model = snapshot
             .model(&t.ctx, background)
             .map_err(|e| device(e.to_string()))?;

@@ -16,7 +16,7 @@ use st2dgs_vk::run::checkpoint::{self, Checkpoint};
 use st2dgs_vk::run::resolve_config;
 use st2dgs_vk::splat::{ply, RandomSurfels, Surfels, STATS_FLOATS};
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
-use st2dgs_vk::train::{AdamSnapshot, FieldSnapshot, TrainerSnapshot};
+use st2dgs_vk::train::{AdamSnapshot, FieldSnapshot, SurfelArrays, TrainerSnapshot};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -228,7 +228,8 @@ fn synth(name: &str, format: Format) -> PathBuf {
 fn checkpoint_of(rng: &mut Pcg32) -> Checkpoint {
     let surfels = Surfels::random(rng, 20, &RandomSurfels::default());
     let n = surfels.len();
-    let adam = [3, 4, 2, 1, surfels.color_model.stride()].map(|per| AdamSnapshot {
+    let per = SurfelArrays::from_array([3, 4, 2, 1, surfels.color_model.stride()]);
+    let adam = per.map(|&per| AdamSnapshot {
         m1: vec![0.01; per * n],
         m2: vec![0.02; per * n],
         step: 5,

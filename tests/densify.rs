@@ -1,8 +1,8 @@
 //! Densification on the GPU keeps every parameter and optimiser array in step.
 mod common;
 use st2dgs_vk::gpu::Recorder;
-use st2dgs_vk::splat::{ColorModel, Surfels};
-use st2dgs_vk::train::{Densifier, DensifySettings, SurfelState};
+use st2dgs_vk::splat::{ColorModel, SurfelBuffers, Surfels};
+use st2dgs_vk::train::{Densifier, DensifySettings, SurfelArrays, SurfelState};
 
 fn logit(p: f32) -> f32 {
     (p / (1.0 - p)).ln()
@@ -33,9 +33,10 @@ fn clones_splits_and_prunes_known_surfels() {
             &colors,
         );
     }
-    let mut state = SurfelState::new(&ctx, &s).unwrap();
-    // Known moments and statistics.
-    for (k, g) in state.adam.iter().enumerate() {
+    let params = SurfelBuffers::from_surfels(&ctx, "surfels", &s).unwrap();
+    // Known Adam steps, moments and statistics.
+    let state = SurfelState::with_params(&ctx, params, &SurfelArrays::from_array([7; 5])).unwrap();
+    for (k, g) in state.adam().iter().enumerate() {
         let len = g.m1.len();
         g.m1.upload(
             &(0..len)
@@ -54,19 +55,16 @@ fn clones_splits_and_prunes_known_surfels() {
         .iter()
         .flat_map(|&(_, _, g, r)| [2.0 * g, 2.0, r])
         .collect();
-    state.stats.upload(&stats).unwrap();
-    for g in state.adam.iter_mut() {
-        g.step = 7;
-    }
+    state.stats().upload(&stats).unwrap();
     let mut densifier = Densifier::new(&ctx).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
-    let settings = DensifySettings::default();
+    let settings = DensifySettings::new(2e-4, 0.0);
     let next = densifier
         .densify(&mut rec, &state, extent, &settings, true, 9, 0)
         .unwrap();
     // 0 → copy + clone, 1 → two children, 3 → copy.
     assert_eq!(next.count(), 5);
-    let got = next.params.download().unwrap();
+    let got = next.params().download().unwrap();
     let sources = [0usize, 0, 1, 1, 3];
     let kinds = [0, 1, 2, 3, 0];
     let per = [3usize, 4, 2, 1, 48];
@@ -98,7 +96,7 @@ fn clones_splits_and_prunes_known_surfels() {
             );
         }
     }
-    for (k, g) in next.adam.iter().enumerate() {
+    for (k, g) in next.adam().iter().enumerate() {
         assert_eq!(g.step, 7, "Adam steps carry over");
         let (m1, m2) = (g.m1.download().unwrap(), g.m2.download().unwrap());
         for (slot, (&src, &kind)) in sources.iter().zip(&kinds).enumerate() {
@@ -119,9 +117,9 @@ fn clones_splits_and_prunes_known_surfels() {
             }
         }
     }
-    assert!(next.stats.download().unwrap().iter().all(|&v| v == 0.0));
+    assert!(next.stats().download().unwrap().iter().all(|&v| v == 0.0));
     assert!(next
-        .grads
+        .grads()
         .download()
         .unwrap()
         .arrays()
@@ -130,7 +128,7 @@ fn clones_splits_and_prunes_known_surfels() {
 
     // Without screen pruning the screen-big surfel stays.
     let again = SurfelState::new(&ctx, &s).unwrap();
-    again.stats.upload(&stats).unwrap();
+    again.stats().upload(&stats).unwrap();
     let next = densifier
         .densify(&mut rec, &again, extent, &settings, false, 9, 0)
         .unwrap();
@@ -140,7 +138,7 @@ fn clones_splits_and_prunes_known_surfels() {
         .record_opacity_reset(&mut rec, &next, 0.01)
         .unwrap();
     rec.submit().unwrap();
-    let o = next.params.opacity_logits.download().unwrap();
+    let o = next.params().opacity_logits.download().unwrap();
     assert!(o.iter().all(|&l| l <= logit(0.01) + 1e-6));
 }
 
@@ -165,14 +163,14 @@ fn a_surfel_limit_keeps_the_largest_gradients() {
         .collect();
     let mut densifier = Densifier::new(&ctx).unwrap();
     let mut rec = Recorder::new(&ctx).unwrap();
-    let settings = DensifySettings::default();
+    let settings = DensifySettings::new(2e-4, 0.0);
     let run = |densifier: &mut Densifier, rec: &mut Recorder, max_count: usize| {
         let state = SurfelState::new(&ctx, &s).unwrap();
-        state.stats.upload(&stats).unwrap();
+        state.stats().upload(&stats).unwrap();
         densifier
             .densify(rec, &state, 2.0, &settings, false, 1, max_count)
             .unwrap()
-            .params
+            .params()
             .download()
             .unwrap()
     };

@@ -1,6 +1,7 @@
 //! The crate's shape, read from its sources: the top-level modules of
 //! `src/` import each other without cycles, the C ABI is a leaf nothing
-//! imports, the jobs are imported by the C ABI alone, functions stay short,
+//! imports, the jobs are imported by the C ABI alone, training objects keep
+//! their fields private and sessions start one way, functions stay short,
 //! nothing cites a file outside the repository, and the README stays an
 //! entry point whose links (and those of `docs/`) resolve.
 use std::collections::{BTreeMap, BTreeSet};
@@ -182,6 +183,137 @@ fn the_c_abi_is_a_leaf_and_only_it_takes_the_jobs() {
             "{from} imports jobs (a command); only the C ABI and main.rs may"
         );
     }
+}
+
+/// (name, field lines) of every braced struct in `code`, rustfmt layout.
+fn structs(code: &str) -> Vec<(String, Vec<String>)> {
+    let lines: Vec<&str> = code.lines().collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        let Some(at) = line.find("struct ") else {
+            continue;
+        };
+        let rest = &line[at + "struct ".len()..];
+        let name: String = rest.chars().take_while(|&c| is_ident_char(c)).collect();
+        if !rest.trim_end().ends_with('{') || name.is_empty() {
+            continue;
+        }
+        let indent = line.len() - line.trim_start().len();
+        let fields = lines[i + 1..]
+            .iter()
+            .take_while(|l| !(l.trim() == "}" && l.len() - l.trim_start().len() == indent))
+            .map(|l| l.trim().to_string())
+            .filter(|l| !l.is_empty())
+            .collect();
+        out.push((name, fields));
+    }
+    out
+}
+
+/// Types that hold GPU resources or training state: a struct holding one is
+/// an object whose insides only its methods change, never a record.
+const STATEFUL: &[&str] = &[
+    "Context",
+    "Buffer",
+    "Recorder",
+    "Pipeline",
+    "Trainer",
+    "Session",
+    "SurfelState",
+    "SurfelBuffers",
+    "FieldBuffers",
+    "Field",
+    "FieldStage",
+    "AdamGroup",
+    "Adam",
+    "Densifier",
+    "Rasterizer",
+    "Losses",
+    "Scan",
+    "Pcg32",
+];
+
+#[test]
+fn training_objects_keep_their_fields_private() {
+    let mut checked = BTreeSet::new();
+    for (rel, text) in sources()
+        .iter()
+        .filter(|(rel, _)| rel.starts_with("train/"))
+    {
+        for (name, fields) in structs(&code(text)) {
+            let exposed: Vec<&String> = fields.iter().filter(|f| f.starts_with("pub")).collect();
+            if exposed.is_empty() {
+                checked.insert(name);
+                continue;
+            }
+            for field in &fields {
+                let ty = field.split_once(':').map_or("", |(_, ty)| ty);
+                let holds: Vec<&&str> = STATEFUL
+                    .iter()
+                    .filter(|t| {
+                        ty.split(|c: char| !is_ident_char(c))
+                            .any(|word| word == **t)
+                    })
+                    .collect();
+                assert!(
+                    holds.is_empty(),
+                    "src/{rel}: {name} has public fields ({}) and holds {holds:?} ({field}): \
+                     an object with state keeps its fields private behind methods",
+                    exposed.len()
+                );
+            }
+        }
+    }
+    for object in [
+        "Session",
+        "Trainer",
+        "SurfelState",
+        "Densifier",
+        "FieldStage",
+    ] {
+        assert!(
+            checked.contains(object),
+            "{object}: not found with private fields"
+        );
+    }
+}
+
+#[test]
+fn training_starts_one_way() {
+    let sources = sources();
+    let find = |rel: &str| &sources.iter().find(|(r, _)| r == rel).unwrap().1;
+    for caller in ["jobs/train.rs", "jobs/profile.rs", "capi.rs"] {
+        assert!(
+            code(find(caller)).contains("Session::start("),
+            "{caller} does not start its session with Session::start"
+        );
+    }
+    for (rel, text) in &sources {
+        let code = code(text);
+        for constructor in ["Trainer::new(", "Trainer::restore("] {
+            assert!(
+                !code.contains(constructor) || rel == "train/session.rs",
+                "src/{rel} calls {constructor}: sessions build trainers, nothing else does"
+            );
+        }
+    }
+    let exports = code(find("train/mod.rs"));
+    assert!(
+        !exports
+            .split(|c: char| !is_ident_char(c))
+            .any(|w| w == "Trainer"),
+        "train/mod.rs exports Trainer: the session is the way in"
+    );
+    let session = code(find("train/session.rs"));
+    let constructors: Vec<&str> = session
+        .lines()
+        .filter(|l| l.trim_start().starts_with("pub fn "))
+        .filter(|l| l.contains("Self") || l.trim_end().ends_with('('))
+        .collect();
+    assert!(
+        constructors.iter().all(|l| l.contains("pub fn start(")),
+        "Session has constructors besides start: {constructors:?}"
+    );
 }
 
 /// Functions of more than this many lines (signature to closing brace).

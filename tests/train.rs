@@ -5,8 +5,8 @@ use st2dgs_vk::data::{self, Capture, Views};
 use st2dgs_vk::gpu::Context;
 use st2dgs_vk::metrics::evaluate_views;
 use st2dgs_vk::synth::{write_dataset, Format, SynthOptions};
-use st2dgs_vk::train::session::Session;
 use st2dgs_vk::train::TrainConfig;
+use st2dgs_vk::train::{Session, SessionData, Start};
 use std::path::{Path, PathBuf};
 
 fn scene(name: &str, opts: SynthOptions) -> (PathBuf, Views) {
@@ -40,25 +40,24 @@ struct Fitted {
 /// Runs a session to its end and scores it on the test views at their times.
 fn fit(ctx: &Context, dir: &Path, views: &Views, config: &TrainConfig) -> Fitted {
     let background = [0.0; 3];
-    let (mut session, method, _) = Session::new(
-        ctx,
+    let data = SessionData {
         config,
         background,
-        Capture::PANOPTIC,
-        Some(dir),
-        views.train.clone(),
-        views.train_images.clone(),
-    )
-    .unwrap();
+        capture: Capture::PANOPTIC,
+        views: views.train.clone(),
+        images: views.train_images.clone(),
+    };
+    let mut session = Session::start(ctx, data, Start::New { dir: Some(dir) }).unwrap();
     assert_eq!(
-        method, "points",
+        session.initialisation().map(|i| i.method),
+        Some("points"),
         "the synthetic scene's point cloud initialises"
     );
     let mut losses = Vec::new();
     while !session.finished() {
-        losses.push(session.step().unwrap().2.loss);
+        losses.push(session.step().unwrap().log.loss);
     }
-    let snapshot = session.trainer.snapshot().unwrap();
+    let snapshot = session.snapshot().unwrap();
     let mut model = snapshot.model(ctx, background).unwrap();
     let (psnr, _, _) = evaluate_views(
         &mut model,

@@ -58,22 +58,12 @@ impl FieldBuffers {
     }
 }
 
-/// Weights of the plane regularisers (docs/method.md §3 defaults: 1e-4, 1e-2, 1e-4).
+/// Weights of the plane regularisers (defaults in `TrainConfig::paper`, docs/method.md §3).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RegulariserWeights {
     pub spatial_smoothness: f32,
     pub time_smoothness: f32,
     pub time_l1: f32,
-}
-
-impl Default for RegulariserWeights {
-    fn default() -> Self {
-        Self {
-            spatial_smoothness: 1e-4,
-            time_smoothness: 1e-2,
-            time_l1: 1e-4,
-        }
-    }
 }
 
 pub struct Field {

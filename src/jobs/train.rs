@@ -17,7 +17,7 @@ use crate::progress::{format_duration, Progress};
 use crate::run::checkpoint::{self, Checkpoint};
 use crate::run::{self, RunRecord, SavedRun};
 use crate::splat::ply;
-use crate::train::session::{BudgetPlan, Session};
+use crate::train::{BudgetPlan, Replan, Session, SessionData, Start};
 use crate::train::{Named, TrainConfig};
 use crate::view::{LiveScene, LiveView};
 use serde_json::{json, Value};
@@ -65,7 +65,7 @@ impl RunSummary {
         Self {
             test_psnr: f64::NAN,
             test_ssim: f64::NAN,
-            surfels: session.trainer.state.count(),
+            surfels: session.surfel_count(),
             iterations: session.iteration(),
             wall_seconds: elapsed,
             interrupted: true,
@@ -101,6 +101,19 @@ struct Setup {
     record: RunRecord,
     config: TrainConfig,
     views: Views,
+}
+
+impl Setup {
+    /// What the session trains on: the training views.
+    fn session_data(&self) -> SessionData<'_> {
+        SessionData {
+            config: &self.config,
+            background: self.record.background,
+            capture: self.record.capture,
+            views: self.views.train.clone(),
+            images: self.views.train_images.clone(),
+        }
+    }
 }
 
 /// The run `--resume` continues; none for a fresh run, which must not
@@ -206,16 +219,10 @@ fn load_side(config: &TrainConfig, resumed: Option<&SavedRun>) -> u32 {
 /// A fresh session, its initial surfels reported.
 fn new_session(ctx: &Context, setup: &Setup, quiet: bool) -> Result<Session, JobError> {
     let (config, views) = (&setup.config, &setup.views);
-    let (session, method, count) = Session::new(
-        ctx,
-        config,
-        setup.record.background,
-        setup.record.capture,
-        Some(&setup.record.data),
-        views.train.clone(),
-        views.train_images.clone(),
-    )?;
-    if !quiet {
+    let dir = Some(setup.record.data.as_path());
+    let session = Session::start(ctx, setup.session_data(), Start::New { dir })?;
+    if let (false, Some(init)) = (quiet, session.initialisation()) {
+        let (count, method) = (init.surfels, init.method);
         eprintln!(
             "{} training views ({} timestamps), {} evaluation views; {count} initial surfels ({method}); preset {}",
             views.train.len(),
@@ -236,16 +243,11 @@ fn resume_session(
 ) -> Result<(Session, u64), JobError> {
     let (state, done) =
         run::session_state(&c.meta, path, &setup.config, c.trainer.field.is_some())?;
-    let session = Session::restore(
-        ctx,
-        &setup.config,
-        setup.record.background,
-        setup.record.capture,
-        setup.views.train.clone(),
-        setup.views.train_images.clone(),
-        &c.trainer,
-        &state,
-    )?;
+    let start = Start::Resume {
+        trainer: &c.trainer,
+        state: &state,
+    };
+    let session = Session::start(ctx, setup.session_data(), start)?;
     Ok((session, done))
 }
 
@@ -313,7 +315,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, JobError> {
     };
     let save = |session: &Session, elapsed: f64| -> Result<(), JobError> {
         let mut meta = setup.record.meta(
-            &session.config,
+            session.config(),
             &session.state(),
             session.iteration(),
             elapsed,
@@ -321,7 +323,7 @@ pub fn train(ctx: &Context, run: &TrainRun) -> Result<RunSummary, JobError> {
         meta["budget_plan"] = budget_plan(&setup, session);
         let saved = Checkpoint {
             meta,
-            trainer: session.trainer.snapshot()?,
+            trainer: session.snapshot()?,
         };
         Ok(checkpoint::write(&ckpt_path, &saved)?)
     };
@@ -376,7 +378,7 @@ fn live_view(
         background: setup.record.background,
         log: run.out.join(run::LOG),
     };
-    let first = session.trainer.model_snapshot()?;
+    let first = session.model_snapshot()?;
     let live = LiveView::start(
         ctx,
         scene,
@@ -412,13 +414,14 @@ fn train_loop(
     crate::interrupt::install();
     let mut budget_noted = false;
     while !session.finished() {
-        let (iteration, stage, entry) = session.step().map_err(|source| {
+        let step = session.step().map_err(|source| {
             progress.finish();
             JobError::StoppedTraining {
                 source,
                 checkpoint: run.out.join(run::CHECKPOINT),
             }
         })?;
+        let (iteration, stage, entry) = (step.iteration, step.stage.name(), step.log);
         let elapsed = clock.training_seconds();
         writeln!(
             log,
@@ -427,7 +430,7 @@ fn train_loop(
         )
         .map_err(FileError::at(&log_path))?;
         if let Some(live) = live.as_mut() {
-            live.offer(&session.trainer)?;
+            live.offer(session)?;
         }
         if !run.quiet {
             progress.update(
@@ -438,11 +441,11 @@ fn train_loop(
                 ),
             );
         }
-        if let Some((planned, plan)) = fit_to_budget(run, setup, session, clock) {
+        if let Some(replan) = fit_to_budget(run, setup, session, clock) {
             progress.set_total(session.total());
-            if !run.quiet && (plan.is_some() || !budget_noted) {
-                budget_noted |= plan.is_none();
-                note_budget(config, session, stage, planned, plan);
+            if !run.quiet && (replan.plan.is_some() || !budget_noted) {
+                budget_noted |= replan.plan.is_none();
+                note_budget(config, session, stage, replan);
             }
         }
         if crate::interrupt::requested() || run.pause_at == Some(iteration) {
@@ -467,15 +470,10 @@ fn train_loop(
 }
 
 /// Says how the time budget planned a stage: grown by `plan`, or cut.
-fn note_budget(
-    config: &TrainConfig,
-    session: &Session,
-    stage: &str,
-    planned: u64,
-    plan: Option<BudgetPlan>,
-) {
+fn note_budget(config: &TrainConfig, session: &Session, stage: &str, replan: Replan) {
     let budget = format_duration(config.time_budget * 60.0);
-    match plan {
+    let planned = replan.iterations;
+    match replan.plan {
         Some(plan) => {
             if let Some(f) = plan.finer {
                 let verdict = match (f.chosen, f.affordable) {
@@ -507,7 +505,7 @@ fn note_budget(
 /// The joint stage's plan as `metrics.json` and checkpoints record it:
 /// this process's, or the resumed checkpoint's (null when none was made).
 fn budget_plan(setup: &Setup, session: &Session) -> Value {
-    match (session.plan, &setup.resumed) {
+    match (session.plan(), &setup.resumed) {
         (Some(plan), _) => plan_json(plan),
         (None, Some(c)) => c.meta["budget_plan"].clone(),
         (None, None) => Value::Null,
@@ -530,15 +528,14 @@ fn plan_json(plan: BudgetPlan) -> Value {
     })
 }
 
-/// Replans the current stage to `time_budget` (`Session::fit_to_budget`):
-/// the planned iterations when they changed, and the joint stage's plan
-/// when it was made.
+/// Replans the current stage to `time_budget` (`Session::fit_to_budget`),
+/// when its length changed or the joint stage's plan was made.
 fn fit_to_budget(
     run: &TrainRun,
     setup: &Setup,
     session: &mut Session,
     clock: &Clock,
-) -> Option<(u64, Option<BudgetPlan>)> {
+) -> Option<Replan> {
     if setup.config.time_budget <= 0.0 {
         return None;
     }
@@ -564,7 +561,7 @@ fn evaluate_now(
     session: &Session,
     elapsed: f64,
 ) -> Result<(), JobError> {
-    let snapshot = session.trainer.snapshot()?;
+    let snapshot = session.snapshot()?;
     let mut model = snapshot.model(ctx, setup.record.background)?;
     let (test, test_images) = setup.views.test_at_side(session.train_side());
     let (psnr, ssim, _) = evaluate_views(
@@ -630,7 +627,7 @@ fn finish_run(
 ) -> Result<RunSummary, JobError> {
     let (config, views, background) = (&setup.config, &setup.views, setup.record.background);
     let (times, iterations) = (session.times(), session.iteration());
-    let snapshot = session.trainer.snapshot()?;
+    let snapshot = session.snapshot()?;
     ply::write(&run.out.join("surfels.ply"), &snapshot.surfels)?;
     let mut model = snapshot.model(ctx, background)?;
     if !run.quiet {

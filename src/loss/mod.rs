@@ -47,18 +47,6 @@ pub struct LossWeights {
     pub distortion: f32,
 }
 
-impl Default for LossWeights {
-    /// The paper's weights (docs/method.md §2).
-    fn default() -> Self {
-        Self {
-            ssim: 0.2,
-            normal: 0.05,
-            mask: 1.0,
-            distortion: 1000.0,
-        }
-    }
-}
-
 /// Which depth the normal-consistency term differentiates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DepthSource {

@@ -9,7 +9,7 @@
 use crate::deform::{FieldConfig, OpacityMode};
 use crate::fsutil::{fnv1a64, write_atomic, FileError, FNV_START};
 use crate::splat::{ColorModel, Surfels};
-use crate::train::{AdamSnapshot, FieldSnapshot, Setting, TrainerSnapshot};
+use crate::train::{AdamSnapshot, FieldSnapshot, Setting, SurfelArrays, TrainerSnapshot};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -398,15 +398,17 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
         colors: get("colors", stride * count)?,
         color_model,
     };
-    let per = [3, 4, 2, 1, stride];
-    let mut adam = Vec::new();
-    for i in 0..5 {
-        adam.push(AdamSnapshot {
-            m1: get(&format!("adam{i}.m1"), per[i] * count)?,
-            m2: get(&format!("adam{i}.m2"), per[i] * count)?,
+    let per = SurfelArrays::from_array([3, 4, 2, 1, stride]);
+    let mut i = 0;
+    let adam = per.try_map(|&per| {
+        let moments = AdamSnapshot {
+            m1: get(&format!("adam{i}.m1"), per * count)?,
+            m2: get(&format!("adam{i}.m2"), per * count)?,
             step: adam_steps[i],
-        });
-    }
+        };
+        i += 1;
+        Ok::<_, CheckpointError>(moments)
+    })?;
     let stats = get("stats", crate::splat::STATS_FLOATS * count)?;
     let field = match field {
         None => None,
@@ -416,7 +418,7 @@ pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
         meta: header["meta"].clone(),
         trainer: TrainerSnapshot {
             surfels,
-            adam: adam.try_into().unwrap(),
+            adam,
             stats,
             field,
             iteration: header["iteration"]

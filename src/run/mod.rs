@@ -9,8 +9,8 @@ use crate::data::{self, Capture, DataError, Views};
 use crate::fsutil::{write_atomic, FileError};
 use crate::gpu::{json_string, Context, GpuError};
 use crate::model::Model;
-use crate::train::session::SessionState;
 use crate::train::{ConfigError, TrainConfig, CONFIG_KEYS};
+use crate::train::{SessionState, Stage};
 use checkpoint::{Checkpoint, CheckpointError};
 use serde_json::{json, Value};
 use std::io::Write;
@@ -340,7 +340,7 @@ impl RunRecord {
             "data_fingerprint": self.data_fingerprint,
             "format": format!("{:?}", self.capture.format),
             "config": config.to_json(),
-            "stage": state.stage,
+            "stage": state.stage.index(),
             "stage_iterations": state.stage_iterations,
             "iteration": iteration,
             "rng": [a.to_string(), b.to_string()],
@@ -394,23 +394,18 @@ pub fn session_state(
             ))
         }
     };
-    let stage = match meta["stage"].as_u64() {
-        Some(s @ 0..=2) => s as usize,
-        _ => {
-            return Err(field_error(
-                "stage",
-                "must be 0 (warm-up), 1 (joint) or 2 (finished)",
-            ))
-        }
-    };
+    let stage = meta["stage"]
+        .as_u64()
+        .and_then(Stage::from_index)
+        .ok_or_else(|| field_error("stage", "must be 0 (warm-up), 1 (joint) or 2 (finished)"))?;
     let done = meta["iteration"]
         .as_u64()
         .filter(|&i| i <= stage_iterations[0] + stage_iterations[1])
         .ok_or_else(|| field_error("iteration", "is missing or past the stages' iterations"))?;
     let field_expected = match stage {
-        0 => false,
-        1 => true,
-        _ => stage_iterations[1] > 0,
+        Stage::Warmup => false,
+        Stage::Joint => true,
+        Stage::Done => stage_iterations[1] > 0,
     };
     if field_expected != has_field {
         return Err(field_error(

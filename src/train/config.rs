@@ -1,10 +1,10 @@
 //! The space-time trainer's options: presets, a JSON config file (every
 //! key validated, unknown keys rejected) and `key=value` overrides, resolved
-//! into the training step's schedule (`StaticConfig`) and the field's shape
+//! into each stage's schedule (`Schedule`) and the field's shape
 //! (`FieldConfig`). The resolved config is written into each run folder and
 //! reads back to the same run.
 use super::setting::{BadValue, Named, Setting};
-use super::StaticConfig;
+use super::{DensifySettings, Schedule, Stage};
 use crate::data::Capture;
 use crate::deform::{FieldConfig, OpacityMode, RegulariserWeights, UnsupportedField};
 use crate::loss::{DepthSource, LossWeights};
@@ -323,14 +323,21 @@ train_config! {
     seed: u64,
 }
 
+/// `v` as the f32 the kernels take: the defaults of keys the GPU reads in
+/// f32 are written at that value (as the run folders' config.json files
+/// have always recorded them).
+fn as_f32(v: f32) -> f64 {
+    v as f64
+}
+
 /// Training views per time texel that the automatic time resolution allows.
 const SAMPLES_PER_TIME_TEXEL: u64 = 140;
 
 impl TrainConfig {
-    /// The paper's settings (docs/method.md §2, §3) for `capture`.
+    /// The paper's settings (docs/method.md §2, §3) for `capture`: every
+    /// default of the trainer, written here once (`quick` changes some).
     pub fn paper(capture: Capture) -> Self {
         let monocular = capture.monocular;
-        let s = StaticConfig::default();
         Self {
             preset: Preset::Paper,
             max_side: if monocular { 800 } else { 0 },
@@ -342,17 +349,17 @@ impl TrainConfig {
             warmup_iterations: 3_000,
             iterations: 30_000,
             batch: 1,
-            densify_from: s.densify_from,
-            densify_until: s.densify_until,
-            densify_every: s.densify_every,
-            densify_grad_threshold: s.densify.grad_threshold as f64,
-            max_surfels_per_pixel: s.densify.max_per_pixel as f64,
-            opacity_reset_every: s.opacity_reset_every,
-            sh_degree_every: s.sh_degree_every,
-            lambda_ssim: s.weights.ssim as f64,
-            lambda_distortion: s.weights.distortion as f64,
-            lambda_normal: s.weights.normal as f64,
-            lambda_mask: s.weights.mask as f64,
+            densify_from: 500,
+            densify_until: 15_000,
+            densify_every: 100,
+            densify_grad_threshold: as_f32(2e-4),
+            max_surfels_per_pixel: 0.0,
+            opacity_reset_every: 3_000,
+            sh_degree_every: 1_000,
+            lambda_ssim: as_f32(0.2),
+            lambda_distortion: 1000.0,
+            lambda_normal: as_f32(0.05),
+            lambda_mask: 1.0,
             distortion_start: 0.1,
             normal_start: 7.0 / 30.0,
             regularisers: true,
@@ -370,13 +377,13 @@ impl TrainConfig {
             plane_spatial_smoothness: 1e-4,
             plane_time_smoothness: 1e-2,
             plane_time_l1: 1e-4,
-            lr_position: [s.lr_position.0, s.lr_position.1],
+            lr_position: [1.6e-4, 1.6e-6],
             lr_planes: [1.6e-3, if monocular { 1.6e-5 } else { 1.6e-4 }],
             lr_mlp: [1.6e-4, if monocular { 1.6e-6 } else { 1.6e-5 }],
-            lr_sh_dc: s.lr_sh_dc,
-            lr_opacity: s.lr_opacity,
-            lr_scaling: s.lr_scaling,
-            lr_rotation: s.lr_rotation,
+            lr_sh_dc: 2.5e-3,
+            lr_opacity: 0.05,
+            lr_scaling: 5e-3,
+            lr_rotation: 1e-3,
             checkpoint_every: 1_000,
             eval_every: 0,
             time_budget: 0.0,
@@ -609,15 +616,14 @@ impl TrainConfig {
         Ok(self.field(([-1.0; 3], [1.0; 3]), 2, false).validate()?)
     }
 
-    /// The training step's schedule for a stage of `iterations`: the
-    /// canonical warm-up (`joint` false) or the joint stage. Distortion and
+    /// The schedule of `stage` were it `iterations` long. Distortion and
     /// normal consistency act in the joint stage only (as 2DGS's 3K / 7K
     /// starts did in the paper's 3K-iteration warm-up).
     ///
     /// A stage planned longer than configured (`budget_growth`) stretches
     /// its densification, opacity-reset and SH-degree steps in proportion.
-    pub fn stage(&self, iterations: u64, background: [f32; 3], joint: bool) -> StaticConfig {
-        let defaults = StaticConfig::default();
+    pub fn schedule(&self, stage: Stage, iterations: u64, background: [f32; 3]) -> Schedule {
+        let joint = stage != Stage::Warmup;
         let configured = if joint {
             self.iterations
         } else {
@@ -626,7 +632,7 @@ impl TrainConfig {
         let stretch = (iterations as f64 / configured.max(1) as f64).max(1.0);
         let stretched = |steps: u64| (steps as f64 * stretch).round() as u64;
         let geometry = if self.regularisers { 1.0 } else { 0.0 };
-        StaticConfig {
+        Schedule {
             iterations,
             background,
             weights: LossWeights {
@@ -652,11 +658,10 @@ impl TrainConfig {
             densify_every: stretched(self.densify_every),
             opacity_reset_every: stretched(self.opacity_reset_every),
             sh_degree_every: stretched(self.sh_degree_every),
-            densify: super::DensifySettings {
-                grad_threshold: self.densify_grad_threshold as f32,
-                max_per_pixel: self.max_surfels_per_pixel as f32,
-                ..defaults.densify
-            },
+            densify: DensifySettings::new(
+                self.densify_grad_threshold as f32,
+                self.max_surfels_per_pixel as f32,
+            ),
             lr_position: (self.lr_position[0], self.lr_position[1]),
             lr_sh_dc: self.lr_sh_dc,
             lr_opacity: self.lr_opacity,
@@ -669,7 +674,6 @@ impl TrainConfig {
                 time_smoothness: self.plane_time_smoothness as f32,
                 time_l1: self.plane_time_l1 as f32,
             },
-            seed: self.seed,
         }
     }
 
@@ -771,9 +775,9 @@ mod tests {
     #[test]
     fn a_grown_stage_stretches_its_schedule_and_a_cut_one_does_not() {
         let quick = TrainConfig::quick(Capture::DNERF);
-        let as_configured = quick.stage(quick.iterations, [0.0; 3], true);
-        let grown = quick.stage(3 * quick.iterations, [0.0; 3], true);
-        let cut = quick.stage(quick.iterations / 2, [0.0; 3], true);
+        let as_configured = quick.schedule(Stage::Joint, quick.iterations, [0.0; 3]);
+        let grown = quick.schedule(Stage::Joint, 3 * quick.iterations, [0.0; 3]);
+        let cut = quick.schedule(Stage::Joint, quick.iterations / 2, [0.0; 3]);
         assert_eq!(as_configured.densify_until, quick.densify_until);
         assert_eq!(cut.densify_until, quick.densify_until);
         for (stretched, base) in [
@@ -786,7 +790,7 @@ mod tests {
             assert_eq!(stretched, 3 * base);
         }
         // The warm-up stretches against its own configured length.
-        let warmup = quick.stage(2 * quick.warmup_iterations, [0.0; 3], false);
+        let warmup = quick.schedule(Stage::Warmup, 2 * quick.warmup_iterations, [0.0; 3]);
         assert_eq!(warmup.densify_until, 2 * quick.densify_until);
     }
 
@@ -841,7 +845,10 @@ mod tests {
             "{e}"
         );
         c.apply_override("depth=expected").unwrap();
-        assert_eq!(c.stage(10, [0.0; 3], true).depth, DepthSource::Expected);
+        assert_eq!(
+            c.schedule(Stage::Joint, 10, [0.0; 3]).depth,
+            DepthSource::Expected
+        );
         c.apply_override("background=white").unwrap();
         assert_eq!(c.background_colour(Capture::DNERF), [1.0; 3]);
         c.apply_override("warmup_frame=middle").unwrap();

@@ -49,16 +49,17 @@ pub struct DensifySettings {
     pub max_per_pixel: f32,
 }
 
-impl Default for DensifySettings {
-    fn default() -> Self {
+impl DensifySettings {
+    /// The configurable threshold and limit, with 2DGS's constants for the rest.
+    pub fn new(grad_threshold: f32, max_per_pixel: f32) -> Self {
         Self {
-            grad_threshold: 2e-4,
+            grad_threshold,
             clone_fraction: 0.01,
             world_fraction: 0.1,
             max_screen_radius: 20.0,
             min_opacity: 0.05,
             split_shrink: 1.6,
-            max_per_pixel: 0.0,
+            max_per_pixel,
         }
     }
 }
@@ -77,7 +78,7 @@ pub struct Densifier {
     offsets: Buffer<u32>,
     new_count: Buffer<u32>,
     /// GPU scope times of the last densification's submits.
-    pub last_times: Vec<crate::gpu::ScopeTime>,
+    last_times: Vec<crate::gpu::ScopeTime>,
 }
 
 impl ClassifyPush {
@@ -99,6 +100,11 @@ impl ClassifyPush {
 }
 
 impl Densifier {
+    /// The GPU scope times of the last densification, taken.
+    pub fn take_times(&mut self) -> Vec<crate::gpu::ScopeTime> {
+        std::mem::take(&mut self.last_times)
+    }
+
     pub fn new(ctx: &Context) -> gpu::Result<Self> {
         let spec = Specialization::workgroup(WORKGROUP);
         let capacity = 1024;
@@ -208,7 +214,7 @@ impl Densifier {
     ) -> gpu::Result<SurfelState> {
         let n = state.count();
         self.reserve(n)?;
-        let p = &state.params;
+        let p = state.params();
         let sources = Buffer::<u32>::new(&self.ctx, "densify sources", 2 * n)?;
         let kinds = Buffer::<u32>::new(&self.ctx, "densify kinds", 2 * n)?;
         self.last_times.clear();
@@ -216,7 +222,7 @@ impl Densifier {
         let m = self.plan_within(rec, state, &classify, max_count, &sources, &kinds)?;
 
         let params = SurfelBuffers::new(&self.ctx, "surfels", m, p.color_model)?;
-        let next = SurfelState::with_params(&self.ctx, params, state.steps())?;
+        let next = SurfelState::with_params(&self.ctx, params, &state.steps())?;
         rec.begin_scope("densify gather");
         let gather = |rec: &mut Recorder,
                       old: &Buffer<f32>,
@@ -240,10 +246,11 @@ impl Densifier {
             )
         };
         let pers = [3, 4, 2, 1, p.color_model.stride()];
-        for (k, (old, new)) in p.all().into_iter().zip(next.params.all()).enumerate() {
+        let (old_m, new_m) = (state.adam().as_array(), next.adam().as_array());
+        for (k, (old, new)) in p.all().into_iter().zip(next.params().all()).enumerate() {
             gather(rec, old, new, pers[k], false)?;
-            gather(rec, &state.adam[k].m1, &next.adam[k].m1, pers[k], true)?;
-            gather(rec, &state.adam[k].m2, &next.adam[k].m2, pers[k], true)?;
+            gather(rec, &old_m[k].m1, &new_m[k].m1, pers[k], true)?;
+            gather(rec, &old_m[k].m2, &new_m[k].m2, pers[k], true)?;
         }
         rec.run(
             &self.split,
@@ -251,8 +258,8 @@ impl Densifier {
                 p.means.bind("OldMeans"),
                 p.quats.bind("OldQuats"),
                 p.log_scales.bind("OldLogScales"),
-                next.params.means.bind("NewMeans"),
-                next.params.log_scales.bind("NewLogScales"),
+                next.params().means.bind("NewMeans"),
+                next.params().log_scales.bind("NewLogScales"),
                 sources.bind("Sources"),
                 kinds.bind("Kinds"),
                 self.new_count.bind("NewCount"),
@@ -279,7 +286,7 @@ impl Densifier {
         kinds: &Buffer<u32>,
     ) -> gpu::Result<usize> {
         let n = state.count();
-        let p = &state.params;
+        let p = state.params();
         rec.begin_scope("densify");
         rec.fill(&self.new_count, 0);
         rec.run(
@@ -287,7 +294,7 @@ impl Densifier {
             &[
                 p.log_scales.bind("LogScales"),
                 p.opacity_logits.bind("OpacityLogits"),
-                state.stats.bind("Stats"),
+                state.stats().bind("Stats"),
                 self.out_counts.bind("OutCounts"),
                 self.actions.bind("Actions"),
             ],
@@ -323,11 +330,11 @@ impl Densifier {
         max_opacity: f32,
     ) -> gpu::Result<()> {
         let n = state.count();
-        let o = &state.adam[3];
+        let o = &state.adam().opacity_logits;
         rec.run(
             &self.reset,
             &[
-                state.params.opacity_logits.bind("OpacityLogits"),
+                state.params().opacity_logits.bind("OpacityLogits"),
                 o.m1.bind("Moment1"),
                 o.m2.bind("Moment2"),
             ],

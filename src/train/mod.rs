@@ -1,11 +1,13 @@
 //! Training: surfel optimisation state, densification, initialisation, the
-//! optimiser step (`Trainer`), the config and presets, and the session that
-//! runs the stages (`Session`: warm-up, then joint training with the field).
+//! optimiser step (`Trainer`, private), each stage's schedule, the config
+//! and presets, and the session that runs the stages (`Session`: warm-up,
+//! then joint training with the field), the one way in.
 mod config;
 mod densify;
 mod error;
 mod init;
-pub mod session;
+mod schedule;
+mod session;
 mod setting;
 mod state;
 mod trainer;
@@ -19,9 +21,11 @@ pub use densify::{
 };
 pub use error::TrainError;
 pub use init::{field_box, init_from_points, initial_surfels, random_init, visual_hull, InitError};
-pub use setting::{BadValue, Named, Setting};
-pub use state::SurfelState;
-pub use trainer::{
-    camera_extent, AdamSnapshot, FieldSnapshot, FieldStage, StaticConfig, StepLog, StepView,
-    Trainer, TrainerSnapshot,
+pub use schedule::{Schedule, Stage};
+pub use session::{
+    BudgetPlan, FinerSide, Initialisation, Replan, Session, SessionData, SessionState, SessionStep,
+    Start,
 };
+pub use setting::{BadValue, Named, Setting};
+pub use state::{SurfelArrays, SurfelState};
+pub use trainer::{camera_extent, AdamSnapshot, FieldSnapshot, StepLog, TrainerSnapshot};

@@ -1,19 +1,83 @@
 //! A space-time training session: the two stages (canonical warm-up, then
 //! joint training with the field), the view sampler and the trainer,
-//! stepped one iteration at a time. `train` (`jobs/train.rs`) drives it with logs and
-//! checkpoints; the C ABI drives it directly.
+//! stepped one iteration at a time. The one way to train: `Session::start`
+//! builds it (a new run, a resumed one, or one stage to profile), and
+//! `train` (`jobs/train.rs`), `profile` and the C ABI differ only in what
+//! they do with its steps.
+use super::trainer::{surfel_floats, StepView, Trainer};
 use super::{
-    field_box, initial_surfels, Init, StepLog, StepView, TrainConfig, TrainError, Trainer,
-    TrainerSnapshot,
+    field_box, initial_surfels, Init, Stage, StepLog, TrainConfig, TrainError, TrainerSnapshot,
 };
 use crate::camera::Camera;
 use crate::data::{distinct_times, Capture, TargetImage, View};
-use crate::gpu::Context;
+use crate::gpu::{self, Context, ScopeTime};
+use crate::model::ModelSnapshot;
 use crate::rng::Pcg32;
+use crate::splat::Surfels;
 use std::path::Path;
 
-struct Stage {
-    name: &'static str,
+/// What a session trains on.
+pub struct SessionData<'a> {
+    pub config: &'a TrainConfig,
+    /// The colour renders composite over (`TrainConfig::background_colour`).
+    pub background: [f32; 3],
+    pub capture: Capture,
+    pub views: Vec<View>,
+    /// One per view.
+    pub images: Vec<TargetImage>,
+}
+
+/// Where a session starts.
+pub enum Start<'a> {
+    /// A new run: the initial surfels from the data (`dir`: the dataset
+    /// folder, for its point cloud), the warm-up first.
+    New { dir: Option<&'a Path> },
+    /// A checkpoint's trainer and session state: the run continues exactly.
+    Resume {
+        trainer: &'a TrainerSnapshot,
+        state: &'a SessionState,
+    },
+    /// `steps` steps of one stage over all the views, for `profile`: of a
+    /// checkpoint's trainer (its stage), or new (`dir` as for `New`) in the
+    /// warm-up or, with `joint`, with the field on from the first step. The
+    /// schedule is `Schedule::for_profiling`'s.
+    Profile {
+        from: Option<&'a TrainerSnapshot>,
+        dir: Option<&'a Path>,
+        joint: bool,
+        steps: u64,
+    },
+}
+
+/// How a new session's surfels began.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Initialisation {
+    /// The method `auto` (or the config) chose: points, hull or random.
+    pub method: &'static str,
+    pub surfels: usize,
+}
+
+/// One step of a session.
+#[derive(Clone, Debug)]
+pub struct SessionStep {
+    /// The iteration over both stages, from 1.
+    pub iteration: u64,
+    /// The stage the step trained in.
+    pub stage: Stage,
+    pub log: StepLog,
+}
+
+/// A stage's length changed by a time budget (`Session::fit_to_budget`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Replan {
+    /// The stage's iterations as planned now.
+    pub iterations: u64,
+    /// The joint stage's plan, when this replan made it.
+    pub plan: Option<BudgetPlan>,
+}
+
+/// One stage's length and the views it samples.
+struct StagePlan {
     iterations: u64,
     views: Vec<usize>,
     /// The joint stage on multi-view data: the warm-up's time, from which
@@ -22,9 +86,9 @@ struct Stage {
 }
 
 pub struct Session {
-    pub trainer: Trainer,
-    pub config: TrainConfig,
-    pub background: [f32; 3],
+    trainer: Trainer,
+    config: TrainConfig,
+    background: [f32; 3],
     cameras: Vec<Camera>,
     views: Vec<View>,
     images: Vec<TargetImage>,
@@ -42,9 +106,9 @@ pub struct Session {
     top: usize,
     /// The resolution level of the last step.
     level: usize,
-    stages: [Stage; 2],
-    /// 0 warm-up, 1 joint, 2 finished.
-    stage: usize,
+    /// The warm-up's and the joint stage's.
+    stages: [StagePlan; 2],
+    stage: Stage,
     rng: Pcg32,
     monocular: bool,
     /// Step times (ms) and PSNRs of the current stage's last steps, for the
@@ -63,7 +127,9 @@ pub struct Session {
     joint_planned: bool,
     /// The joint stage's plan, when this process made one that grew the
     /// stage or weighed a finer side.
-    pub plan: Option<BudgetPlan>,
+    plan: Option<BudgetPlan>,
+    /// How the surfels began, for a new session.
+    initialisation: Option<Initialisation>,
 }
 
 /// A time budget's plan of the joint stage, made once early in it, when it
@@ -101,7 +167,7 @@ pub struct FinerSide {
 
 /// Where a session is, for its checkpoint.
 pub struct SessionState {
-    pub stage: usize,
+    pub stage: Stage,
     pub rng: [u64; 2],
     /// Each stage's length, as configured or as a time budget cut it.
     pub stage_iterations: [u64; 2],
@@ -125,7 +191,7 @@ fn stages(
     views: &[View],
     times: &[f64],
     monocular: bool,
-) -> Result<[Stage; 2], TrainError> {
+) -> Result<[StagePlan; 2], TrainError> {
     let warmup_time = if monocular {
         None
     } else {
@@ -140,14 +206,12 @@ fn stages(
         Some(t) => (0..views.len()).filter(|&i| views[i].time == t).collect(),
     };
     Ok([
-        Stage {
-            name: "warmup",
+        StagePlan {
             iterations: config.warmup_iterations,
             views: warmup,
             grows_from: None,
         },
-        Stage {
-            name: "joint",
+        StagePlan {
             iterations: config.iterations,
             views: (0..views.len()).collect(),
             grows_from: warmup_time.filter(|_| config.time_curriculum > 0.0),
@@ -277,7 +341,7 @@ fn check_fits_device(
         range,
     };
     let field = config.field_sizes(timestamps, monocular);
-    let surfels = config.random_points as u64 * 4 * super::trainer::surfel_floats(&field) as u64;
+    let surfels = config.random_points as u64 * 4 * surfel_floats(&field) as u64;
     if surfels > range {
         return Err(too_big(
             format!(
@@ -308,17 +372,22 @@ struct Parts {
     views: Vec<View>,
     images: Vec<TargetImage>,
     times: Vec<f64>,
-    stages: [Stage; 2],
+    stages: [StagePlan; 2],
     monocular: bool,
 }
 
 impl Parts {
-    fn new(
-        config: &TrainConfig,
-        capture: Capture,
-        views: Vec<View>,
-        images: Vec<TargetImage>,
-    ) -> Result<Self, TrainError> {
+    fn new(data: SessionData) -> Result<Self, TrainError> {
+        let SessionData {
+            config,
+            capture,
+            views,
+            images,
+            ..
+        } = data;
+        if views.is_empty() || views.len() != images.len() {
+            return Err(TrainError::NoImages);
+        }
         let monocular = capture.monocular;
         let times = distinct_times(&views);
         let stages = stages(config, &views, &times, monocular)?;
@@ -333,13 +402,52 @@ impl Parts {
         })
     }
 
+    /// A new run's initial surfels, from the warm-up's views at the side it
+    /// trains at, and how they were made.
+    fn initial_surfels(
+        &self,
+        config: &TrainConfig,
+        capture: Capture,
+        dir: Option<&Path>,
+        rng: &mut Pcg32,
+    ) -> Result<(Surfels, Initialisation), TrainError> {
+        let base = base_level(config, &self.cameras);
+        let (warm_cams, warm_imgs): (Vec<Camera>, Vec<TargetImage>) = self.stages[0]
+            .views
+            .iter()
+            .map(|&i| match base {
+                0 => (self.cameras[i].clone(), self.images[i].clone()),
+                _ => at_level(&self.cameras[i], &self.images[i], base),
+            })
+            .unzip();
+        // A point cloud of one moment of a rig's video (Dynamic 3D Gaussians'
+        // frame 0): `auto` takes it only when the warm-up fits that moment.
+        let warm_time = self.times.get(config.warmup_index(self.times.len()));
+        let cloud_fits = match capture.cloud_time {
+            Some(t) => self.monocular || warm_time.is_some_and(|w| (t - w).abs() < 1e-9),
+            None => true,
+        };
+        let cloud_dir = dir.filter(|_| cloud_fits || config.init != Init::Auto);
+        let (initial, method) = initial_surfels(
+            config.init,
+            config.random_points,
+            capture,
+            cloud_dir,
+            &warm_cams,
+            &warm_imgs,
+            rng,
+        )?;
+        let surfels = initial.len();
+        Ok((initial, Initialisation { method, surfels }))
+    }
+
     /// The session around `trainer`, in `stage`.
     fn session(
         self,
         trainer: Trainer,
         config: &TrainConfig,
         background: [f32; 3],
-        stage: usize,
+        stage: Stage,
         rng: Pcg32,
     ) -> Session {
         let base = base_level(config, &self.cameras);
@@ -351,13 +459,15 @@ impl Parts {
         let smaller = smaller_levels(base + coarse, &self.cameras, &self.images);
         let joint = self.stages[1].iterations;
         let mut trainer = trainer;
-        trainer.image_pixels = level_pixels(&self.cameras, &smaller, base);
+        trainer.fit_to_device(&config.field_sizes(self.times.len(), self.monocular));
+        trainer.set_image_pixels(level_pixels(&self.cameras, &smaller, base));
         Session {
             warmup_step_ms: None,
             warmup_mse: None,
             joint_ceiling: joint.max(config.iterations),
-            joint_planned: stage > 1 || joint > config.iterations,
+            joint_planned: stage == Stage::Done || joint > config.iterations,
             plan: None,
+            initialisation: None,
             trainer,
             config: config.clone(),
             background,
@@ -379,94 +489,78 @@ impl Parts {
 }
 
 impl Session {
-    /// A fresh session; `dir` is the dataset folder (for its point cloud).
-    /// Also returns the initialisation used.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        ctx: &Context,
-        config: &TrainConfig,
-        background: [f32; 3],
-        capture: Capture,
-        dir: Option<&Path>,
-        views: Vec<View>,
-        images: Vec<TargetImage>,
-    ) -> Result<(Self, &'static str, usize), TrainError> {
-        if views.is_empty() || views.len() != images.len() {
-            return Err(TrainError::NoImages);
+    /// The session `start` names, on `data`.
+    pub fn start(ctx: &Context, data: SessionData, start: Start) -> Result<Self, TrainError> {
+        let (config, background, capture) = (data.config, data.background, data.capture);
+        let mut parts = Parts::new(data)?;
+        match start {
+            Start::New { dir } => {
+                check_fits_device(ctx, config, parts.times.len(), parts.monocular)?;
+                let mut rng = Pcg32::new(config.seed);
+                let (initial, initialisation) =
+                    parts.initial_surfels(config, capture, dir, &mut rng)?;
+                let schedule = config.schedule(Stage::Warmup, config.warmup_iterations, background);
+                let trainer = Trainer::new(ctx, &parts.cameras, &initial, schedule)?;
+                let mut session = parts.session(trainer, config, background, Stage::Warmup, rng);
+                session.initialisation = Some(initialisation);
+                Ok(session)
+            }
+            Start::Resume { trainer, state } => {
+                for (stage, &iterations) in parts.stages.iter_mut().zip(&state.stage_iterations) {
+                    stage.iterations = iterations;
+                }
+                let iterations = parts.stages[state.stage.index().min(1)].iterations;
+                let schedule = config.schedule(state.stage, iterations, background);
+                let trainer = Trainer::restore(ctx, &parts.cameras, schedule, trainer)?;
+                let rng = Pcg32::from_parts(state.rng);
+                Ok(parts.session(trainer, config, background, state.stage, rng))
+            }
+            Start::Profile {
+                from,
+                dir,
+                joint,
+                steps,
+            } => {
+                let mut config = config.clone();
+                config.coarse_to_fine = 0.0;
+                config.time_curriculum = 0.0;
+                let stage = match from.map_or(joint, |s| s.field.is_some()) {
+                    true => Stage::Joint,
+                    false => Stage::Warmup,
+                };
+                let schedule = config
+                    .schedule(stage, steps, background)
+                    .for_profiling(steps);
+                let mut rng = Pcg32::new(config.seed);
+                let mut trainer = match from {
+                    Some(snapshot) => Trainer::restore(ctx, &parts.cameras, schedule, snapshot)?,
+                    None => {
+                        check_fits_device(ctx, &config, parts.times.len(), parts.monocular)?;
+                        let (initial, _) =
+                            parts.initial_surfels(&config, capture, dir, &mut rng)?;
+                        let mut trainer = Trainer::new(ctx, &parts.cameras, &initial, schedule)?;
+                        if joint {
+                            let field = config.field(
+                                field_box(&initial),
+                                parts.times.len(),
+                                parts.monocular,
+                            );
+                            trainer.enable_field(&field, config.seed)?;
+                        }
+                        trainer
+                    }
+                };
+                // The profiled stage: `steps` long, every view.
+                for plan in &mut parts.stages {
+                    plan.iterations = 0;
+                    plan.views = (0..parts.views.len()).collect();
+                    plan.grows_from = None;
+                }
+                parts.stages[stage.index()].iterations = steps;
+                trainer.restart_count();
+                Ok(parts.session(trainer, &config, background, stage, rng))
+            }
         }
-        let parts = Parts::new(config, capture, views, images)?;
-        let (times, monocular) = (parts.times.len(), parts.monocular);
-        check_fits_device(ctx, config, times, monocular)?;
-        let mut rng = Pcg32::new(config.seed);
-        // The warm-up's views at the side it trains at.
-        let base = base_level(config, &parts.cameras);
-        let (warm_cams, warm_imgs): (Vec<Camera>, Vec<TargetImage>) = parts.stages[0]
-            .views
-            .iter()
-            .map(|&i| match base {
-                0 => (parts.cameras[i].clone(), parts.images[i].clone()),
-                _ => at_level(&parts.cameras[i], &parts.images[i], base),
-            })
-            .unzip();
-        // A point cloud of one moment of a rig's video (Dynamic 3D Gaussians'
-        // frame 0): `auto` takes it only when the warm-up fits that moment.
-        let warm_time = parts.times[config.warmup_index(times)];
-        let cloud_fits = match capture.cloud_time {
-            Some(t) => monocular || (t - warm_time).abs() < 1e-9,
-            None => true,
-        };
-        let cloud_dir = dir.filter(|_| cloud_fits || config.init != Init::Auto);
-        let (initial, method) = initial_surfels(
-            config.init,
-            config.random_points,
-            capture,
-            cloud_dir,
-            &warm_cams,
-            &warm_imgs,
-            &mut rng,
-        )?;
-        let mut trainer = Trainer::new(
-            ctx,
-            &parts.cameras,
-            &initial,
-            &config.stage(config.warmup_iterations, background, false),
-        )?;
-        trainer.fit_to_device(&config.field_sizes(times, monocular));
-        let count = initial.len();
-        Ok((
-            parts.session(trainer, config, background, 0, rng),
-            method,
-            count,
-        ))
-    }
-
-    /// A session continuing from a checkpoint's trainer and state.
-    #[allow(clippy::too_many_arguments)]
-    pub fn restore(
-        ctx: &Context,
-        config: &TrainConfig,
-        background: [f32; 3],
-        capture: Capture,
-        views: Vec<View>,
-        images: Vec<TargetImage>,
-        snapshot: &TrainerSnapshot,
-        state: &SessionState,
-    ) -> Result<Self, TrainError> {
-        let mut parts = Parts::new(config, capture, views, images)?;
-        for (stage, &iterations) in parts.stages.iter_mut().zip(&state.stage_iterations) {
-            stage.iterations = iterations;
-        }
-        let stage = state.stage.min(2);
-        let iterations = parts.stages[stage.min(1)].iterations;
-        let mut trainer = Trainer::restore(
-            ctx,
-            &parts.cameras,
-            &config.stage(iterations, background, stage >= 1),
-            snapshot,
-        )?;
-        trainer.fit_to_device(&config.field_sizes(parts.times.len(), parts.monocular));
-        let rng = Pcg32::from_parts(state.rng);
-        Ok(parts.session(trainer, config, background, stage, rng))
     }
 
     /// Iterations of both stages (as a time budget may have cut them).
@@ -477,10 +571,79 @@ impl Session {
     /// Iterations done over both stages.
     pub fn iteration(&self) -> u64 {
         match self.stage {
-            0 => self.trainer.iteration,
-            1 => self.stages[0].iterations + self.trainer.iteration,
-            _ => self.total(),
+            Stage::Warmup => self.trainer.iteration(),
+            Stage::Joint => self.stages[0].iterations + self.trainer.iteration(),
+            Stage::Done => self.total(),
         }
+    }
+
+    /// The stage the next step trains in (`Done` once finished).
+    pub fn stage(&self) -> Stage {
+        if self.finished() {
+            Stage::Done
+        } else {
+            self.stage
+        }
+    }
+
+    /// The current stage's plan.
+    fn current(&self) -> &StagePlan {
+        &self.stages[self.stage.index().min(1)]
+    }
+
+    /// The resolved config it trains with (`max_side` the side a budget's
+    /// plan chose).
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    pub fn background(&self) -> [f32; 3] {
+        self.background
+    }
+
+    /// The joint stage's budget plan, when this process made one.
+    pub fn plan(&self) -> Option<BudgetPlan> {
+        self.plan
+    }
+
+    /// How a new session's surfels began (None when resumed).
+    pub fn initialisation(&self) -> Option<Initialisation> {
+        self.initialisation
+    }
+
+    pub fn surfel_count(&self) -> usize {
+        self.trainer.surfel_count()
+    }
+
+    /// Whether the field is on (the joint stage).
+    pub fn has_field(&self) -> bool {
+        self.trainer.has_field()
+    }
+
+    /// GPU scope times of the last step, per pass.
+    pub fn last_times(&self) -> &[ScopeTime] {
+        self.trainer.last_times()
+    }
+
+    /// Surfel-tile pairs of the last step's last view.
+    pub fn last_pairs(&self) -> u32 {
+        self.trainer.last_pairs()
+    }
+
+    /// Barriers placed so far.
+    pub fn barriers(&self) -> u64 {
+        self.trainer.barriers()
+    }
+
+    /// Everything that decides the next steps, on the host (a checkpoint's
+    /// trainer).
+    pub fn snapshot(&self) -> gpu::Result<TrainerSnapshot> {
+        self.trainer.snapshot()
+    }
+
+    /// The model as it is now (what a viewer shows while training runs).
+    pub fn model_snapshot(&self) -> gpu::Result<ModelSnapshot> {
+        self.trainer.model_snapshot()
     }
 
     /// Mean time of the current stage's recent steps (ms), once measured.
@@ -525,17 +688,14 @@ impl Session {
     /// times) to fill the time, its whole schedule stretched (`stage`).
     /// Returns the stage's planned length when it changed, and the plan when
     /// it grew the stage.
-    pub fn fit_to_budget(
-        &mut self,
-        budget_s: f64,
-        spent_s: f64,
-        reserve_s: f64,
-    ) -> Option<(u64, Option<BudgetPlan>)> {
+    pub fn fit_to_budget(&mut self, budget_s: f64, spent_s: f64, reserve_s: f64) -> Option<Replan> {
         let ms = self.recent_step_ms()?;
-        if self.stage > 1 || (self.stage == 1 && self.trainer.field.is_none()) {
-            return None;
-        }
-        let (configured, left_s) = if self.stage == 0 {
+        let joint = match self.stage {
+            Stage::Warmup => false,
+            Stage::Joint if self.trainer.has_field() => true,
+            _ => return None,
+        };
+        let (configured, left_s) = if !joint {
             (
                 self.config.warmup_iterations,
                 BUDGET_WARMUP_SHARE * budget_s - spent_s,
@@ -543,28 +703,32 @@ impl Session {
         } else {
             (self.config.iterations, budget_s - spent_s - reserve_s)
         };
-        let done = self.trainer.iteration;
+        let done = self.trainer.iteration();
         let left_ms = left_s.max(0.0) * 1e3;
         let mut plan = None;
-        if self.stage == 1 && !self.joint_planned && done <= BUDGET_PLAN_WITHIN {
+        if joint && !self.joint_planned && done <= BUDGET_PLAN_WITHIN {
             self.joint_planned = true;
             plan = self.plan_joint(ms, BUDGET_PLAN_FILL * left_ms);
         }
-        let ceiling = if self.stage == 1 {
+        let ceiling = if joint {
             self.joint_ceiling
         } else {
             configured
         };
         let planned = self.affordable(self.top, ms, left_ms, done, ceiling);
         let growth_needs = configured.min(2 * self.config.densify_until);
-        self.trainer.surfel_growth = planned >= growth_needs;
-        let stage = &mut self.stages[self.stage];
+        self.trainer.set_surfel_growth(planned >= growth_needs);
+        let stage = &mut self.stages[self.stage.index()];
         if planned == stage.iterations && plan.is_none() {
             return None;
         }
         stage.iterations = planned;
-        self.trainer.config = self.config.stage(planned, self.background, self.stage == 1);
-        Some((planned, plan))
+        let schedule = self.config.schedule(self.stage, planned, self.background);
+        self.trainer.set_schedule(schedule);
+        Some(Replan {
+            iterations: planned,
+            plan,
+        })
     }
 
     /// The joint stage's plan, from the recent step time `ms`, within
@@ -573,12 +737,13 @@ impl Session {
     /// affords, up to `budget_growth` times the configured iterations.
     fn plan_joint(&mut self, ms: f64, fill_ms: f64) -> Option<BudgetPlan> {
         let configured = self.config.iterations;
-        let done = self.trainer.iteration;
+        let done = self.trainer.iteration();
         let finer = self.weigh_finer_side(ms, fill_ms);
         if finer.is_some_and(|f| f.chosen) {
             self.top = 0;
             self.config.max_side = self.train_side();
-            self.trainer.image_pixels = level_pixels(&self.cameras, &self.smaller, 0);
+            self.trainer
+                .set_image_pixels(level_pixels(&self.cameras, &self.smaller, 0));
         }
         let ceiling = (configured as f64 * self.config.budget_growth) as u64;
         let planned = self.affordable(self.top, ms, fill_ms, configured.max(done), ceiling);
@@ -600,7 +765,7 @@ impl Session {
         let fit_mse = self.warmup_mse.filter(|_| self.top == 1)?;
         // Up to 32 images, spread over the views.
         let detail = detail_mse(&self.images, self.background, self.images.len() / 32);
-        let configured = self.config.iterations.max(self.trainer.iteration);
+        let configured = self.config.iterations.max(self.trainer.iteration());
         let affordable = self.stage_cost_ms(0, ms, configured) <= fill_ms;
         Some(FinerSide {
             side: self.side_at(0),
@@ -616,7 +781,7 @@ impl Session {
     /// costing at most `left_ms`.
     fn affordable(&self, top: usize, ms: f64, left_ms: f64, least: u64, most: u64) -> u64 {
         if most <= least || self.stage_cost_ms(top, ms, least) > left_ms {
-            return least.min(most).max(self.trainer.iteration);
+            return least.min(most).max(self.trainer.iteration());
         }
         let (mut lo, mut hi) = (least, most);
         while lo < hi {
@@ -637,8 +802,8 @@ impl Session {
     /// their size: the warm-up's step time scaled by pixels (without a
     /// warm-up measured here, `ms` scaled by pixels).
     fn stage_cost_ms(&self, top: usize, ms: f64, iterations: u64) -> f64 {
-        let done = self.trainer.iteration;
-        if self.stage != 1 {
+        let done = self.trainer.iteration();
+        if self.stage != Stage::Joint {
             return iterations.saturating_sub(done) as f64 * ms;
         }
         let pixels = |level: usize| 0.25f64.powi(level as i32);
@@ -667,10 +832,10 @@ impl Session {
     /// The times the current step may train on, as (centre, reach); None
     /// when every time is open.
     fn time_window(&self) -> Option<(f64, f64)> {
-        let stage = &self.stages[self.stage];
+        let stage = self.current();
         let t0 = stage.grows_from?;
         let span = self.config.time_curriculum * stage.iterations as f64;
-        let progress = (self.trainer.iteration + 1) as f64 / span.max(1.0);
+        let progress = (self.trainer.iteration() + 1) as f64 / span.max(1.0);
         curriculum_reach(&self.times, t0, progress).map(|reach| (t0, reach))
     }
 
@@ -680,7 +845,7 @@ impl Session {
 
     pub fn state(&self) -> SessionState {
         SessionState {
-            stage: if self.finished() { 2 } else { self.stage },
+            stage: self.stage(),
             rng: self.rng.parts(),
             stage_iterations: [self.stages[0].iterations, self.stages[1].iterations],
         }
@@ -697,43 +862,46 @@ impl Session {
             if self.finished() {
                 return Err(TrainError::Finished);
             }
-            let stage = &self.stages[self.stage];
-            if self.trainer.iteration < stage.iterations
-                && (self.stage == 0 || self.trainer.field.is_some())
-            {
-                break;
-            }
-            if self.stage == 0 {
-                self.warmup_step_ms = self.recent_step_ms();
-                self.warmup_mse = self.recent_mean(|(_, psnr)| 10f64.powf(-psnr / 10.0));
-            }
-            self.recent.clear();
-            if self.stage == 0 {
-                self.stage = 1;
-                if self.stages[1].iterations > 0 {
-                    // The field over the warm-up's surfels.
-                    let surfels = self.trainer.state.params.download()?;
-                    let field =
-                        self.config
-                            .field(field_box(&surfels), self.times.len(), self.monocular);
-                    self.trainer.config =
-                        self.config
-                            .stage(self.stages[1].iterations, self.background, true);
-                    self.trainer.enable_field(&field, self.config.seed)?;
+            let in_stage = self.trainer.iteration() < self.current().iterations;
+            match self.stage {
+                Stage::Warmup if in_stage => break,
+                Stage::Joint if in_stage && self.trainer.has_field() => break,
+                Stage::Warmup => {
+                    self.warmup_step_ms = self.recent_step_ms();
+                    self.warmup_mse = self.recent_mean(|(_, psnr)| 10f64.powf(-psnr / 10.0));
+                    self.recent.clear();
+                    self.stage = Stage::Joint;
+                    let iterations = self.stages[1].iterations;
+                    if iterations > 0 {
+                        // The field over the warm-up's surfels.
+                        let surfels = self.trainer.download_surfels()?;
+                        let field = self.config.field(
+                            field_box(&surfels),
+                            self.times.len(),
+                            self.monocular,
+                        );
+                        let schedule =
+                            self.config
+                                .schedule(Stage::Joint, iterations, self.background);
+                        self.trainer.set_schedule(schedule);
+                        self.trainer.enable_field(&field, self.config.seed)?;
+                    }
                 }
-            } else {
-                self.stage = 2;
+                Stage::Joint | Stage::Done => {
+                    self.recent.clear();
+                    self.stage = Stage::Done;
+                }
             }
         }
         Ok(())
     }
 
     /// One optimiser step (entering the joint stage when the warm-up is
-    /// done): the total iteration, the stage's name and the step's log.
-    pub fn step(&mut self) -> Result<(u64, &'static str, StepLog), TrainError> {
+    /// done).
+    pub fn step(&mut self) -> Result<SessionStep, TrainError> {
         self.enter_due_stage()?;
-        let stage = &self.stages[self.stage];
         let window = self.time_window();
+        let stage = &self.stages[self.stage.index()];
         let views: Vec<usize> = match window {
             Some((t0, reach)) => stage
                 .views
@@ -747,8 +915,9 @@ impl Session {
             .map(|_| views[self.rng.below(views.len() as u32) as usize])
             .collect();
         let level = match self.stage {
-            1 => {
-                let progress = (self.trainer.iteration + 1) as f64 / stage.iterations.max(1) as f64;
+            Stage::Joint => {
+                let progress =
+                    (self.trainer.iteration() + 1) as f64 / stage.iterations.max(1) as f64;
                 self.top + self.coarse_level(progress)
             }
             _ => self.top,
@@ -777,18 +946,22 @@ impl Session {
                 }
             })
             .collect();
-        let name = stage.name;
+        let stage = self.stage;
         let result = self.trainer.step_batch(&step_views);
-        let entry = result.map_err(|source| TrainError::Step {
-            stage: name,
+        let log = result.map_err(|source| TrainError::Step {
+            stage: stage.name(),
             iteration: self.iteration(),
             source: Box::new(source),
         })?;
         if self.recent.len() == BUDGET_WINDOW {
             self.recent.pop_front();
         }
-        self.recent.push_back((entry.step_ms, entry.psnr));
-        Ok((self.iteration(), name, entry))
+        self.recent.push_back((log.step_ms, log.psnr));
+        Ok(SessionStep {
+            iteration: self.iteration(),
+            stage,
+            log,
+        })
     }
 }
 

@@ -3,80 +3,17 @@
 //! backward (→ field backward, plane regularisers) → fused Adam, then
 //! densification and opacity resets on schedule. All on the GPU with one
 //! host wait per step.
-use super::{Densifier, DensifySettings, SurfelState, TrainError};
+use super::{Densifier, Schedule, SurfelArrays, SurfelState, TrainError};
 use crate::camera::Camera;
 use crate::data::TargetImage;
-use crate::deform::{
-    init_params, Field, FieldBuffers, FieldConfig, FieldParams, RegulariserWeights,
-};
+use crate::deform::{init_params, Field, FieldBuffers, FieldConfig, FieldParams};
 use crate::gpu::{self, Buffer, Context, Recorder};
-use crate::loss::{slot, DepthSource, LossWeights, Losses};
+use crate::loss::{slot, LossWeights, Losses};
 use crate::metrics;
 use crate::model::Model;
 use crate::optim::{log_linear, Adam, AdamGroup, AdamSettings, ParamGroup};
 use crate::rng::Pcg32;
 use crate::splat::{channel, Rasterizer, RenderSettings, SurfelBuffers, SurfelSet, Surfels};
-
-/// Schedule and weights; defaults are 2DGS's and the paper's (docs/method.md §2).
-#[derive(Clone, Debug, PartialEq)]
-pub struct StaticConfig {
-    pub iterations: u64,
-    pub background: [f32; 3],
-    pub weights: LossWeights,
-    /// Distortion and normal consistency switch on after these fractions
-    /// of the stage's iterations.
-    pub distortion_start: f32,
-    pub normal_start: f32,
-    /// The mask weight decays linearly to 0 by the end.
-    pub mask_decay: bool,
-    pub depth: DepthSource,
-    pub densify_from: u64,
-    pub densify_until: u64,
-    pub densify_every: u64,
-    pub opacity_reset_every: u64,
-    pub sh_degree_every: u64,
-    pub densify: DensifySettings,
-    /// Learning rates (position ones are multiplied by the scene extent).
-    pub lr_position: (f64, f64),
-    pub lr_sh_dc: f64,
-    pub lr_opacity: f64,
-    pub lr_scaling: f64,
-    pub lr_rotation: f64,
-    /// Field learning rates, start → end, multiplied by the scene extent.
-    pub lr_planes: (f64, f64),
-    pub lr_mlp: (f64, f64),
-    pub regularisers: RegulariserWeights,
-    pub seed: u64,
-}
-
-impl Default for StaticConfig {
-    fn default() -> Self {
-        Self {
-            iterations: 30_000,
-            background: [0.0; 3],
-            weights: LossWeights::default(),
-            distortion_start: 0.1,
-            normal_start: 7.0 / 30.0,
-            mask_decay: true,
-            depth: DepthSource::Median,
-            densify_from: 500,
-            densify_until: 15_000,
-            densify_every: 100,
-            opacity_reset_every: 3_000,
-            sh_degree_every: 1_000,
-            densify: DensifySettings::default(),
-            lr_position: (1.6e-4, 1.6e-6),
-            lr_sh_dc: 2.5e-3,
-            lr_opacity: 0.05,
-            lr_scaling: 5e-3,
-            lr_rotation: 1e-3,
-            lr_planes: (1.6e-3, 1.6e-4),
-            lr_mlp: (1.6e-4, 1.6e-5),
-            regularisers: RegulariserWeights::default(),
-            seed: 0,
-        }
-    }
-}
 
 /// One line of the training log.
 #[derive(Clone, Debug)]
@@ -103,9 +40,9 @@ pub fn camera_extent(cameras: &[Camera]) -> f64 {
 }
 
 /// The field, its optimiser state and the per-surfel deformed buffers.
-pub struct FieldStage {
-    pub field: Field,
-    pub params: FieldBuffers,
+struct FieldStage {
+    field: Field,
+    params: FieldBuffers,
     grads: FieldBuffers,
     adam_planes: AdamGroup,
     adam_mlp: AdamGroup,
@@ -115,12 +52,13 @@ pub struct FieldStage {
     activations: Buffer<f32>,
 }
 
-pub struct Trainer {
+/// The optimiser over one stage's schedule; `Session` drives it.
+pub(super) struct Trainer {
     ctx: Context,
-    pub config: StaticConfig,
-    pub state: SurfelState,
-    pub field: Option<FieldStage>,
-    pub extent: f64,
+    schedule: Schedule,
+    state: SurfelState,
+    field: Option<FieldStage>,
+    extent: f64,
     raster: Rasterizer,
     losses: Losses,
     adam: Adam,
@@ -133,17 +71,17 @@ pub struct Trainer {
     reg_loss: Buffer<f32>,
     planes_cache: Vec<Option<Vec<f32>>>,
     /// Iterations done (of the current stage).
-    pub iteration: u64,
+    iteration: u64,
     /// GPU scope times of the last step's submit.
-    pub last_times: Vec<crate::gpu::ScopeTime>,
+    last_times: Vec<crate::gpu::ScopeTime>,
     /// Surfel-tile pairs of the last frame.
-    pub last_pairs: u32,
+    last_pairs: u32,
     /// Pixels of the largest image it trains on, which the per-pixel
     /// surfel limit counts: its cameras' largest until a session trains a
     /// stage at a smaller side.
-    pub image_pixels: usize,
+    image_pixels: usize,
     /// Whether densification may add surfels (a time budget stops it).
-    pub surfel_growth: bool,
+    surfel_growth: bool,
     /// The most surfels the device's buffers hold (0: no limit): see
     /// `fit_to_device`.
     device_surfels: usize,
@@ -160,36 +98,21 @@ pub(crate) fn surfel_capacity(range: u64, field: &FieldConfig) -> usize {
     (range / (4 * surfel_floats(field) as u64)) as usize
 }
 
-impl StaticConfig {
-    /// The loss weights at iteration `it`: the regularisers off before their
-    /// starts, the mask weight decayed when asked.
-    fn weights_at(&self, it: u64) -> LossWeights {
-        let mut weights = self.weights;
-        let started = |fraction: f32| it as f64 >= fraction as f64 * self.iterations as f64;
-        if !started(self.distortion_start) {
-            weights.distortion = 0.0;
-        }
-        if !started(self.normal_start) {
-            weights.normal = 0.0;
-        }
-        if self.mask_decay {
-            weights.mask *= 1.0 - (it as f32 / self.iterations.max(1) as f32);
-        }
-        weights
-    }
-}
-
 impl Trainer {
-    /// Barriers the trainer's recorder has placed so far.
-    pub fn barriers(&self) -> u64 {
-        self.rec.barriers()
-    }
-
     pub fn new(
         ctx: &Context,
         cameras: &[Camera],
         initial: &Surfels,
-        config: &StaticConfig,
+        schedule: Schedule,
+    ) -> gpu::Result<Self> {
+        Self::with_state(ctx, cameras, SurfelState::new(ctx, initial)?, schedule)
+    }
+
+    fn with_state(
+        ctx: &Context,
+        cameras: &[Camera],
+        state: SurfelState,
+        schedule: Schedule,
     ) -> gpu::Result<Self> {
         let max_pixels = cameras
             .iter()
@@ -198,8 +121,8 @@ impl Trainer {
             .unwrap_or(1);
         Ok(Self {
             ctx: ctx.clone(),
-            config: config.clone(),
-            state: SurfelState::new(ctx, initial)?,
+            schedule,
+            state,
             field: None,
             extent: camera_extent(cameras),
             raster: Rasterizer::new(ctx)?,
@@ -221,6 +144,60 @@ impl Trainer {
         })
     }
 
+    /// Barriers the trainer's recorder has placed so far.
+    pub fn barriers(&self) -> u64 {
+        self.rec.barriers()
+    }
+
+    /// Iterations done of the current stage.
+    pub fn iteration(&self) -> u64 {
+        self.iteration
+    }
+
+    pub fn surfel_count(&self) -> usize {
+        self.state.count()
+    }
+
+    /// Whether the field is on (the joint stage).
+    pub fn has_field(&self) -> bool {
+        self.field.is_some()
+    }
+
+    /// GPU scope times of the last step.
+    pub fn last_times(&self) -> &[crate::gpu::ScopeTime] {
+        &self.last_times
+    }
+
+    /// Surfel-tile pairs of the last frame.
+    pub fn last_pairs(&self) -> u32 {
+        self.last_pairs
+    }
+
+    /// The canonical surfels as they are now.
+    pub fn download_surfels(&self) -> gpu::Result<Surfels> {
+        self.state.params().download()
+    }
+
+    /// Follows `schedule` from the next step on.
+    pub fn set_schedule(&mut self, schedule: Schedule) {
+        self.schedule = schedule;
+    }
+
+    /// Densification's per-pixel limit counts images of `pixels`.
+    pub fn set_image_pixels(&mut self, pixels: usize) {
+        self.image_pixels = pixels;
+    }
+
+    /// Whether densification may add surfels.
+    pub fn set_surfel_growth(&mut self, growth: bool) {
+        self.surfel_growth = growth;
+    }
+
+    /// Iterations count from 0 again (profiling a checkpoint's stage).
+    pub fn restart_count(&mut self) {
+        self.iteration = 0;
+    }
+
     /// Densification grows no further than the device's buffers hold with
     /// `field`'s activations (`surfel_capacity`).
     pub fn fit_to_device(&mut self, field: &FieldConfig) {
@@ -229,7 +206,7 @@ impl Trainer {
 
     /// Densification's surfel limit (0: none).
     fn max_surfels(&self) -> usize {
-        let per_pixel = self.config.densify.max_per_pixel as f64;
+        let per_pixel = self.schedule.densify.max_per_pixel as f64;
         let limits = [
             if per_pixel > 0.0 {
                 ((per_pixel * self.image_pixels as f64) as usize).max(1)
@@ -257,7 +234,7 @@ impl Trainer {
         grads.record_zero(&mut self.rec);
         self.rec.submit()?;
         let n = self.state.count();
-        let model = self.state.params.color_model;
+        let model = self.state.params().color_model;
         let activations = Buffer::new(&self.ctx, "field activations", field.activation_floats(n))?;
         self.field = Some(FieldStage {
             field,
@@ -275,7 +252,7 @@ impl Trainer {
 
     fn resize_field_buffers(&mut self) -> gpu::Result<()> {
         let n = self.state.count();
-        let model = self.state.params.color_model;
+        let model = self.state.params().color_model;
         if let Some(f) = &mut self.field {
             if f.deformed.count != n {
                 f.deformed = SurfelBuffers::new(&self.ctx, "deformed", n, model)?;
@@ -289,7 +266,7 @@ impl Trainer {
 
     /// Densification and the opacity reset at iteration `it`, when their
     /// schedules fall on it.
-    fn densify_when_due(&mut self, it: u64, c: &StaticConfig) -> Result<(), TrainError> {
+    fn densify_when_due(&mut self, it: u64, c: &Schedule) -> Result<(), TrainError> {
         let extent = self.extent;
         if it >= c.densify_from && it <= c.densify_until && it.is_multiple_of(c.densify_every) {
             let screen = it > c.opacity_reset_every;
@@ -303,7 +280,7 @@ impl Trainer {
                 it as u32,
                 max_surfels,
             )?;
-            self.last_times.append(&mut self.densifier.last_times);
+            self.last_times.extend(self.densifier.take_times());
             self.resize_field_buffers()?;
         }
         if c.opacity_reset_every > 0
@@ -326,11 +303,11 @@ impl Trainer {
         let start = std::time::Instant::now();
         self.iteration += 1;
         let it = self.iteration;
-        let c = self.config.clone();
+        let c = self.schedule.clone();
         let weights = c.weights_at(it);
         let settings = RenderSettings {
             background: c.background,
-            sh_degree: ((it - 1) / c.sh_degree_every.max(1)).min(3) as u32,
+            sh_degree: c.sh_degree_at(it),
         };
         let mut loss = 0.0;
         let mut photometric = 0.0;
@@ -393,7 +370,7 @@ impl Trainer {
         if self.planes_cache.len() <= view.cache_key {
             self.planes_cache.resize(view.cache_key + 1, None);
         }
-        let background = self.config.background;
+        let background = self.schedule.background;
         let planes =
             self.planes_cache[view.cache_key].get_or_insert_with(|| view.image.planes(background));
         self.target.upload(planes)
@@ -408,12 +385,12 @@ impl Trainer {
         weights: LossWeights,
     ) -> gpu::Result<()> {
         self.upload_target(view)?;
-        let c = &self.config;
+        let depth = self.schedule.depth;
         let rec = &mut self.rec;
         rec.begin_scope("step");
         rec.fill(&self.loss_buf, 0);
         rec.fill(&self.reg_loss, 0);
-        let canonical = self.state.params.set();
+        let canonical = self.state.params().set();
         // What the rasterizer sees and where its gradients go: the deformed
         // geometry when the field runs, with the canonical colours either way.
         let (render_set, grad_set) = match &self.field {
@@ -433,12 +410,12 @@ impl Trainer {
                         ..f.deformed.set()
                     },
                     SurfelSet {
-                        colors: &self.state.grads.colors,
+                        colors: &self.state.grads().colors,
                         ..f.v_deformed.set()
                     },
                 )
             }
-            None => (canonical, self.state.grads.set()),
+            None => (canonical, self.state.grads().set()),
         };
         let forward = self
             .raster
@@ -449,7 +426,7 @@ impl Trainer {
             self.raster.maps().unwrap(),
             &self.target,
             weights,
-            c.depth,
+            depth,
             &self.v_maps,
             &self.loss_buf,
         )?;
@@ -459,7 +436,7 @@ impl Trainer {
             &render_set,
             &self.v_maps,
             &grad_set,
-            &self.state.stats,
+            self.state.stats(),
         )?;
         if let Some(f) = &self.field {
             f.field.record_backward(
@@ -467,7 +444,7 @@ impl Trainer {
                 &f.params,
                 &canonical,
                 &f.v_deformed.set(),
-                &self.state.grads.set(),
+                &self.state.grads().set(),
                 &f.grads,
                 &f.activations,
                 view.time,
@@ -478,13 +455,12 @@ impl Trainer {
 
     /// Records the plane regularisers and Adam over every parameter group.
     fn record_adam(&mut self, it: u64) -> gpu::Result<()> {
-        let c = &self.config;
+        let c = &self.schedule;
         let extent = self.extent;
         let lr_pos = log_linear(c.lr_position.0, c.lr_position.1, it, c.iterations) * extent;
         let rec = &mut self.rec;
-        let g = &self.state.grads;
-        let p = &self.state.params;
-        let [a0, a1, a2, a3, a4] = &mut self.state.adam;
+        let (p, g, adam) = self.state.for_adam();
+        let [a0, a1, a2, a3, a4] = adam.as_mut_array();
         let group =
             |params, grads, state, per: u32, first: u32, lr_first: f64, lr_rest: f64| ParamGroup {
                 params,
@@ -583,11 +559,16 @@ impl AdamSnapshot {
         })
     }
 
+    /// The moments and step count into `group`.
     fn restore(&self, group: &mut AdamGroup) -> gpu::Result<()> {
-        group.m1.upload(&self.m1)?;
-        group.m2.upload(&self.m2)?;
         group.step = self.step;
-        Ok(())
+        self.upload_moments(group)
+    }
+
+    /// The moments into `group`, built with this step count.
+    fn upload_moments(&self, group: &AdamGroup) -> gpu::Result<()> {
+        group.m1.upload(&self.m1)?;
+        group.m2.upload(&self.m2)
     }
 }
 
@@ -616,7 +597,7 @@ impl FieldSnapshot {
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrainerSnapshot {
     pub surfels: Surfels,
-    pub adam: [AdamSnapshot; 5],
+    pub adam: SurfelArrays<AdamSnapshot>,
     pub stats: Vec<f32>,
     pub field: Option<FieldSnapshot>,
     pub iteration: u64,
@@ -643,13 +624,12 @@ impl Trainer {
             None => None,
         };
         Ok(crate::model::ModelSnapshot {
-            surfels: self.state.params.download()?,
+            surfels: self.state.params().download()?,
             field,
         })
     }
 
     pub fn snapshot(&self) -> gpu::Result<TrainerSnapshot> {
-        let a = &self.state.adam;
         let field = match &self.field {
             Some(f) => Some(FieldSnapshot {
                 config: f.field.config().clone(),
@@ -661,15 +641,9 @@ impl Trainer {
             None => None,
         };
         Ok(TrainerSnapshot {
-            surfels: self.state.params.download()?,
-            adam: [
-                AdamSnapshot::of(&a[0])?,
-                AdamSnapshot::of(&a[1])?,
-                AdamSnapshot::of(&a[2])?,
-                AdamSnapshot::of(&a[3])?,
-                AdamSnapshot::of(&a[4])?,
-            ],
-            stats: self.state.stats.download()?,
+            surfels: self.state.params().download()?,
+            adam: self.state.adam().try_map(AdamSnapshot::of)?,
+            stats: self.state.stats().download()?,
             field,
             iteration: self.iteration,
             pair_capacity: self.raster.pair_capacity(),
@@ -680,14 +654,17 @@ impl Trainer {
     pub fn restore(
         ctx: &Context,
         cameras: &[Camera],
-        config: &StaticConfig,
+        schedule: Schedule,
         snapshot: &TrainerSnapshot,
     ) -> gpu::Result<Self> {
-        let mut trainer = Self::new(ctx, cameras, &snapshot.surfels, config)?;
-        for (s, g) in snapshot.adam.iter().zip(trainer.state.adam.iter_mut()) {
-            s.restore(g)?;
+        let params = SurfelBuffers::from_surfels(ctx, "surfels", &snapshot.surfels)?;
+        let steps = snapshot.adam.map(|a| a.step);
+        let state = SurfelState::with_params(ctx, params, &steps)?;
+        let mut trainer = Self::with_state(ctx, cameras, state, schedule)?;
+        for (s, g) in snapshot.adam.iter().zip(trainer.state.adam().iter()) {
+            s.upload_moments(g)?;
         }
-        trainer.state.stats.upload(&snapshot.stats)?;
+        trainer.state.stats().upload(&snapshot.stats)?;
         if let Some(f) = &snapshot.field {
             trainer.enable_field(&f.config, 0)?;
             let stage = trainer.field.as_mut().unwrap();

@@ -8,7 +8,7 @@ use super::{Live, Scene, ViewError, ViewServer};
 use crate::camera::Camera;
 use crate::gpu::Context;
 use crate::model::ModelSnapshot;
-use crate::train::Trainer;
+use crate::train::Session;
 use std::net::IpAddr;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -112,14 +112,14 @@ impl LiveView {
         self.server.addr
     }
 
-    /// Hands the trainer's model to the viewer when a page is watching and
+    /// Hands the session's model to the viewer when a page is watching and
     /// the last hand-over is far enough back.
-    pub fn offer(&mut self, trainer: &Trainer) -> crate::gpu::Result<()> {
+    pub fn offer(&mut self, session: &Session) -> crate::gpu::Result<()> {
         let now = Instant::now();
         if now < self.next || !self.server.watched.recently() {
             return Ok(());
         }
-        let snapshot = trainer.model_snapshot()?;
+        let snapshot = session.model_snapshot()?;
         let cost = now.elapsed();
         let _ = self.updates.send(snapshot);
         self.next = Instant::now() + MIN_INTERVAL.max(cost.mul_f64(1.0 / MAX_SHARE));
