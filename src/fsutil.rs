@@ -54,8 +54,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     result
 }
 
-/// `write_atomic`, naming `path` when it fails.
+/// `write_atomic`, creating the folder it goes into; errors name the path.
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<(), FileError> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(FileError::at(parent))?;
+    }
     write_atomic(path, bytes).map_err(FileError::at(path))
 }
 

@@ -1,4 +1,5 @@
-//! 2DGS PLY reading and writing: round trips and clear errors.
+//! PLY reading and writing (surfels, point clouds, meshes): round trips and
+//! clear errors.
 use st2dgs_vk::rng::Pcg32;
 use st2dgs_vk::splat::{ply, ColorModel, RandomSurfels, Surfels};
 use std::path::{Path, PathBuf};
@@ -206,4 +207,45 @@ fn huge_declared_counts_are_errors_not_allocations() {
         e.contains("has 18446744073709551615 rows but no properties"),
         "{e}"
     );
+}
+
+#[test]
+fn points_and_meshes_written_read_back() {
+    let positions = [[0.5, -1.0, 2.0], [3.0, 0.25, -0.5], [1.0, 1.0, 1.0]];
+    let colours = [[255u8, 0, 10], [1, 128, 254], [7, 7, 7]];
+    let normals = [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+    let coloured = temp("points.ply");
+    let vertices = ply::Vertices {
+        positions: &positions,
+        normals: None,
+        colours: Some(&colours),
+    };
+    ply::write_points(&coloured, &vertices).unwrap();
+    let read = ply::read_points(&coloured).unwrap();
+    for ((p, c), r) in positions.iter().zip(&colours).zip(&read) {
+        assert_eq!(&r[..3], p);
+        let bytes: Vec<u8> = r[3..].iter().map(|v| (v * 255.0).round() as u8).collect();
+        assert_eq!(&bytes, c);
+    }
+    // Normals without colours: the points read grey.
+    let plain = temp("normals.ply");
+    let with_normals = ply::Vertices {
+        normals: Some(&normals),
+        colours: None,
+        ..vertices
+    };
+    ply::write_points(&plain, &with_normals).unwrap();
+    assert!(ply::read_points(&plain)
+        .unwrap()
+        .iter()
+        .all(|r| r[3..] == [0.5; 3]));
+    let mesh = temp("triangle.ply");
+    let full = ply::Vertices {
+        colours: Some(&colours),
+        ..with_normals
+    };
+    ply::write_mesh(&mesh, &full, &[[0, 1, 2]]).unwrap();
+    let (read, triangles) = ply::read_mesh(&mesh).unwrap();
+    assert_eq!(read, positions);
+    assert_eq!(triangles, [[0, 1, 2]]);
 }

@@ -1,7 +1,8 @@
 //! The crate's shape, read from its sources: the top-level modules of
 //! `src/` import each other without cycles, the C ABI is a leaf nothing
 //! imports, the jobs are imported by the C ABI alone, training objects keep
-//! their fields private and sessions start one way, functions stay short,
+//! their fields private and sessions start one way, each file format is
+//! read and written in one module, functions stay short,
 //! nothing cites a file outside the repository, and the README stays an
 //! entry point whose links (and those of `docs/`) resolve.
 use std::collections::{BTreeMap, BTreeSet};
@@ -314,6 +315,52 @@ fn training_starts_one_way() {
         constructors.iter().all(|l| l.contains("pub fn start(")),
         "Session has constructors besides start: {constructors:?}"
     );
+}
+
+#[test]
+fn each_format_is_written_in_one_place() {
+    for (rel, text) in sources() {
+        let code = code(&text);
+        let only = |needle: &str, home: &str, what: &str| {
+            assert!(
+                !code.contains(needle) || rel == home,
+                "src/{rel} has {needle:?}: {what} belongs in src/{home}"
+            );
+        };
+        only("fn write_file", "fsutil.rs", "the one write_file");
+        only(
+            "end_header",
+            "splat/ply.rs",
+            "every PLY header (surfels, meshes, points)",
+        );
+        only(
+            "ZipWriter",
+            "data/npz.rs",
+            "the .npz writer (the zip crate's)",
+        );
+        assert!(
+            !code.contains("0x0403_4b50") && !code.contains("fn crc32"),
+            "src/{rel} writes zip by hand: use the zip crate (data/npz.rs)"
+        );
+    }
+    // Every layout's module has its reader and its writer.
+    let sources = sources();
+    for (layout, writer) in [
+        ("dnerf", "DnerfWriter"),
+        ("panoptic", "PanopticWriter"),
+        ("nerfstudio", "NerfstudioWriter"),
+        ("colmap", "ColmapWriter"),
+        ("n3dv", "N3dvWriter"),
+        ("hypernerf", "HyperNerfWriter"),
+    ] {
+        let rel = format!("data/{layout}.rs");
+        let text = &sources.iter().find(|(r, _)| *r == rel).unwrap().1;
+        let loader = format!("pub fn load_{layout}(");
+        assert!(
+            text.contains(&loader) && text.contains(&format!("pub struct {writer}")),
+            "src/{rel} should hold both load_{layout} and {writer}"
+        );
+    }
 }
 
 /// Functions of more than this many lines (signature to closing brace).

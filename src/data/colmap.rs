@@ -7,8 +7,10 @@
 //! moving camera, in name order. Masks: `masks/<name>.png` (COLMAP's
 //! convention) or `masks/<name>` with a .png extension. `points3D` is the
 //! point cloud. Cameras are OpenCV, pixel centres at (i + 0.5, j + 0.5).
-use super::lens::{pinhole_for, Distortion};
-use super::{check_camera, DataError, Split, View};
+//! Read by `load_colmap`, written (a fixed rig) by `ColmapWriter`.
+use super::lens::{pinhole_for, Distortion, Lens};
+use super::{check_camera, write_picture, DataError, Picture, Split, Stored, View};
+use crate::camera::Camera;
 use crate::fsutil::{sorted_names, FileError};
 use glam::{DMat3, DMat4, DQuat, DVec3};
 use std::collections::{BTreeMap, BTreeSet};
@@ -599,4 +601,165 @@ fn stem(name: &str) -> String {
     Path::new(name)
         .file_stem()
         .map_or_else(|| name.to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+/// Writes a fixed rig as `load_colmap` reads it: each view's JPEG
+/// (`images/cam<id>/<frame>.jpg`) and mask (`masks/<name>.png`) as it is
+/// added, then the model under sparse/0, binary or text: camera i + 1 (an
+/// OPENCV lens) and image i + 1 (its frame 0) for the i-th camera added,
+/// and the point cloud with empty tracks.
+pub struct ColmapWriter {
+    dir: PathBuf,
+    text: bool,
+    /// The rig's cameras in the order first added: id, pose, OPENCV parameters.
+    rig: Vec<(u32, Camera, [f64; 8])>,
+    images: usize,
+}
+
+impl ColmapWriter {
+    /// `text`: the model in COLMAP's text format, else binary.
+    pub fn new(dir: &Path, text: bool) -> Self {
+        Self {
+            dir: dir.into(),
+            text,
+            rig: Vec::new(),
+            images: 0,
+        }
+    }
+
+    /// The image of rig camera `id` at frame index `frame`, seen through
+    /// `lens`; its path in the dataset.
+    pub fn add(
+        &mut self,
+        frame: usize,
+        id: u32,
+        camera: &Camera,
+        lens: &Lens,
+        image: Picture,
+    ) -> Result<String, DataError> {
+        let params = lens.opencv().ok_or_else(|| DataError::Invalid {
+            path: self.dir.join(MODEL_DIRS[0]),
+            problem: "the OPENCV camera model cannot hold this lens".into(),
+        })?;
+        if !self.rig.iter().any(|(known, _, _)| *known == id) {
+            self.rig.push((id, camera.clone(), params));
+        }
+        let name = format!("cam{id:02}/{frame:05}.jpg");
+        write_picture(&self.dir.join("images").join(&name), image, Stored::Jpeg)?;
+        let mask = self.dir.join(format!("masks/{name}.png"));
+        write_picture(&mask, image, Stored::MaskPng)?;
+        self.images += 1;
+        Ok(format!("images/{name}"))
+    }
+
+    /// Writes the model with `cloud` (x y z r g b, colours in [0, 1]) as its
+    /// points; the files written.
+    pub fn finish(self, cloud: &[[f32; 6]]) -> Result<usize, DataError> {
+        let files: [(&str, Vec<u8>); 3] = if self.text {
+            [
+                ("cameras.txt", self.cameras_txt().into_bytes()),
+                ("images.txt", self.images_txt().into_bytes()),
+                ("points3D.txt", points_txt_of(cloud).into_bytes()),
+            ]
+        } else {
+            [
+                ("cameras.bin", self.cameras_bin()),
+                ("images.bin", self.images_bin()),
+                ("points3D.bin", points_bin_of(cloud)),
+            ]
+        };
+        let model = self.dir.join(MODEL_DIRS[0]);
+        for (name, bytes) in &files {
+            crate::fsutil::write_file(&model.join(name), bytes)?;
+        }
+        Ok(2 * self.images + files.len())
+    }
+
+    /// (qw, qx, qy, qz, tx, ty, tz) of the world-to-camera pose.
+    fn pose(c: &Camera) -> [f64; 7] {
+        let m = c.world_to_camera;
+        let q = DQuat::from_mat3(&DMat3::from_mat4(m));
+        let t = m.w_axis;
+        [q.w, q.x, q.y, q.z, t.x, t.y, t.z]
+    }
+
+    fn cameras_txt(&self) -> String {
+        let mut s = String::from("# Camera list with one line of data per camera:\n#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n");
+        for (i, (_, c, params)) in self.rig.iter().enumerate() {
+            let p: Vec<String> = params.iter().map(|v| v.to_string()).collect();
+            let (w, h) = (c.width, c.height);
+            s += &format!("{} OPENCV {w} {h} {}\n", i + 1, p.join(" "));
+        }
+        s
+    }
+
+    /// Each image's line and its empty POINTS2D line.
+    fn images_txt(&self) -> String {
+        let mut s = String::from("# Image list with two lines of data per image:\n#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n#   POINTS2D[] as (X, Y, POINT3D_ID)\n");
+        for (i, (id, c, _)) in self.rig.iter().enumerate() {
+            let q: Vec<String> = Self::pose(c).iter().map(|v| v.to_string()).collect();
+            s += &format!(
+                "{} {} {} cam{id:02}/00000.jpg\n\n",
+                i + 1,
+                q.join(" "),
+                i + 1
+            );
+        }
+        s
+    }
+
+    fn cameras_bin(&self) -> Vec<u8> {
+        let mut b = (self.rig.len() as u64).to_le_bytes().to_vec();
+        for (i, (_, c, params)) in self.rig.iter().enumerate() {
+            b.extend((i as u32 + 1).to_le_bytes());
+            // OPENCV's model id.
+            b.extend(4i32.to_le_bytes());
+            b.extend((c.width as u64).to_le_bytes());
+            b.extend((c.height as u64).to_le_bytes());
+            params.iter().for_each(|v| b.extend(v.to_le_bytes()));
+        }
+        b
+    }
+
+    fn images_bin(&self) -> Vec<u8> {
+        let mut b = (self.rig.len() as u64).to_le_bytes().to_vec();
+        for (i, (id, c, _)) in self.rig.iter().enumerate() {
+            b.extend((i as u32 + 1).to_le_bytes());
+            Self::pose(c).iter().for_each(|v| b.extend(v.to_le_bytes()));
+            b.extend((i as u32 + 1).to_le_bytes());
+            b.extend(format!("cam{id:02}/00000.jpg\0").bytes());
+            // No 2D points.
+            b.extend(0u64.to_le_bytes());
+        }
+        b
+    }
+}
+
+/// A colour in [0, 1] as COLMAP's byte.
+fn colour_byte(v: f32) -> u8 {
+    (v * 255.0).round().clamp(0.0, 255.0) as u8
+}
+
+fn points_txt_of(cloud: &[[f32; 6]]) -> String {
+    let mut s = String::from("# 3D point list with one line of data per point:\n#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n");
+    for (i, p) in cloud.iter().enumerate() {
+        let [r, g, b] = [p[3], p[4], p[5]].map(colour_byte);
+        s += &format!("{} {} {} {} {r} {g} {b} 0\n", i + 1, p[0], p[1], p[2]);
+    }
+    s
+}
+
+fn points_bin_of(cloud: &[[f32; 6]]) -> Vec<u8> {
+    let mut b = (cloud.len() as u64).to_le_bytes().to_vec();
+    for (i, p) in cloud.iter().enumerate() {
+        b.extend((i as u64 + 1).to_le_bytes());
+        p[..3]
+            .iter()
+            .for_each(|v| b.extend((*v as f64).to_le_bytes()));
+        b.extend(p[3..6].iter().map(|&v| colour_byte(v)));
+        // Error 0, an empty track.
+        b.extend(0f64.to_le_bytes());
+        b.extend(0u64.to_le_bytes());
+    }
+    b
 }

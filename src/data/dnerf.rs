@@ -1,10 +1,14 @@
 //! D-NeRF: transforms_{train,val,test}.json with camera_angle_x and frames
 //! {file_path (no extension), time, transform_matrix = camera-to-world in
 //! OpenGL axes}; RGBA PNGs whose size gives the intrinsics (docs/formats.md).
+//! Read by `load_dnerf`, written by `DnerfWriter`.
 use super::json::{self, Fields};
-use super::{check_camera, world_to_camera_from_opengl, DataError, Split, View};
+use super::{
+    check_camera, world_to_camera_from_opengl, write_picture, DataError, Picture, Split, Stored,
+    View,
+};
 use crate::camera::Camera;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 pub fn load_dnerf(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
     let path = dir.join(format!("transforms_{}.json", split.name()));
@@ -60,4 +64,58 @@ pub fn load_dnerf(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
         });
     }
     Ok(views)
+}
+
+/// Writes one D-NeRF split as `load_dnerf` reads it: each view's RGBA PNG
+/// as it is added (`<split>/r_<i>.png`), then `transforms_<split>.json`.
+pub struct DnerfWriter {
+    dir: PathBuf,
+    split: Split,
+    camera_angle_x: f64,
+    /// The JSON line of each view added.
+    frames: Vec<String>,
+}
+
+impl DnerfWriter {
+    /// Views of `split` under `dir`, all with the horizontal field of view
+    /// `camera_angle_x` (radians).
+    pub fn new(dir: &Path, split: Split, camera_angle_x: f64) -> Self {
+        Self {
+            dir: dir.into(),
+            split,
+            camera_angle_x,
+            frames: Vec::new(),
+        }
+    }
+
+    /// The next view: its time, camera and image.
+    pub fn add(&mut self, time: f64, camera: &Camera, image: Picture) -> Result<(), DataError> {
+        let (split, i) = (self.split.name(), self.frames.len());
+        let file = format!("{split}/r_{i:03}");
+        write_picture(
+            &self.dir.join(format!("{file}.png")),
+            image,
+            Stored::RgbaPng,
+        )?;
+        self.frames.push(format!(
+            "    {{\"file_path\": \"./{file}\", \"time\": {time}, \"transform_matrix\": {}}}",
+            json::matrix_text(&camera.camera_to_world_opengl())
+        ));
+        Ok(())
+    }
+
+    /// Writes the split's transforms file; the files written.
+    pub fn finish(self) -> Result<usize, DataError> {
+        let json = format!(
+            "{{\n  \"camera_angle_x\": {},\n  \"frames\": [\n{}{}  ]\n}}\n",
+            self.camera_angle_x,
+            self.frames.join(",\n"),
+            if self.frames.is_empty() { "" } else { "\n" }
+        );
+        let path = self
+            .dir
+            .join(format!("transforms_{}.json", self.split.name()));
+        crate::fsutil::write_file(&path, json.as_bytes())?;
+        Ok(self.frames.len() + 1)
+    }
 }

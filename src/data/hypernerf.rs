@@ -8,10 +8,12 @@
 //! images `rgb/<N>x/<id>.png` (the finest N present; intrinsics scaled by
 //! 1/N), `scene.json` {scale, center}: positions and `points.npy` become
 //! (p - center) x scale. Times: time_id (else warp_id) over the largest,
-//! in [0, 1]. val_ids are the test split.
+//! in [0, 1]. val_ids are the test split. Read by `load_hypernerf`, written
+//! by `HyperNerfWriter`.
 use super::json::{self, Fields};
-use super::lens::{pinhole_for, Distortion};
-use super::{check_camera, read_npy, DataError, Split, View};
+use super::lens::{pinhole_for, Distortion, Lens};
+use super::{check_camera, read_npy, write_picture, DataError, Picture, Split, Stored, View};
+use crate::camera::Camera;
 use glam::{DMat3, DMat4, DVec3};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -212,4 +214,126 @@ pub fn hypernerf_cloud(dir: &Path) -> Result<Option<Vec<[f32; 6]>>, DataError> {
             })
             .collect(),
     ))
+}
+
+/// Writes one moving camera as `load_hypernerf` reads it: each view's RGB
+/// PNG in rgb/2x/ and its camera file (at twice the image's size, as
+/// HyperNeRF's 2x folder has it) as it is added, then dataset.json,
+/// metadata.json, scene.json and points.npy. The files' world is the
+/// scene's divided by `scale` and moved by `center`, so that the reader's
+/// (p - center) x scale gives the scene back.
+pub struct HyperNerfWriter {
+    dir: PathBuf,
+    scale: f64,
+    center: DVec3,
+    /// scene.json's depth bounds, in the files' units.
+    near_far: [f64; 2],
+    ids: Vec<String>,
+    train_ids: Vec<String>,
+    val_ids: Vec<String>,
+    metadata: Vec<String>,
+}
+
+impl HyperNerfWriter {
+    pub fn new(dir: &Path, scale: f64, center: [f64; 3], near_far: [f64; 2]) -> Self {
+        Self {
+            dir: dir.into(),
+            scale,
+            center: DVec3::from(center),
+            near_far,
+            ids: Vec::new(),
+            train_ids: Vec::new(),
+            val_ids: Vec::new(),
+            metadata: Vec::new(),
+        }
+    }
+
+    /// View `id` at time index `step`, seen through `lens`; `train` puts it
+    /// in train_ids, else val_ids. Returns its image's path in the dataset.
+    pub fn add(
+        &mut self,
+        id: &str,
+        step: u32,
+        train: bool,
+        camera: &Camera,
+        lens: &Lens,
+        image: Picture,
+    ) -> Result<String, DataError> {
+        let file = format!("rgb/2x/{id}.png");
+        write_picture(&self.dir.join(&file), image, Stored::RgbPng)?;
+        let json = self.camera_json(camera, lens)?;
+        crate::fsutil::write_file(&self.dir.join(format!("camera/{id}.json")), json.as_bytes())?;
+        self.metadata.push(format!(
+            "  \"{id}\": {{\"warp_id\": {step}, \"appearance_id\": {step}, \"camera_id\": 0, \"time_id\": {step}}}"
+        ));
+        self.ids.push(format!("\"{id}\""));
+        let split = if train {
+            &mut self.train_ids
+        } else {
+            &mut self.val_ids
+        };
+        split.push(format!("\"{id}\""));
+        Ok(file)
+    }
+
+    /// A camera file at twice `camera`'s size, in the files' world.
+    fn camera_json(&self, camera: &Camera, lens: &Lens) -> Result<String, DataError> {
+        let Distortion::RadialTangential { k, p } = lens.distortion else {
+            return Err(DataError::Invalid {
+                path: self.dir.join("camera"),
+                problem: "HyperNeRF's cameras hold radial-tangential lenses only".into(),
+            });
+        };
+        let r = DMat3::from_mat4(camera.world_to_camera);
+        let position = camera.camera_to_world().w_axis.truncate() / self.scale + self.center;
+        let rows: Vec<String> = (0..3)
+            .map(|i| format!("[{}, {}, {}]", r.col(0)[i], r.col(1)[i], r.col(2)[i]))
+            .collect();
+        let c = camera;
+        Ok(format!(
+            "{{\n  \"orientation\": [{}],\n  \"position\": [{}, {}, {}],\n  \"focal_length\": {},\n  \"pixel_aspect_ratio\": {},\n  \"principal_point\": [{}, {}],\n  \"skew\": 0.0,\n  \"radial_distortion\": [{}, {}, {}],\n  \"tangential_distortion\": [{}, {}],\n  \"image_size\": [{}, {}]\n}}\n",
+            rows.join(", "), position.x, position.y, position.z, 2.0 * c.fx, c.fy / c.fx,
+            2.0 * c.cx, 2.0 * c.cy, k[0], k[1], k[2], p[0], p[1], 2 * c.width, 2 * c.height
+        ))
+    }
+
+    /// Writes the listings, the normalisation and `cloud`'s positions (x y z
+    /// of each row) as points.npy; the files written.
+    pub fn finish(self, cloud: &[[f32; 6]]) -> Result<usize, DataError> {
+        let write = |name: &str, text: String| {
+            crate::fsutil::write_file(&self.dir.join(name), text.as_bytes())
+        };
+        write(
+            DATASET,
+            format!(
+                "{{\n  \"count\": {}, \"num_exemplars\": {},\n  \"ids\": [{}],\n  \"train_ids\": [{}],\n  \"val_ids\": [{}]\n}}\n",
+                self.ids.len(),
+                self.train_ids.len(),
+                self.ids.join(", "),
+                self.train_ids.join(", "),
+                self.val_ids.join(", ")
+            ),
+        )?;
+        write(METADATA, format!("{{\n{}\n}}\n", self.metadata.join(",\n")))?;
+        let [cx, cy, cz] = self.center.to_array();
+        let [near, far] = self.near_far;
+        write(
+            SCENE,
+            format!(
+                "{{\"scale\": {}, \"center\": [{cx}, {cy}, {cz}], \"near\": {near}, \"far\": {far}}}\n",
+                self.scale
+            ),
+        )?;
+        let raw: Vec<f64> = cloud
+            .iter()
+            .flat_map(|p| {
+                let q =
+                    DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) / self.scale + self.center;
+                [q.x, q.y, q.z]
+            })
+            .collect();
+        let npy = super::npy_f64(&raw, raw.len() / 3, 3);
+        crate::fsutil::write_file(&self.dir.join("points.npy"), &npy)?;
+        Ok(2 * self.ids.len() + 4)
+    }
 }

@@ -1,6 +1,7 @@
 //! Training images: decoded in parallel, kept as RGBA8 (the mask in alpha),
 //! turned into f32 planes (RGB composited on the background, then the mask)
-//! when a step uploads one.
+//! when a step uploads one. Also the encoders the layouts' writers store
+//! their images with.
 use super::{DataError, View};
 use image::imageops::FilterType;
 use rayon::prelude::*;
@@ -165,4 +166,64 @@ mod tests {
         assert!((100..200).contains(&small.rgba[7]), "{}", small.rgba[7]);
         assert!(small.has_mask);
     }
+}
+
+/// An RGBA8 picture to store in a dataset, row-major, top row first; alpha
+/// is the foreground mask.
+#[derive(Clone, Copy)]
+pub struct Picture<'a> {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: &'a [u8],
+}
+
+/// How a layout stores a picture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stored {
+    /// PNG with alpha (D-NeRF: the mask in the image).
+    RgbaPng,
+    /// PNG of the colours alone, as cameras write them.
+    RgbPng,
+    /// JPEG (quality 95) of the colours.
+    Jpeg,
+    /// The mask alone: an 8-bit PNG, 255 on the foreground.
+    MaskPng,
+}
+
+/// Writes `picture` to `path` as `stored` (creating its folder).
+pub fn write_picture(path: &Path, picture: Picture, stored: Stored) -> Result<(), DataError> {
+    use image::{ExtendedColorType, ImageEncoder};
+    let Picture {
+        width,
+        height,
+        rgba,
+    } = picture;
+    let rgb = || -> Vec<u8> { rgba.chunks(4).flat_map(|p| [p[0], p[1], p[2]]).collect() };
+    let mut bytes = Vec::new();
+    let png = image::codecs::png::PngEncoder::new(&mut bytes);
+    let encoded = match stored {
+        Stored::RgbaPng => png.write_image(rgba, width, height, ExtendedColorType::Rgba8),
+        Stored::RgbPng => png.write_image(&rgb(), width, height, ExtendedColorType::Rgb8),
+        Stored::MaskPng => {
+            let mask: Vec<u8> = rgba
+                .chunks(4)
+                .map(|p| if p[3] > 0 { 255 } else { 0 })
+                .collect();
+            png.write_image(&mask, width, height, ExtendedColorType::L8)
+        }
+        Stored::Jpeg => {
+            drop(png);
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 95).encode(
+                &rgb(),
+                width,
+                height,
+                ExtendedColorType::Rgb8,
+            )
+        }
+    };
+    encoded.map_err(|source| DataError::Encode {
+        path: path.into(),
+        source,
+    })?;
+    Ok(crate::fsutil::write_file(path, &bytes)?)
 }

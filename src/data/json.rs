@@ -1,4 +1,5 @@
-//! Reading dataset JSON with errors that name the file and the field.
+//! Dataset JSON: reading with errors that name the file and the field, and
+//! the matrices the layouts write.
 use super::DataError;
 use glam::DMat4;
 use serde_json::Value;
@@ -99,4 +100,15 @@ pub fn matrix<const N: usize>(v: &Value) -> Option<[[f64; N]; N]> {
         }
     }
     Some(m)
+}
+
+/// A 4x4 matrix as JSON text, row-major rows (as the layouts store poses).
+pub fn matrix_text(m: &DMat4) -> String {
+    let rows: Vec<String> = (0..4)
+        .map(|r| {
+            let row: Vec<String> = (0..4).map(|c| format!("{}", m.col(c)[r])).collect();
+            format!("[{}]", row.join(", "))
+        })
+        .collect();
+    format!("[{}]", rows.join(", "))
 }

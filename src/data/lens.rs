@@ -92,6 +92,18 @@ pub struct Lens {
 }
 
 impl Lens {
+    /// OpenCV's OPENCV model parameters (fx, fy, cx, cy, k1, k2, p1, p2), as
+    /// COLMAP and nerfstudio store them; None for a lens they cannot hold
+    /// (fisheye, or a third radial term).
+    pub fn opencv(&self) -> Option<[f64; 8]> {
+        match self.distortion {
+            Distortion::RadialTangential { k, p } if k[2] == 0.0 => {
+                Some([self.fx, self.fy, self.cx, self.cy, k[0], k[1], p[0], p[1]])
+            }
+            _ => None,
+        }
+    }
+
     /// The pixel of the distorted image that shows what `pinhole` sees at
     /// pixel coordinates (u, v).
     fn source(&self, pinhole: &Camera, u: f64, v: f64) -> (f64, f64) {

@@ -1,7 +1,7 @@
 //! Datasets as the trainer and the `render` command see them: views (a
 //! camera, a timestamp in [0, 1], an image file and an optional mask file).
-//! Formats: D-NeRF (monocular) and the Dynamic 3D Gaussians / CMU Panoptic
-//! layout (multi-view), docs/formats.md; plus single camera files.
+//! One module per layout (docs/formats.md) with its reader and its writer
+//! (what `synth` writes through); plus single camera files.
 mod capture;
 mod check;
 mod colmap;
@@ -18,11 +18,15 @@ mod split;
 
 pub use capture::{detect, detect_format, fingerprint, load_views, point_cloud, Capture, Format};
 pub use check::{check, Report};
-pub use dnerf::load_dnerf;
-pub use images::{load_image, load_images, TargetImage};
+pub use colmap::ColmapWriter;
+pub use dnerf::{load_dnerf, DnerfWriter};
+pub use hypernerf::HyperNerfWriter;
+pub use images::{load_image, load_images, write_picture, Picture, Stored, TargetImage};
 pub use lens::{Distortion, Lens};
-pub use npz::{read_npy, read_npz_f32, NpzArray};
-pub use panoptic::load_panoptic;
+pub use n3dv::N3dvWriter;
+pub use nerfstudio::NerfstudioWriter;
+pub use npz::{npy_f64, read_npy, read_npz_f32, write_npz_f32, NpzArray};
+pub use panoptic::{load_panoptic, write_point_cloud as write_panoptic_cloud, PanopticWriter};
 pub use split::{distinct_times, pose_cameras, split_views, ViewSplit, Views};
 
 use crate::camera::Camera;
@@ -35,6 +39,11 @@ pub enum DataError {
     File(#[from] crate::fsutil::FileError),
     #[error("{path}: {problem}")]
     Invalid { path: PathBuf, problem: String },
+    #[error("encoding {path}: {source}")]
+    Encode {
+        path: PathBuf,
+        source: image::ImageError,
+    },
     #[error(
         "{path}: not a dataset folder: no transforms_train.json (D-NeRF), train_meta.json (Panoptic) transforms.json (nerfstudio), poses_bounds.npy (N3DV), dataset.json + metadata.json (HyperNeRF) or sparse/0/cameras.bin|txt (COLMAP)"
     )]

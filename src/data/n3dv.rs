@@ -8,7 +8,10 @@
 //! split (the customary held-out camera); the others train. Frames decode
 //! once through ffmpeg into `frames/camNN/` beside the videos, or under
 //! `$ST2DGS_FRAME_CACHE` when set; frame i of n is at time i / (n - 1).
-use super::{check_camera, read_npy, rigid_inverse, DataError, Split, View};
+//! Read by `load_n3dv`, written by `N3dvWriter`.
+use super::{
+    check_camera, read_npy, rigid_inverse, write_picture, DataError, Picture, Split, Stored, View,
+};
 use crate::camera::Camera;
 use glam::{DMat4, DVec4};
 use std::path::{Path, PathBuf};
@@ -162,4 +165,84 @@ pub fn load_n3dv(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
         }
     }
     Ok(views)
+}
+
+/// Writes a rig as `load_n3dv` reads it: one camera after another, its
+/// frames staged as PNGs and encoded losslessly into `cam<NN>.mp4` (ffmpeg),
+/// then poses_bounds.npy. The first camera written is cam00, the test one.
+pub struct N3dvWriter {
+    dir: PathBuf,
+    /// The depth bounds every row records.
+    near_far: [f64; 2],
+    /// One poses_bounds row per camera finished.
+    rows: Vec<f64>,
+}
+
+impl N3dvWriter {
+    pub fn new(dir: &Path, near_far: [f64; 2]) -> Self {
+        Self {
+            dir: dir.into(),
+            near_far,
+            rows: Vec::new(),
+        }
+    }
+
+    fn staging(&self) -> PathBuf {
+        self.dir.join(".frames").join(self.camera_name())
+    }
+
+    fn camera_name(&self) -> String {
+        format!("cam{:02}", self.rows.len() / 17)
+    }
+
+    /// Frame `frame` of the current camera; where `load_n3dv` decodes it to
+    /// (without a frame cache), relative to the dataset.
+    pub fn add_frame(&mut self, frame: usize, image: Picture) -> Result<String, DataError> {
+        let name = format!("{frame:05}.png");
+        write_picture(&self.staging().join(&name), image, Stored::RgbaPng)?;
+        Ok(format!("frames/{}/{name}", self.camera_name()))
+    }
+
+    /// Encodes the current camera's frames into its video, with `camera`'s
+    /// pose and intrinsics for its row; the next frames are the next camera's.
+    pub fn finish_camera(&mut self, camera: &Camera) -> Result<(), DataError> {
+        let video = self.dir.join(format!("{}.mp4", self.camera_name()));
+        crate::video::encode_lossless(&self.staging(), 30, &video).map_err(|e| {
+            DataError::Invalid {
+                path: video.clone(),
+                problem: e.to_string(),
+            }
+        })?;
+        self.rows.extend(llff_row(camera, self.near_far));
+        Ok(())
+    }
+
+    /// Writes poses_bounds.npy and removes the staged frames; the files
+    /// written.
+    pub fn finish(self) -> Result<usize, DataError> {
+        let staging = self.dir.join(".frames");
+        if staging.exists() {
+            std::fs::remove_dir_all(&staging).map_err(crate::fsutil::FileError::at(&staging))?;
+        }
+        let cameras = self.rows.len() / 17;
+        let npy = super::npy_f64(&self.rows, cameras, 17);
+        crate::fsutil::write_file(&self.dir.join(POSES), &npy)?;
+        Ok(cameras + 1)
+    }
+}
+
+/// A poses_bounds row (`camera_of`'s inverse): the camera-to-world in LLFF
+/// axes (down, right, back), row-major 3 x 5 with (h, w, f) last, then near
+/// and far.
+fn llff_row(c: &Camera, [near, far]: [f64; 2]) -> [f64; 17] {
+    let m = c.camera_to_world();
+    let (right, down, forward, t) = (m.x_axis, m.y_axis, m.z_axis, m.w_axis);
+    let hwf = [c.height as f64, c.width as f64, c.fx];
+    let mut row = [0.0; 17];
+    for r in 0..3 {
+        row[5 * r..5 * r + 5].copy_from_slice(&[down[r], right[r], -forward[r], t[r], hwf[r]]);
+    }
+    row[15] = near;
+    row[16] = far;
+    row
 }

@@ -7,9 +7,14 @@
 //! given; else every frame trains (and `split_views` holds some out).
 //! Time: the frames' `time` in [0, 1]; without it, the order of the image
 //! names, per camera when the images lie in one folder per camera.
+//! Read by `load_nerfstudio`, written by `NerfstudioWriter`.
 use super::json::{self, Fields};
-use super::lens::{pinhole_for, Distortion};
-use super::{check_camera, world_to_camera_from_opengl, DataError, Split, View};
+use super::lens::{pinhole_for, Distortion, Lens};
+use super::{
+    check_camera, world_to_camera_from_opengl, write_picture, DataError, Picture, Split, Stored,
+    View,
+};
+use crate::camera::Camera;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -229,4 +234,108 @@ pub fn nerfstudio_cloud(dir: &Path) -> Result<Option<Vec<[f32; 6]>>, DataError> 
         problem: format!("ply_file_path: {e}"),
     })?;
     Ok(Some(points))
+}
+
+/// Writes the layout as `load_nerfstudio` reads it: each view's JPEG and
+/// mask (one folder per camera) as it is added, then transforms.json (the
+/// first view's size and OPENCV lens for all, the test views in
+/// `test_filenames`) and the point cloud as sparse_pc.ply.
+pub struct NerfstudioWriter {
+    dir: PathBuf,
+    /// w, h and the lens's keys, from the first view.
+    intrinsics: Option<String>,
+    frames: Vec<String>,
+    train: Vec<String>,
+    test: Vec<String>,
+}
+
+impl NerfstudioWriter {
+    pub fn new(dir: &Path) -> Self {
+        Self {
+            dir: dir.into(),
+            intrinsics: None,
+            frames: Vec::new(),
+            train: Vec::new(),
+            test: Vec::new(),
+        }
+    }
+
+    /// The image of camera `id` at timestamp index `frame` and `time`, seen
+    /// through `lens`; `test` puts it in the test split. Returns its path in
+    /// the dataset.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add(
+        &mut self,
+        frame: usize,
+        id: u32,
+        test: bool,
+        time: f64,
+        camera: &Camera,
+        lens: &Lens,
+        image: Picture,
+    ) -> Result<String, DataError> {
+        let path = self.dir.join(FILE);
+        let [fx, fy, cx, cy, k1, k2, p1, p2] = lens.opencv().ok_or_else(|| DataError::Invalid {
+            path: path.clone(),
+            problem: "the OPENCV camera model cannot hold this lens".into(),
+        })?;
+        self.intrinsics.get_or_insert_with(|| {
+            format!(
+                "\"w\": {}, \"h\": {}, \"fl_x\": {fx}, \"fl_y\": {fy}, \"cx\": {cx}, \"cy\": {cy},\n  \"k1\": {k1}, \"k2\": {k2}, \"p1\": {p1}, \"p2\": {p2}",
+                camera.width, camera.height
+            )
+        });
+        let (file, mask) = (
+            format!("images/cam{id:02}/{frame:05}.jpg"),
+            format!("masks/cam{id:02}/{frame:05}.png"),
+        );
+        write_picture(&self.dir.join(&file), image, Stored::Jpeg)?;
+        write_picture(&self.dir.join(&mask), image, Stored::MaskPng)?;
+        self.frames.push(format!(
+            "    {{\"file_path\": \"{file}\", \"mask_path\": \"{mask}\", \"time\": {time}, \"transform_matrix\": {}}}",
+            json::matrix_text(&camera.camera_to_world_opengl())
+        ));
+        let names = if test {
+            &mut self.test
+        } else {
+            &mut self.train
+        };
+        names.push(format!("\"{file}\""));
+        Ok(file)
+    }
+
+    /// Writes transforms.json and `cloud` (x y z r g b, colours in [0, 1])
+    /// as sparse_pc.ply; the files written.
+    pub fn finish(self, cloud: &[[f32; 6]]) -> Result<usize, DataError> {
+        let json = format!(
+            "{{\n  \"camera_model\": \"OPENCV\",\n  {},\n  \"ply_file_path\": \"sparse_pc.ply\",\n  \"train_filenames\": [{}],\n  \"test_filenames\": [{}],\n  \"frames\": [\n{}\n  ]\n}}\n",
+            self.intrinsics.unwrap_or_default(),
+            self.train.join(", "),
+            self.test.join(", "),
+            self.frames.join(",\n")
+        );
+        crate::fsutil::write_file(&self.dir.join(FILE), json.as_bytes())?;
+        write_points(&self.dir.join("sparse_pc.ply"), cloud)?;
+        Ok(2 * self.frames.len() + 2)
+    }
+}
+
+/// A point cloud (x y z r g b, colours in [0, 1]) as the PLY of 8-bit
+/// colours that ns-process-data writes.
+fn write_points(path: &Path, cloud: &[[f32; 6]]) -> Result<(), DataError> {
+    let positions: Vec<[f32; 3]> = cloud.iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let byte = |v: f32| (v * 255.0).round().clamp(0.0, 255.0) as u8;
+    let colours: Vec<[u8; 3]> = cloud
+        .iter()
+        .map(|p| [byte(p[3]), byte(p[4]), byte(p[5])])
+        .collect();
+    let vertices = crate::splat::ply::Vertices {
+        positions: &positions,
+        normals: None,
+        colours: Some(&colours),
+    };
+    crate::splat::ply::write_points(path, &vertices).map_err(|e| DataError::Invalid {
+        path: path.into(),
+        problem: e.to_string(),
+    })
 }

@@ -140,3 +140,67 @@ fn parse_npy(b: &[u8]) -> Result<(Vec<usize>, Vec<f64>), String> {
     };
     Ok((shape, data))
 }
+
+/// A .npy (version 1.0) of a little-endian array: `descr` ('<f4', '<f8'),
+/// `shape` (rows, cols), the elements' bytes.
+fn npy_bytes(descr: &str, rows: usize, cols: usize, data: impl Iterator<Item = u8>) -> Vec<u8> {
+    let mut header =
+        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    // numpy pads the header with spaces so the data starts 64-byte aligned.
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut b = b"\x93NUMPY\x01\x00".to_vec();
+    b.extend((header.len() as u16).to_le_bytes());
+    b.extend(header.bytes());
+    b.extend(data);
+    b
+}
+
+/// A .npy of a rows x cols float64 array (poses_bounds.npy, points.npy).
+pub fn npy_f64(data: &[f64], rows: usize, cols: usize) -> Vec<u8> {
+    npy_bytes("<f8", rows, cols, data.iter().flat_map(|v| v.to_le_bytes()))
+}
+
+/// Writes an .npz (numpy.savez: a zip of stored entries) holding one float32
+/// array `name` of shape (len / cols, cols).
+pub fn write_npz_f32(path: &Path, name: &str, data: &[f32], cols: usize) -> Result<(), DataError> {
+    use zip::write::SimpleFileOptions;
+    let npy = npy_bytes(
+        "<f4",
+        data.len() / cols,
+        cols,
+        data.iter().flat_map(|v| v.to_le_bytes()),
+    );
+    let options = SimpleFileOptions::default()
+        .compression_method(zip::CompressionMethod::Stored)
+        .last_modified_time(zip::DateTime::default());
+    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    let bad = |e: zip::result::ZipError| DataError::Invalid {
+        path: path.into(),
+        problem: format!("cannot build the zip: {e}"),
+    };
+    zip.start_file(format!("{name}.npy"), options)
+        .map_err(bad)?;
+    std::io::Write::write_all(&mut zip, &npy).map_err(FileError::at(path))?;
+    let bytes = zip.finish().map_err(bad)?.into_inner();
+    Ok(crate::fsutil::write_file(path, &bytes)?)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn an_npz_written_reads_back_with_its_shape() {
+        let dir = std::env::temp_dir().join(format!("st2dgs-npz-{}", std::process::id()));
+        let path = dir.join("cloud.npz");
+        let data: Vec<f32> = (0..21).map(|i| i as f32 * 0.5 - 3.0).collect();
+        super::write_npz_f32(&path, "data", &data, 7).unwrap();
+        let arrays = super::read_npz_f32(&path).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(arrays.len(), 1);
+        assert_eq!(arrays[0].name, "data");
+        assert_eq!(arrays[0].shape, [3, 7]);
+        assert_eq!(arrays[0].data, data);
+    }
+}

@@ -1,11 +1,12 @@
 //! The Dynamic 3D Gaussians layout of CMU Panoptic: {train,test}_meta.json
 //! with w, h, k[T][C] (3x3), w2c[T][C] (4x4, OpenCV axes), fn[T][C] (image
 //! names under ims/), cam_id[T][C]; masks under seg/ as PNG (docs/formats.md).
+//! Read by `load_panoptic`, written by `PanopticWriter`.
 use super::json::{self, Fields};
-use super::{check_camera, DataError, Split, View};
+use super::{check_camera, write_picture, DataError, Picture, Split, Stored, View};
 use crate::camera::Camera;
 use serde_json::Value;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A camera from its intrinsics `k` and row-major world-to-camera `w2c`.
 fn camera_of(width: u32, height: u32, k: &[[f64; 3]; 3], w2c: &[[f64; 4]; 4]) -> Camera {
@@ -95,4 +96,101 @@ pub fn load_panoptic(dir: &Path, split: Split) -> Result<Vec<View>, DataError> {
         }
     }
     Ok(views)
+}
+
+/// Writes one split of the layout as `load_panoptic` reads it: each view's
+/// JPEG under ims/ and mask under seg/ as it is added, then the split's
+/// meta file; the point cloud with `write_point_cloud`.
+pub struct PanopticWriter {
+    dir: PathBuf,
+    split: Split,
+    size: (u32, u32),
+    /// Per timestamp, per camera: k, w2c, fn and cam_id as JSON text.
+    timestamps: Vec<[Vec<String>; 4]>,
+}
+
+impl PanopticWriter {
+    /// The `split` (train or test) of a rig whose images are `size` pixels.
+    pub fn new(dir: &Path, split: Split, size: (u32, u32)) -> Self {
+        Self {
+            dir: dir.into(),
+            split,
+            size,
+            timestamps: Vec::new(),
+        }
+    }
+
+    /// The image of camera `id` at timestamp index `frame` (added in order
+    /// of time, every camera of a timestamp in turn).
+    pub fn add(
+        &mut self,
+        frame: usize,
+        id: u32,
+        camera: &Camera,
+        image: Picture,
+    ) -> Result<(), DataError> {
+        let name = format!("{id}/{frame:06}");
+        write_picture(
+            &self.dir.join(format!("ims/{name}.jpg")),
+            image,
+            Stored::Jpeg,
+        )?;
+        write_picture(
+            &self.dir.join(format!("seg/{name}.png")),
+            image,
+            Stored::MaskPng,
+        )?;
+        if self.timestamps.len() <= frame {
+            self.timestamps.resize_with(frame + 1, Default::default);
+        }
+        let k = camera.k();
+        let k: Vec<String> = k
+            .iter()
+            .map(|r| format!("[{}, {}, {}]", r[0], r[1], r[2]))
+            .collect();
+        let [ks, w2cs, names, ids] = &mut self.timestamps[frame];
+        ks.push(format!("[{}]", k.join(", ")));
+        w2cs.push(json::matrix_text(&camera.world_to_camera));
+        names.push(format!("\"{name}.jpg\""));
+        ids.push(id.to_string());
+        Ok(())
+    }
+
+    /// Writes the split's meta file; the files written.
+    pub fn finish(self) -> Result<usize, DataError> {
+        let list = |field: usize| -> String {
+            let rows: Vec<String> = self
+                .timestamps
+                .iter()
+                .map(|t| format!("[{}]", t[field].join(", ")))
+                .collect();
+            rows.join(", ")
+        };
+        let json = format!(
+            "{{\"w\": {}, \"h\": {}, \"k\": [{}], \"w2c\": [{}], \"fn\": [{}], \"cam_id\": [{}]}}\n",
+            self.size.0,
+            self.size.1,
+            list(0),
+            list(1),
+            list(2),
+            list(3)
+        );
+        let meta = match self.split {
+            Split::Test => "test_meta.json",
+            _ => "train_meta.json",
+        };
+        crate::fsutil::write_file(&self.dir.join(meta), json.as_bytes())?;
+        let images: usize = self.timestamps.iter().map(|t| t[0].len()).sum();
+        Ok(2 * images + 1)
+    }
+}
+
+/// Writes the layout's initial point cloud, init_pt_cld.npz: rows of seven
+/// floats, `cloud`'s x y z r g b (colours in [0, 1]) and seg = 1.
+pub fn write_point_cloud(dir: &Path, cloud: &[[f32; 6]]) -> Result<(), DataError> {
+    let rows: Vec<f32> = cloud
+        .iter()
+        .flat_map(|p| p.iter().copied().chain([1.0]))
+        .collect();
+    super::write_npz_f32(&dir.join("init_pt_cld.npz"), "data", &rows, 7)
 }

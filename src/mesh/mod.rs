@@ -16,7 +16,7 @@ pub use fuse::{
 pub use tsdf::{BandTooLarge, BlockMarks, TsdfGrid, TsdfPush, TsdfVolume};
 
 use crate::rng::Pcg32;
-use std::io::Write;
+use crate::splat::ply::{self, PlyError, Vertices};
 use std::path::Path;
 
 /// An indexed triangle mesh with per-vertex normals and colours.
@@ -178,41 +178,21 @@ impl TriMesh {
     }
 
     /// Written atomically as `ply_bytes`.
-    pub fn write_ply(&self, path: &Path) -> Result<(), crate::fsutil::FileError> {
-        crate::fsutil::write_atomic(path, &self.ply_bytes())
-            .map_err(crate::fsutil::FileError::at(path))
+    pub fn write_ply(&self, path: &Path) -> Result<(), PlyError> {
+        ply::write_mesh(path, &self.vertices(), &self.triangles)
     }
 
     /// Binary little-endian PLY: vertices (x, y, z, nx, ny, nz, red, green,
     /// blue), faces (uchar count, int indices).
     pub fn ply_bytes(&self) -> Vec<u8> {
-        let n = self.positions.len();
-        let mut out = Vec::with_capacity(n * 27 + self.triangles.len() * 13 + 300);
-        write!(
-            out,
-            "ply\nformat binary_little_endian 1.0\ncomment st2dgs-vk mesh\nelement vertex {n}\n\
-             property float x\nproperty float y\nproperty float z\n\
-             property float nx\nproperty float ny\nproperty float nz\n\
-             property uchar red\nproperty uchar green\nproperty uchar blue\n\
-             element face {}\nproperty list uchar int vertex_indices\nend_header\n",
-            self.triangles.len()
-        )
-        .unwrap();
-        for i in 0..n {
-            for v in self.positions[i] {
-                out.extend_from_slice(&v.to_le_bytes());
-            }
-            for v in self.normals.get(i).copied().unwrap_or([0.0; 3]) {
-                out.extend_from_slice(&v.to_le_bytes());
-            }
-            out.extend_from_slice(&self.colors.get(i).copied().unwrap_or([200; 3]));
+        ply::mesh_bytes(&self.vertices(), &self.triangles)
+    }
+
+    fn vertices(&self) -> Vertices<'_> {
+        Vertices {
+            positions: &self.positions,
+            normals: Some(&self.normals),
+            colours: Some(&self.colors),
         }
-        for t in &self.triangles {
-            out.push(3);
-            for v in t {
-                out.extend_from_slice(&(*v as i32).to_le_bytes());
-            }
-        }
-        out
     }
 }

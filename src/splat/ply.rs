@@ -611,6 +611,96 @@ pub fn read_points(path: &Path) -> Result<Vec<[f32; 6]>, PlyError> {
     Err(fail("no vertex element".into()))
 }
 
+/// Vertices to write: positions, and where given normals and colours.
+#[derive(Clone, Copy)]
+pub struct Vertices<'a> {
+    pub positions: &'a [[f32; 3]],
+    pub normals: Option<&'a [[f32; 3]]>,
+    pub colours: Option<&'a [[u8; 3]]>,
+}
+
+/// A binary little-endian PLY of `vertices` (x y z, then nx ny nz as float
+/// and red green blue as uchar where given; a vertex past the end of either
+/// list gets a zero normal or grey 200) with an optional comment and, when
+/// `faces` is some, a face element (uchar count, int indices).
+fn vertex_ply(vertices: &Vertices, faces: Option<&[Triangle]>, comment: Option<&str>) -> Vec<u8> {
+    let n = vertices.positions.len();
+    let mut header = String::from("ply\nformat binary_little_endian 1.0\n");
+    if let Some(comment) = comment {
+        header += &format!("comment {comment}\n");
+    }
+    header +=
+        &format!("element vertex {n}\nproperty float x\nproperty float y\nproperty float z\n");
+    if vertices.normals.is_some() {
+        header += "property float nx\nproperty float ny\nproperty float nz\n";
+    }
+    if vertices.colours.is_some() {
+        header += "property uchar red\nproperty uchar green\nproperty uchar blue\n";
+    }
+    if let Some(faces) = faces {
+        header += &format!(
+            "element face {}\nproperty list uchar int vertex_indices\n",
+            faces.len()
+        );
+    }
+    header += "end_header\n";
+    let faces = faces.unwrap_or(&[]);
+    let mut out = Vec::with_capacity(header.len() + n * 27 + faces.len() * 13);
+    out.extend_from_slice(header.as_bytes());
+    for i in 0..n {
+        for v in vertices.positions[i] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        if let Some(normals) = vertices.normals {
+            for v in normals.get(i).copied().unwrap_or([0.0; 3]) {
+                out.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        if let Some(colours) = vertices.colours {
+            out.extend_from_slice(&colours.get(i).copied().unwrap_or([200; 3]));
+        }
+    }
+    for t in faces {
+        out.push(3);
+        for v in t {
+            out.extend_from_slice(&(*v as i32).to_le_bytes());
+        }
+    }
+    out
+}
+
+/// A point cloud as PLY bytes (`read_points` reads it back).
+pub fn points_bytes(points: &Vertices) -> Vec<u8> {
+    vertex_ply(points, None, None)
+}
+
+/// A triangle mesh as PLY bytes (`read_mesh` reads it back).
+pub fn mesh_bytes(vertices: &Vertices, triangles: &[Triangle]) -> Vec<u8> {
+    vertex_ply(vertices, Some(triangles), Some("st2dgs-vk mesh"))
+}
+
+/// Writes `bytes` atomically, creating the folder.
+fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), PlyError> {
+    crate::fsutil::write_file(path, bytes).map_err(|e| PlyError::Io {
+        path: e.path,
+        source: e.source,
+    })
+}
+
+/// Writes a point cloud (`points_bytes`).
+pub fn write_points(path: &Path, points: &Vertices) -> Result<(), PlyError> {
+    write_bytes(path, &points_bytes(points))
+}
+
+/// Writes a triangle mesh (`mesh_bytes`).
+pub fn write_mesh(
+    path: &Path,
+    vertices: &Vertices,
+    triangles: &[Triangle],
+) -> Result<(), PlyError> {
+    write_bytes(path, &mesh_bytes(vertices, triangles))
+}
+
 /// Writes surfels as a binary little-endian 2DGS PLY (degree-3 SH; RGB
 /// colours become the DC term), atomically: a temporary file renamed into place.
 pub fn write(path: &Path, s: &Surfels) -> Result<(), PlyError> {
@@ -668,5 +758,5 @@ pub fn write(path: &Path, s: &Surfels) -> Result<(), PlyError> {
             out.extend_from_slice(&v.to_le_bytes());
         }
     }
-    crate::fsutil::write_atomic(path, &out).map_err(io)
+    write_bytes(path, &out)
 }

@@ -18,6 +18,15 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// The frame as the layouts' writers take it.
+    pub fn picture(&self) -> crate::data::Picture<'_> {
+        crate::data::Picture {
+            width: self.width,
+            height: self.height,
+            rgba: &self.rgba,
+        }
+    }
+
     /// The colour channels alone, RGB8 row-major.
     pub fn rgb(&self) -> Vec<u8> {
         self.rgba
