@@ -388,6 +388,11 @@ struct SynthArgs {
     /// Same seed, byte-identical output.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Give the layouts with a lens (nerfstudio, colmap, colmap-text,
+    /// hypernerf) zero distortion coefficients, for readers that do not
+    /// undistort.
+    #[arg(long)]
+    pinhole: bool,
 }
 
 /// What a command reports when it fails (main prints it).
@@ -531,6 +536,7 @@ fn synth(a: &SynthArgs) -> Result<(), Failure> {
         test_views: a.test_views,
         gt_points: a.gt_points,
         seed: a.seed,
+        pinhole: a.pinhole,
     };
     // A one-line progress display on a terminal; quiet in logs.
     let live = std::io::stderr().is_terminal();

@@ -7,14 +7,22 @@ use st2dgs_vk::data::{self, load_image, load_views, Distortion, Split, View};
 use st2dgs_vk::synth::{render, render_through, write_dataset, Format, Scene, SynthOptions};
 use std::path::{Path, PathBuf};
 
+fn temp_of(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("st2dgs-capture-{}-{name}", std::process::id()))
+}
+
 fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("st2dgs-capture-{}-{name}", std::process::id()));
+    let dir = temp_of(name);
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
 
 fn synth(name: &str, format: Format) -> PathBuf {
+    synth_with(name, format, false)
+}
+
+fn synth_with(name: &str, format: Format, pinhole: bool) -> PathBuf {
     let dir = temp(name);
     let opts = SynthOptions {
         preset: "simple".into(),
@@ -26,6 +34,7 @@ fn synth(name: &str, format: Format) -> PathBuf {
         test_views: 2,
         gt_points: 400,
         seed: 1,
+        pinhole,
     };
     write_dataset(&dir, &opts, &mut |_| {}).unwrap();
     dir
@@ -212,6 +221,36 @@ fn nerfstudio_exports_read_back() {
     }
     std::fs::write(&file, t.to_string()).unwrap();
     check_cameras(&dir);
+}
+
+#[test]
+fn pinhole_exports_have_no_lens_to_undo() {
+    for format in [Format::Nerfstudio, Format::Colmap, Format::HyperNerf] {
+        let dir = synth_with(&format!("pinhole-{format:?}"), format, true);
+        let views = check_cameras(&dir);
+        assert!(
+            views.iter().all(|v| v.lens.is_none()),
+            "{format:?}: zero coefficients read as a pinhole"
+        );
+        // The images are the pinhole camera's (the masks where there are some).
+        let scene = Scene::preset("simple").unwrap();
+        for v in views.iter().filter(|v| v.mask.is_some()) {
+            let stored = image::open(v.mask.as_ref().unwrap()).unwrap().to_luma8();
+            let frame = render(&scene, v.time, &v.camera);
+            let (w, h) = v.file_size;
+            let wrong = (0..h)
+                .flat_map(|y| (0..w).map(move |x| (x, y)))
+                .filter(|&(x, y)| (stored.get_pixel(x, y)[0] > 127) != frame.mask_at(x, y))
+                .count();
+            assert!(
+                wrong <= 2,
+                "{}: {wrong} mask pixels differ",
+                v.image.display()
+            );
+        }
+    }
+    let text = std::fs::read_to_string(temp_of("pinhole-Nerfstudio").join("transforms.json"));
+    assert!(text.unwrap().contains("\"camera_model\": \"OPENCV\""));
 }
 
 #[test]

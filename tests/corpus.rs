@@ -219,6 +219,7 @@ fn synth(name: &str, format: Format) -> PathBuf {
         test_views: 1,
         gt_points: 50,
         seed: 3,
+        pinhole: false,
     };
     write_dataset(&dir, &opts, &mut |_| {}).unwrap();
     dir

@@ -24,6 +24,7 @@ fn synth(name: &str, format: Format) -> PathBuf {
         test_views: 2,
         gt_points: 100,
         seed: 1,
+        pinhole: false,
     };
     write_dataset(&dir, &opts, &mut |_| {}).unwrap();
     dir

@@ -16,6 +16,7 @@ fn options(preset: &str, format: Format, seed: u64) -> SynthOptions {
         test_views: 2,
         gt_points: 3_000,
         seed,
+        pinhole: false,
     }
 }
 

@@ -90,6 +90,7 @@ fn builtin_scene(out: &Path) -> Result<PathBuf, JobError> {
         test_views: 4,
         gt_points: 20_000,
         seed: 0,
+        pinhole: false,
     };
     crate::synth::write_dataset(&dir, &options, &mut |_| {})?;
     Ok(dir)

@@ -72,6 +72,9 @@ pub struct SynthOptions {
     pub test_views: u32,
     pub gt_points: usize,
     pub seed: u64,
+    /// The layouts with a lens (nerfstudio, COLMAP, HyperNeRF) get zero
+    /// distortion coefficients instead of `LENS_DISTORTION`.
+    pub pinhole: bool,
 }
 
 impl Default for SynthOptions {
@@ -86,6 +89,7 @@ impl Default for SynthOptions {
             test_views: 4,
             gt_points: 20_000,
             seed: 0,
+            pinhole: false,
         }
     }
 }
@@ -266,14 +270,21 @@ pub const LENS_DISTORTION: Distortion = Distortion::RadialTangential {
     p: [5e-4, -5e-4],
 };
 
-/// `camera`'s intrinsics with `LENS_DISTORTION`.
-fn lens_of(camera: &Camera) -> Lens {
+/// `camera`'s intrinsics with `LENS_DISTORTION`, or none (`pinhole`).
+fn lens_of(camera: &Camera, opts: &SynthOptions) -> Lens {
+    let distortion = match opts.pinhole {
+        true => Distortion::RadialTangential {
+            k: [0.0; 3],
+            p: [0.0; 2],
+        },
+        false => LENS_DISTORTION,
+    };
     Lens {
         fx: camera.fx,
         fy: camera.fy,
         cx: camera.cx,
         cy: camera.cy,
-        distortion: LENS_DISTORTION,
+        distortion,
     }
 }
 
@@ -290,7 +301,8 @@ fn write_camera_truth(out: &Path, written: &[Written]) -> Result<(), SynthError>
     let entries: Vec<String> = written
         .iter()
         .map(|w| {
-            let lens = match &w.lens {
+            // A lens without distortion is read as none (a pinhole).
+            let lens = match w.lens.as_ref().filter(|l| l.distortion.nonzero().is_some()) {
                 None => "null".to_string(),
                 Some(l) => {
                     let Distortion::RadialTangential { k, p } = l.distortion else {
@@ -329,7 +341,7 @@ fn write_nerfstudio(
         let time = time_of(f, opts.frames);
         for (id, cam) in train.iter().chain(&test) {
             progress(&format!("frame {}/{}, camera {id}", f + 1, opts.frames));
-            let lens = lens_of(cam);
+            let lens = lens_of(cam, opts);
             let frame = render_through(scene, time, cam, Some(&lens));
             let is_test = *id >= opts.cameras;
             let image = writer.add(f as usize, *id, is_test, time, cam, &lens, frame.picture())?;
@@ -384,7 +396,7 @@ fn write_hypernerf(
         let time = time_of(step, opts.frames);
         let cam = orbit_camera(azimuth, rng.range_f64(0.15, 0.8), opts);
         progress(&format!("view {id}"));
-        let lens = lens_of(&cam);
+        let lens = lens_of(&cam, opts);
         let frame = render_through(scene, time, &cam, Some(&lens));
         let image = writer.add(&id, step, train, &cam, &lens, frame.picture())?;
         written.push(Written {
@@ -452,7 +464,7 @@ fn write_colmap(
         let time = time_of(f, opts.frames);
         for (id, cam) in &train {
             progress(&format!("frame {}/{}, camera {id}", f + 1, opts.frames));
-            let lens = lens_of(cam);
+            let lens = lens_of(cam, opts);
             let frame = render_through(scene, time, cam, Some(&lens));
             let image = writer.add(f as usize, *id, cam, &lens, frame.picture())?;
             written.push(Written {
