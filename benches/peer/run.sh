@@ -50,10 +50,13 @@ for side in $sides; do
         python3 "$here/prepare.py" "$scene" "$count" "$case"
         # A short and a long run of each, evaluated at their ends: the
         # difference of their wall times is the steps alone, and their
-        # PSNRs are two points of PSNR against time.
-        for length in $((steps / 4)) "$steps"; do
-            echo "== $side px, $count splats, $length steps"
-            run=$case/$length
+        # PSNRs are two points of PSNR against time. A first short run of
+        # each is not counted: it fills the shader caches (the peer also
+        # autotunes its kernels for the sizes it meets, tens of seconds).
+        for length in warm $((steps / 4)) "$steps"; do
+            [ "$length" = warm ] && length=$((steps / 4)) && tag=warm || tag=$length
+            echo "== $side px, $count splats, $length steps ($tag)"
+            run=$case/$tag
             mkdir -p "$run"
             start=$(date +%s.%N)
             /usr/bin/time -f %M -o "$run/ours.rss" "$ours" train --data "$case/ours" \
