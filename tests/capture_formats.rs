@@ -115,6 +115,16 @@ fn check_lens(v: &View, want: &serde_json::Value) {
     }
 }
 
+/// Pixels where `v`'s stored mask file and `frame`'s coverage disagree.
+fn mask_pixels_off(v: &View, frame: &st2dgs_vk::synth::Frame) -> usize {
+    let stored = image::open(v.mask.as_ref().unwrap()).unwrap().to_luma8();
+    let (w, h) = v.file_size;
+    (0..h)
+        .flat_map(|y| (0..w).map(move |x| (x, y)))
+        .filter(|&(x, y)| (stored.get_pixel(x, y)[0] > 127) != frame.mask_at(x, y))
+        .count()
+}
+
 /// The stored (distorted) masks re-render through the loaded lens, and the
 /// undistorted image's mask matches what the pinhole camera sees.
 fn check_images(views: &[View]) {
@@ -132,12 +142,8 @@ fn check_images(views: &[View]) {
             height: h,
             world_to_camera: v.camera.world_to_camera,
         };
-        let stored = image::open(v.mask.as_ref().unwrap()).unwrap().to_luma8();
         let frame = render_through(&scene, v.time, &source_camera, Some(lens));
-        let wrong = (0..h)
-            .flat_map(|y| (0..w).map(move |x| (x, y)))
-            .filter(|&(x, y)| (stored.get_pixel(x, y)[0] > 127) != frame.mask_at(x, y))
-            .count();
+        let wrong = mask_pixels_off(v, &frame);
         assert!(
             wrong <= 2,
             "{}: {wrong} mask pixels differ",
@@ -235,13 +241,7 @@ fn pinhole_exports_have_no_lens_to_undo() {
         // The images are the pinhole camera's (the masks where there are some).
         let scene = Scene::preset("simple").unwrap();
         for v in views.iter().filter(|v| v.mask.is_some()) {
-            let stored = image::open(v.mask.as_ref().unwrap()).unwrap().to_luma8();
-            let frame = render(&scene, v.time, &v.camera);
-            let (w, h) = v.file_size;
-            let wrong = (0..h)
-                .flat_map(|y| (0..w).map(move |x| (x, y)))
-                .filter(|&(x, y)| (stored.get_pixel(x, y)[0] > 127) != frame.mask_at(x, y))
-                .count();
+            let wrong = mask_pixels_off(v, &render(&scene, v.time, &v.camera));
             assert!(
                 wrong <= 2,
                 "{}: {wrong} mask pixels differ",

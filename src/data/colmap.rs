@@ -12,6 +12,7 @@ use super::lens::{pinhole_for, Distortion, Lens};
 use super::{check_camera, write_picture, DataError, Picture, Split, Stored, View};
 use crate::camera::Camera;
 use crate::fsutil::{sorted_names, FileError};
+use crate::render::to_u8;
 use glam::{DMat3, DMat4, DQuat, DVec3};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -735,15 +736,10 @@ impl ColmapWriter {
     }
 }
 
-/// A colour in [0, 1] as COLMAP's byte.
-fn colour_byte(v: f32) -> u8 {
-    (v * 255.0).round().clamp(0.0, 255.0) as u8
-}
-
 fn points_txt_of(cloud: &[[f32; 6]]) -> String {
     let mut s = String::from("# 3D point list with one line of data per point:\n#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n");
     for (i, p) in cloud.iter().enumerate() {
-        let [r, g, b] = [p[3], p[4], p[5]].map(colour_byte);
+        let [r, g, b] = [p[3], p[4], p[5]].map(to_u8);
         s += &format!("{} {} {} {} {r} {g} {b} 0\n", i + 1, p[0], p[1], p[2]);
     }
     s
@@ -756,7 +752,7 @@ fn points_bin_of(cloud: &[[f32; 6]]) -> Vec<u8> {
         p[..3]
             .iter()
             .for_each(|v| b.extend((*v as f64).to_le_bytes()));
-        b.extend(p[3..6].iter().map(|&v| colour_byte(v)));
+        b.extend(p[3..6].iter().map(|&v| to_u8(v)));
         // Error 0, an empty track.
         b.extend(0f64.to_le_bytes());
         b.extend(0u64.to_le_bytes());

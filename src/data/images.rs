@@ -200,27 +200,23 @@ pub fn write_picture(path: &Path, picture: Picture, stored: Stored) -> Result<()
     } = picture;
     let rgb = || -> Vec<u8> { rgba.chunks(4).flat_map(|p| [p[0], p[1], p[2]]).collect() };
     let mut bytes = Vec::new();
-    let png = image::codecs::png::PngEncoder::new(&mut bytes);
-    let encoded = match stored {
-        Stored::RgbaPng => png.write_image(rgba, width, height, ExtendedColorType::Rgba8),
-        Stored::RgbPng => png.write_image(&rgb(), width, height, ExtendedColorType::Rgb8),
-        Stored::MaskPng => {
-            let mask: Vec<u8> = rgba
-                .chunks(4)
-                .map(|p| if p[3] > 0 { 255 } else { 0 })
-                .collect();
-            png.write_image(&mask, width, height, ExtendedColorType::L8)
-        }
-        Stored::Jpeg => {
-            drop(png);
-            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 95).encode(
-                &rgb(),
-                width,
-                height,
-                ExtendedColorType::Rgb8,
-            )
-        }
+    let png = |bytes: &mut Vec<u8>, pixels: &[u8], colour| {
+        image::codecs::png::PngEncoder::new(bytes).write_image(pixels, width, height, colour)
     };
+    let encoded =
+        match stored {
+            Stored::RgbaPng => png(&mut bytes, rgba, ExtendedColorType::Rgba8),
+            Stored::RgbPng => png(&mut bytes, &rgb(), ExtendedColorType::Rgb8),
+            Stored::MaskPng => {
+                let mask: Vec<u8> = rgba
+                    .chunks(4)
+                    .map(|p| if p[3] > 0 { 255 } else { 0 })
+                    .collect();
+                png(&mut bytes, &mask, ExtendedColorType::L8)
+            }
+            Stored::Jpeg => image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, 95)
+                .encode(&rgb(), width, height, ExtendedColorType::Rgb8),
+        };
     encoded.map_err(|source| DataError::Encode {
         path: path.into(),
         source,

@@ -324,7 +324,7 @@ impl NerfstudioWriter {
 /// colours that ns-process-data writes.
 fn write_points(path: &Path, cloud: &[[f32; 6]]) -> Result<(), DataError> {
     let positions: Vec<[f32; 3]> = cloud.iter().map(|p| [p[0], p[1], p[2]]).collect();
-    let byte = |v: f32| (v * 255.0).round().clamp(0.0, 255.0) as u8;
+    let byte = crate::render::to_u8;
     let colours: Vec<[u8; 3]> = cloud
         .iter()
         .map(|p| [byte(p[3]), byte(p[4]), byte(p[5])])

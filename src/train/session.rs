@@ -6,7 +6,8 @@
 //! they do with its steps.
 use super::trainer::{surfel_floats, StepView, Trainer};
 use super::{
-    field_box, initial_surfels, Init, Stage, StepLog, TrainConfig, TrainError, TrainerSnapshot,
+    field_box, initial_surfels, Init, Schedule, Stage, StepLog, TrainConfig, TrainError,
+    TrainerSnapshot,
 };
 use crate::camera::Camera;
 use crate::data::{distinct_times, Capture, TargetImage, View};
@@ -365,6 +366,19 @@ fn check_fits_device(
     Ok(())
 }
 
+/// Switches `trainer`'s field on over its surfels as they are now (the
+/// field's box is theirs).
+fn enable_field(
+    trainer: &mut Trainer,
+    config: &TrainConfig,
+    timestamps: usize,
+    monocular: bool,
+) -> Result<(), TrainError> {
+    let surfels = trainer.download_surfels()?;
+    let field = config.field(field_box(&surfels), timestamps, monocular);
+    Ok(trainer.enable_field(&field, config.seed)?)
+}
+
 /// What a session is built from besides its trainer: the views and their
 /// cameras, times and stages.
 struct Parts {
@@ -400,6 +414,24 @@ impl Parts {
             stages,
             monocular,
         })
+    }
+
+    /// A new run's trainer following `schedule`: its initial surfels
+    /// (`initial_surfels`), how they were made, and the generator after
+    /// drawing them.
+    fn new_trainer(
+        &self,
+        ctx: &Context,
+        config: &TrainConfig,
+        capture: Capture,
+        dir: Option<&Path>,
+        schedule: Schedule,
+    ) -> Result<(Trainer, Initialisation, Pcg32), TrainError> {
+        check_fits_device(ctx, config, self.times.len(), self.monocular)?;
+        let mut rng = Pcg32::new(config.seed);
+        let (initial, initialisation) = self.initial_surfels(config, capture, dir, &mut rng)?;
+        let trainer = Trainer::new(ctx, &self.cameras, &initial, schedule)?;
+        Ok((trainer, initialisation, rng))
     }
 
     /// A new run's initial surfels, from the warm-up's views at the side it
@@ -495,12 +527,9 @@ impl Session {
         let mut parts = Parts::new(data)?;
         match start {
             Start::New { dir } => {
-                check_fits_device(ctx, config, parts.times.len(), parts.monocular)?;
-                let mut rng = Pcg32::new(config.seed);
-                let (initial, initialisation) =
-                    parts.initial_surfels(config, capture, dir, &mut rng)?;
                 let schedule = config.schedule(Stage::Warmup, config.warmup_iterations, background);
-                let trainer = Trainer::new(ctx, &parts.cameras, &initial, schedule)?;
+                let (trainer, initialisation, rng) =
+                    parts.new_trainer(ctx, config, capture, dir, schedule)?;
                 let mut session = parts.session(trainer, config, background, Stage::Warmup, rng);
                 session.initialisation = Some(initialisation);
                 Ok(session)
@@ -531,23 +560,19 @@ impl Session {
                 let schedule = config
                     .schedule(stage, steps, background)
                     .for_profiling(steps);
-                let mut rng = Pcg32::new(config.seed);
-                let mut trainer = match from {
-                    Some(snapshot) => Trainer::restore(ctx, &parts.cameras, schedule, snapshot)?,
+                let (mut trainer, rng) = match from {
+                    Some(snapshot) => (
+                        Trainer::restore(ctx, &parts.cameras, schedule, snapshot)?,
+                        Pcg32::new(config.seed),
+                    ),
                     None => {
-                        check_fits_device(ctx, &config, parts.times.len(), parts.monocular)?;
-                        let (initial, _) =
-                            parts.initial_surfels(&config, capture, dir, &mut rng)?;
-                        let mut trainer = Trainer::new(ctx, &parts.cameras, &initial, schedule)?;
+                        let (mut trainer, _, rng) =
+                            parts.new_trainer(ctx, &config, capture, dir, schedule)?;
                         if joint {
-                            let field = config.field(
-                                field_box(&initial),
-                                parts.times.len(),
-                                parts.monocular,
-                            );
-                            trainer.enable_field(&field, config.seed)?;
+                            let timestamps = parts.times.len();
+                            enable_field(&mut trainer, &config, timestamps, parts.monocular)?;
                         }
-                        trainer
+                        (trainer, rng)
                     }
                 };
                 // The profiled stage: `steps` long, every view.
@@ -873,18 +898,12 @@ impl Session {
                     self.stage = Stage::Joint;
                     let iterations = self.stages[1].iterations;
                     if iterations > 0 {
-                        // The field over the warm-up's surfels.
-                        let surfels = self.trainer.download_surfels()?;
-                        let field = self.config.field(
-                            field_box(&surfels),
-                            self.times.len(),
-                            self.monocular,
-                        );
                         let schedule =
                             self.config
                                 .schedule(Stage::Joint, iterations, self.background);
                         self.trainer.set_schedule(schedule);
-                        self.trainer.enable_field(&field, self.config.seed)?;
+                        let timestamps = self.times.len();
+                        enable_field(&mut self.trainer, &self.config, timestamps, self.monocular)?;
                     }
                 }
                 Stage::Joint | Stage::Done => {
