@@ -57,7 +57,7 @@ fn main() -> Result<()> {
 
         let keys_host = rng.fill_u32(n);
         let values_host: Vec<u32> = (0..n as u32).collect();
-        let sort = RadixSort::new(&ctx, n, SortConfig::default())?;
+        let sort = RadixSort::new(&ctx, n, SortConfig::for_device(ctx.info()))?;
         let keys = Buffer::from_slice(&ctx, "keys", &keys_host)?;
         let values = Buffer::from_slice(&ctx, "values", &values_host)?;
         for bits in [32u32, 16] {

@@ -29,6 +29,23 @@ fn gpu_scan(ctx: &Context, input: &[u32], config: ScanConfig) -> Vec<u32> {
     out.download().unwrap()
 }
 
+/// Both of the sort's block shapes: the CPU driver's long runs and a GPU's
+/// short ones, each tested here.
+fn sort_configs(ctx: &Context) -> [SortConfig; 2] {
+    let long = SortConfig::for_device(ctx.info());
+    assert_eq!(
+        long.items_per_invocation, 2048,
+        "lavapipe gets the CPU shape"
+    );
+    [
+        long,
+        SortConfig {
+            items_per_invocation: 64,
+            ..long
+        },
+    ]
+}
+
 fn gpu_sort(
     ctx: &Context,
     keys: &[u32],
@@ -111,8 +128,14 @@ fn sort_matches_cpu_for_every_size() {
     for &n in SIZES {
         let keys = rng.fill_u32(n);
         let values: Vec<u32> = (0..n as u32).collect();
-        let got = gpu_sort(&ctx, &keys, &values, 32, SortConfig::default());
-        assert_eq!(got, cpu::sort_pairs(&keys, &values, 32), "n = {n}");
+        for config in sort_configs(&ctx) {
+            let got = gpu_sort(&ctx, &keys, &values, 32, config);
+            assert_eq!(
+                got,
+                cpu::sort_pairs(&keys, &values, 32),
+                "n = {n}, {config:?}"
+            );
+        }
     }
 }
 
@@ -127,30 +150,57 @@ fn sort_is_stable_and_sorts_only_the_requested_bits() {
         let keys: Vec<u32> = (0..n)
             .map(|_| rng.below(37) | (rng.below(4) << 30))
             .collect();
-        let got = gpu_sort(&ctx, &keys, &values, bits, SortConfig::default());
-        assert_eq!(got, cpu::sort_pairs(&keys, &values, bits), "bits = {bits}");
+        for config in sort_configs(&ctx) {
+            let got = gpu_sort(&ctx, &keys, &values, bits, config);
+            assert_eq!(
+                got,
+                cpu::sort_pairs(&keys, &values, bits),
+                "bits = {bits}, {config:?}"
+            );
+        }
     }
     let equal = vec![0xabcd_1234u32; n];
-    let (k, v) = gpu_sort(&ctx, &equal, &values, 32, SortConfig::default());
-    assert_eq!(k, equal);
-    assert_eq!(v, values, "equal keys keep their order");
+    for config in sort_configs(&ctx) {
+        let (k, v) = gpu_sort(&ctx, &equal, &values, 32, config);
+        assert_eq!(k, equal);
+        assert_eq!(v, values, "equal keys keep their order");
+    }
 }
 
+/// The smallest blocks (16 x 4 elements, thousands of workgroups, each run
+/// shorter than a digit's bucket). More than 65535 sort workgroups would need
+/// per-invocation counts past the 128 MiB buffer range (256 u32 an
+/// invocation), so the 2D grid is the scan's test.
 #[test]
-fn sort_over_more_than_65535_workgroups() {
+fn sort_with_the_smallest_blocks_matches_cpu() {
     let ctx = common::context();
     let mut rng = Pcg32::new(5);
-    let keys: Vec<u32> = (0..MANY_GROUPS).map(|_| rng.below(256)).collect();
-    let values: Vec<u32> = (0..MANY_GROUPS as u32).collect();
+    let n = 200_003;
+    let keys = rng.fill_u32(n);
+    let values: Vec<u32> = (0..n as u32).collect();
     let config = SortConfig {
-        workgroup_size: 64,
-        items_per_invocation: 1,
+        workgroup_size: 16,
+        items_per_invocation: 4,
         scan: ScanConfig::default(),
     };
     assert_eq!(
-        gpu_sort(&ctx, &keys, &values, 8, config),
-        cpu::sort_pairs(&keys, &values, 8)
+        gpu_sort(&ctx, &keys, &values, 32, config),
+        cpu::sort_pairs(&keys, &values, 32)
     );
+}
+
+#[test]
+fn sort_refuses_blocks_it_cannot_run() {
+    let ctx = common::context();
+    for (workgroup_size, items_per_invocation) in [(17, 4), (16, 6), (16, 0), (0, 4)] {
+        let config = SortConfig {
+            workgroup_size,
+            items_per_invocation,
+            scan: ScanConfig::default(),
+        };
+        let err = RadixSort::new(&ctx, 1000, config).err().expect("refused");
+        assert!(err.to_string().contains("prims/radix_scatter"), "{err}");
+    }
 }
 
 #[test]
@@ -159,7 +209,7 @@ fn sort_reads_its_count_from_a_gpu_buffer_and_clamps_it() {
     let mut rng = Pcg32::new(6);
     let keys = rng.fill_u32(5_000);
     let values: Vec<u32> = (0..5_000).collect();
-    let sort = RadixSort::new(&ctx, 5_000, SortConfig::default()).unwrap();
+    let sort = RadixSort::new(&ctx, 5_000, SortConfig::for_device(ctx.info())).unwrap();
     for (count, sorted) in [(3_000u32, 3_000usize), (u32::MAX, 5_000)] {
         let k = Buffer::from_slice(&ctx, "keys", &keys).unwrap();
         let v = Buffer::from_slice(&ctx, "values", &values).unwrap();

@@ -64,8 +64,11 @@ impl<T: Pod> Buffer<T> {
         let shared = ctx.shared.clone();
         let info = &shared.info;
         // Vulkan forbids empty buffers; an empty one still gets one element.
+        // Padded to 16 bytes, so that kernels may read any buffer as vec4s
+        // (the radix sort reads its keys and values four at a time).
         let bytes = (len.max(1) as u64)
             .checked_mul(std::mem::size_of::<T>() as u64)
+            .and_then(|b| b.checked_next_multiple_of(16))
             .ok_or_else(|| GpuError::BufferSize {
                 name: name.into(),
                 problem: format!("{len} elements overflow a 64-bit size"),

@@ -1,15 +1,19 @@
-//! Stable LSD radix sort of u32 keys with u32 values, 4 bits per pass, only
+//! Stable LSD radix sort of u32 keys with u32 values, 8 bits per pass, only
 //! the requested key bits. Each pass: digit histogram per block (digit-major),
 //! one exclusive scan of all histograms, stable scatter. Reduce-then-scan
 //! throughout: no decoupled look-back, which needs forward progress between
-//! workgroups that lavapipe does not give.
+//! workgroups that lavapipe does not give. Each invocation owns a consecutive
+//! run of its block and counts it in its own shared-memory column, so neither
+//! kernel needs an atomic (glsl/include/radix.glsl).
 use super::{check_capacity, Count, GridFromCount, Scan, ScanConfig};
-use crate::gpu::{Buffer, Context, GpuError, Grid, Pipeline, Recorder, Result, Specialization};
+use crate::gpu::{
+    Buffer, Context, DeviceInfo, GpuError, Grid, Pipeline, Recorder, Result, Specialization,
+};
 
-const RADIX_BITS: u32 = 4;
-const RADIX: usize = 16;
+const RADIX_BITS: u32 = 8;
+const RADIX: usize = 256;
 /// Mirrors RADIX_MAX_WORKGROUP in glsl/include/radix.glsl.
-const MAX_WORKGROUP: u32 = 256;
+const MAX_WORKGROUP: u32 = 16;
 /// Meta layout, mirrored by glsl/include/radix.glsl.
 const META_HIST_LEN: usize = 3;
 
@@ -21,11 +25,14 @@ pub struct SortConfig {
     pub scan: ScanConfig,
 }
 
-impl Default for SortConfig {
-    fn default() -> Self {
+impl SortConfig {
+    /// A CPU driver runs each workgroup as one thread's loop, so per-block
+    /// work is pure overhead there and blocks are long (32K elements); a GPU
+    /// needs enough workgroups to fill it (1K-element blocks).
+    pub fn for_device(info: &DeviceInfo) -> Self {
         Self {
-            workgroup_size: 256,
-            items_per_invocation: 16,
+            workgroup_size: MAX_WORKGROUP,
+            items_per_invocation: if info.is_gpu() { 64 } else { 2048 },
             scan: ScanConfig::default(),
         }
     }
@@ -41,6 +48,7 @@ pub struct RadixSort {
     scatter: Pipeline<RadixPush>,
     scan: Scan,
     hist: Buffer<u32>,
+    invocation_counts: Buffer<u32>,
     alt_keys: Buffer<u32>,
     alt_values: Buffer<u32>,
     capacity: usize,
@@ -49,28 +57,34 @@ pub struct RadixSort {
 
 impl RadixSort {
     pub fn new(ctx: &Context, capacity: usize, config: SortConfig) -> Result<Self> {
-        // 16-bit packed digit counters hold a subgroup's (at most 64 lanes) elements.
-        let items_ok =
-            config.items_per_invocation >= 1 && 64 * config.items_per_invocation < 65_536;
-        if !(RADIX as u32..=MAX_WORKGROUP).contains(&config.workgroup_size) || !items_ok {
+        // Runs start 16-byte aligned (read as uvec4s); lavapipe runs a loop at
+        // most 65535 times.
+        let items_ok = (4..=65_532).contains(&config.items_per_invocation)
+            && config.items_per_invocation.is_multiple_of(4);
+        if !(1..=MAX_WORKGROUP).contains(&config.workgroup_size) || !items_ok {
             return Err(GpuError::Unsupported {
                 kernel: "prims/radix_scatter".into(),
                 problem: format!(
-                    "workgroups of {}..={MAX_WORKGROUP} invocations with 1..=1023 items each, not {:?}",
-                    RADIX, config
+                    "workgroups of 1..={MAX_WORKGROUP} invocations with a multiple of 4 up to 65532 items each, not {config:?}"
                 ),
             });
         }
         let spec =
             Specialization::workgroup(config.workgroup_size).with(1, config.items_per_invocation);
         let block = (config.workgroup_size * config.items_per_invocation) as usize;
-        let hist_len = RADIX * capacity.div_ceil(block).max(1);
+        let blocks = capacity.div_ceil(block).max(1);
+        let hist_len = RADIX * blocks;
         Ok(Self {
             grid: GridFromCount::new(ctx, "sort", capacity)?,
             histogram: Pipeline::new(ctx, "prims/radix_histogram", &spec)?,
             scatter: Pipeline::new(ctx, "prims/radix_scatter", &spec)?,
             scan: Scan::new(ctx, hist_len, config.scan)?,
             hist: Buffer::new(ctx, "sort histograms", hist_len)?,
+            invocation_counts: Buffer::new(
+                ctx,
+                "sort per-invocation digit counts",
+                hist_len * config.workgroup_size as usize,
+            )?,
             alt_keys: Buffer::new(ctx, "sort keys (ping-pong)", capacity)?,
             alt_values: Buffer::new(ctx, "sort values (ping-pong)", capacity)?,
             capacity,
@@ -120,6 +134,7 @@ impl RadixSort {
                 &[
                     src.0.bind("Keys"),
                     self.hist.bind("Hist"),
+                    self.invocation_counts.bind("InvocationCounts"),
                     self.grid.meta().bind("Meta"),
                 ],
                 &push,
@@ -139,6 +154,7 @@ impl RadixSort {
                 dst.0.bind("KeysOut"),
                 dst.1.bind("ValuesOut"),
                 self.hist.bind("Offsets"),
+                self.invocation_counts.bind("InvocationCounts"),
                 self.grid.meta().bind("Meta"),
             ];
             rec.pass("radix scatter", &self.scatter, &bindings, &push, grid())?;

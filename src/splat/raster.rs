@@ -280,10 +280,6 @@ pub struct ForwardRecord {
     raster: RasterPush,
 }
 
-fn sort_config() -> SortConfig {
-    SortConfig::default()
-}
-
 impl Rasterizer {
     /// A rasterizer whose backward runs the device's best pixels per
     /// invocation: CPU drivers run each shared-memory load, subgroup sum and
@@ -329,7 +325,7 @@ impl Rasterizer {
             capacity,
             tile_keys: Buffer::new(ctx, "raster tile keys", capacity)?,
             surfel_from_entry: Buffer::new(ctx, "raster surfel_from_entry", capacity)?,
-            tile_sort: RadixSort::new(ctx, capacity, sort_config())?,
+            tile_sort: RadixSort::new(ctx, capacity, SortConfig::for_device(ctx.info()))?,
             grid: GridFromCount::new(ctx, "tile ranges", capacity)?,
         })
     }
@@ -346,7 +342,7 @@ impl Rasterizer {
             touched_sorted: u("raster touched (depth order)")?,
             offsets: u("raster pair offsets")?,
             v_projected: Buffer::new(ctx, "raster v_projected", capacity * V_PROJECTED)?,
-            depth_sort: RadixSort::new(ctx, capacity, sort_config())?,
+            depth_sort: RadixSort::new(ctx, capacity, SortConfig::for_device(ctx.info()))?,
             scan: Scan::new(ctx, capacity, ScanConfig::default())?,
         })
     }
