@@ -146,7 +146,7 @@ fn main() -> Result<()> {
     );
     for (name, p) in &profiles {
         println!("\nforward+backward passes, {name} (median of {REPEATS})");
-        print!("{}", p.table());
+        print!("{}", p.table(None));
     }
     Ok(())
 }

@@ -82,7 +82,7 @@ fn main() -> Result<()> {
     }
     for (n, profile) in &breakdown {
         println!("\nradix sort passes, {n} pairs, 32-bit keys (per frame: 8 of each pass)");
-        print!("{}", profile.table());
+        print!("{}", profile.table(None));
     }
     Ok(())
 }

@@ -144,7 +144,7 @@ fn main() -> Result<()> {
         println!(
             "\nforward+backward passes, {n} surfels at {SIZE}x{SIZE}, backward pixels {px} (0: the device's), median of {REPEATS}"
         );
-        print!("{}", p.table());
+        print!("{}", p.table(None));
     }
     Ok(())
 }

@@ -32,6 +32,7 @@ pub const HOST_LAYOUTS: &[(&str, LayoutCheck)] = &[
     ("deform/regularise", check_layout::<RegularisePush>),
     ("optim/adam", check_layout::<AdamPush>),
     ("bench/fma_peak", check_layout::<FmaPush>),
+    ("bench/copy_bandwidth", check_layout::<()>),
     ("loss/ssim_prepare", check_layout::<LossPush>),
     ("densify/classify", check_layout::<ClassifyPush>),
     ("densify/expand", check_layout::<ExpandPush>),

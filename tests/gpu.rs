@@ -55,7 +55,8 @@ fn a_buffer_past_the_device_limit_is_refused() {
             ..
         }) => {
             assert_eq!(name, "huge");
-            assert_eq!(requested, too_many as u64 * 4);
+            // Sizes are padded to 16 bytes (vec4 reads).
+            assert_eq!(requested, (too_many as u64 * 4).next_multiple_of(16));
             assert!(l <= limit);
         }
         Err(e) => panic!("wrong error: {e}"),
@@ -149,7 +150,9 @@ fn reflection_reads_bindings_push_constants_and_spec_ids() {
             "KeysOut",
             "ValuesOut",
             "Offsets",
-            "Meta"
+            "InvocationCounts",
+            "Meta",
+            "Work"
         ]
     );
     assert_eq!(r.push_size, 8);
@@ -157,7 +160,10 @@ fn reflection_reads_bindings_push_constants_and_spec_ids() {
     assert!(r.buffers.iter().all(|b| b.kind == BindingKind::Storage));
     let access: Vec<_> = r.buffers.iter().map(|b| b.access).collect();
     use Access::{Read, ReadWrite, Write};
-    assert_eq!(access, [Read, Read, Write, Write, Read, Read]);
+    assert_eq!(
+        access,
+        [Read, Read, Write, Write, Read, Read, Read, ReadWrite]
+    );
     let adam = reflect(kernel("optim/adam").unwrap()).unwrap();
     assert_eq!(adam.buffers[0].access, ReadWrite, "{:?}", adam.buffers[0]);
     // The field's MLP: an array of 64 KiB uniform blocks at binding 1.
@@ -206,7 +212,7 @@ fn profiler_scopes_nest_and_report() {
     }
     assert_eq!(profile.frames, 3);
     assert_eq!(profile.scopes[1].samples_ns.len(), 3);
-    let table = profile.table();
+    let table = profile.table(None);
     assert!(
         table.contains("  scan") && table.contains("fill"),
         "{table}"
@@ -328,4 +334,50 @@ fn mesa_releases_older_than_24_are_warned_about() {
         assert_eq!(info.mesa_version(), version, "{driver}");
         assert_eq!(info.driver_warning().is_some(), warned, "{driver}");
     }
+}
+
+/// Counting kernels tally into their own dispatch's slot and scopes sum
+/// their dispatches; with counting off no scope has work. A one-block scan
+/// reads and writes each element once (8 bytes) and does no float work;
+/// a two-level one also reads every element in its reduce pass (4 more)
+/// and scans its block sums (8 each).
+#[test]
+fn work_counters_sum_each_scopes_dispatches() {
+    let ctx = common::context();
+    let config = ScanConfig::default();
+    let block = (config.workgroup_size * config.items_per_invocation) as usize;
+    let mut rec = Recorder::new(&ctx).unwrap();
+    let run = |rec: &mut Recorder, n: usize| {
+        let scan = Scan::new(&ctx, n, config).unwrap();
+        let data = Buffer::from_slice(&ctx, "data", &vec![1u32; n]).unwrap();
+        rec.begin_scope("outer");
+        rec.begin_scope("scan");
+        scan.record(rec, &data, &data, Count::Host(n as u32))
+            .unwrap();
+        rec.end_scope();
+        rec.end_scope();
+        let times = rec.submit().unwrap();
+        assert_eq!(data.download().unwrap()[n - 1], n as u32 - 1);
+        times
+    };
+    let bytes = |times: &[st2dgs_vk::gpu::ScopeTime], name: &str| {
+        let t = times.iter().find(|t| t.name == name).unwrap();
+        t.work.map(|w| (w.flops, w.bytes))
+    };
+    ctx.count_work(true);
+    rec.submit().unwrap(); // counting starts with the next frame
+    let one = run(&mut rec, 1000);
+    assert_eq!(bytes(&one, "scan"), Some((0.0, 8000.0)));
+    assert_eq!(bytes(&one, "outer"), bytes(&one, "scan"));
+    let n = 3 * block + 5;
+    let two = run(&mut rec, n);
+    let blocks = n.div_ceil(block) as f64;
+    assert_eq!(
+        bytes(&two, "scan"),
+        Some((0.0, 12.0 * n as f64 + 8.0 * blocks))
+    );
+    ctx.count_work(false);
+    rec.submit().unwrap();
+    let off = run(&mut rec, 1000);
+    assert_eq!(bytes(&off, "scan"), None);
 }

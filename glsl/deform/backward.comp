@@ -22,6 +22,7 @@
 #include "common.glsl"
 #include "field.glsl"
 #include "surfel_buffers.glsl"
+#include "work.glsl"
 layout(local_size_x_id = 0) in;
 
 // N = surfels (pc.count). The field's planes and MLP, read, laid out as in forward.comp.
@@ -38,6 +39,7 @@ layout(set = 0, binding = 12) buffer VPlanes { float v_planes[]; };  // [plane f
 layout(set = 0, binding = 13) buffer VMlp { float v_mlp[]; };        // [MLP floats] dL/dMLP, += atomics
 // [slots, N] vec4, slot-major: the forward's activations at the same parameters and time (act_at)
 layout(set = 0, binding = 14) readonly buffer Activations { vec4 activations[]; };
+WORK_COUNTERS(15)
 
 const uint STAGE = 8192u;
 shared vec4 stage[STAGE / 4u];
@@ -281,4 +283,13 @@ void main() {
         v_log_scales[i] += v_out_log_scales[i];
         v_opacity_logits[i] += v_out_opacity_logits[i] * d_o[m];
     }
+    // Per live surfel: the MLP twice (input and weight gradients) and the
+    // planes three times (values again, then corner and coordinate
+    // gradients); reads the activations, the output gradients and the plane
+    // corners, adds into the canonical gradients (read and written) and into
+    // the plane gradients' corners (atomics: read and written).
+    uint lives = 0u;
+    for (uint m = 0u; m < SPI; ++m) lives += live[m] ? 1u : 0u;
+    count_work(lives * (2u * field_mlp_flops() + 3u * field_planes_flops()),
+               lives * (field_activation_bytes() + 3u * FIELD_GEOMETRY_BYTES + 3u * field_planes_bytes()));
 }

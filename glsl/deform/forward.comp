@@ -14,6 +14,7 @@
 #include "common.glsl"
 #include "field.glsl"
 #include "surfel_buffers.glsl"
+#include "work.glsl"
 layout(local_size_x_id = 0) in;
 
 // N = surfels (pc.count). The field's parameters (layouts in field.glsl). Planes: [plane floats / 4]
@@ -28,6 +29,7 @@ SURFEL_GEOMETRY_OF(6, writeonly, Out, out_)
 // [slots, N] vec4, slots = FieldConfig::activation_floats / 4, slot-major (act_at, field.glsl):
 // what the backward reads; written only when store_activations = 1 (else a 4-float dummy)
 layout(set = 0, binding = 10) writeonly buffer Activations { vec4 activations[]; };
+WORK_COUNTERS(11)
 
 // Each invocation deforms SPI surfels (workgroup-size apart), so every
 // weight it loads (a broadcast on llvmpipe) serves SPI multiply-adds; the
@@ -141,4 +143,10 @@ void main() {
         out_opacity_logits[i] = apply_opacity(opacity_logits[i], out_head[m][3].x).x;
         if (store) activations[act_at(act_theta(), i)] = vec4(out_head[m][3].x, 0.0, 0.0, 0.0);
     }
+    // Per live surfel: planes, MLP, and the output sums and opacity (~20);
+    // geometry read and written, plane corners, kept activations.
+    uint lives = 0u;
+    for (uint m = 0u; m < SPI; ++m) lives += live[m] ? 1u : 0u;
+    count_work(lives * (field_planes_flops() + field_mlp_flops() + 20u),
+               lives * (2u * FIELD_GEOMETRY_BYTES + field_planes_bytes() + (store ? field_activation_bytes() : 0u)));
 }

@@ -10,12 +10,14 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
+#include "work.glsl"
 layout(local_size_x_id = 0) in;
 
 // The field's plane array: pc.total floats, every level's six planes (layout in field.glsl).
 layout(set = 0, binding = 0) readonly buffer Planes { float planes[]; };  // [total]
 layout(set = 0, binding = 1) buffer VPlanes { float v_planes[]; };        // [total] dL/dplanes, +=
 layout(set = 0, binding = 2) buffer Loss { float loss[]; };  // [1] the regulariser loss, += (its own buffer)
+WORK_COUNTERS(3)
 layout(push_constant) uniform Push {
     uvec4 spatial_res;
     uint time_res;
@@ -76,6 +78,9 @@ void main() {
             my_loss += pc.l1_weight * abs(d) / count;
         }
         if (grad != 0.0) v_planes[e] += grad;
+        // Work (work.glsl): up to three second differences and their
+        // gradients, the time-plane L1 (~30); 4 floats read, 1 updated.
+        count_work(30u, 24u);
     }
     float sum = subgroupAdd(my_loss);
     if (subgroupElect() && sum != 0.0) atomicAdd(loss[0], sum);

@@ -8,6 +8,7 @@
 // pruned when too large in the world (they have no screen radius yet).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "densify.glsl"
 layout(local_size_x_id = 0) in;
 
@@ -17,6 +18,7 @@ layout(set = 0, binding = 1) readonly buffer OpacityLogits { float opacity_logit
 layout(set = 0, binding = 2) readonly buffer Stats { float stats[]; };  // [N, STATS_FLOATS] (STATS_*)
 layout(set = 0, binding = 3) writeonly buffer OutCounts { uint out_counts[]; };  // [N] 0..2, the scan's input
 layout(set = 0, binding = 4) writeonly buffer Actions { uint actions[]; };       // [N] ACTION_* bits
+WORK_COUNTERS(5)
 layout(push_constant) uniform Push {
     uint count;
     float grad_threshold;
@@ -29,6 +31,10 @@ layout(push_constant) uniform Push {
 
 void main() {
     uint i = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+    // Work (work.glsl): the mean gradient, scales, sigmoid and tests (~20);
+    // statistics, scales and logit read (20 bytes), action and count written.
+    uint first = i - gl_LocalInvocationID.x;
+    count_group_work(min(gl_WorkGroupSize.x, pc.count - min(first, pc.count)), 20u, 28u);
     if (i >= pc.count) return;
     float seen = stats[STATS_FLOATS * i + STATS_SEEN];
     float grad = seen > 0.0 ? stats[STATS_FLOATS * i] / seen : 0.0;  // STATS_GRAD (offset 0)

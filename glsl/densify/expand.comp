@@ -5,6 +5,7 @@
 // invocation writes the new surfel count to new_count[0] (host-filled 0 first).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "densify.glsl"
 layout(local_size_x_id = 0) in;
 
@@ -15,10 +16,15 @@ layout(set = 0, binding = 2) readonly buffer Offsets { uint offsets[]; };       
 layout(set = 0, binding = 3) writeonly buffer Sources { uint sources[]; };      // [M] old index per new slot
 layout(set = 0, binding = 4) writeonly buffer Kinds { uint kinds[]; };          // [M] KIND_*
 layout(set = 0, binding = 5) writeonly buffer NewCount { uint new_count[]; };   // [1] M
+WORK_COUNTERS(6)
 layout(push_constant) uniform Push { uint count; } pc;
 
 void main() {
     uint i = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+    // Work (work.glsl): integer only; offset and action read, about one
+    // (source, kind) written.
+    uint first = i - gl_LocalInvocationID.x;
+    count_group_work(min(gl_WorkGroupSize.x, pc.count - min(first, pc.count)), 0u, 16u);
     if (i >= pc.count) return;
     uint at = offsets[i];
     uint a = actions[i];

@@ -6,6 +6,7 @@
 // one invocation per new float.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "densify.glsl"
 layout(local_size_x_id = 0) in;
 
@@ -15,6 +16,7 @@ layout(set = 0, binding = 1) writeonly buffer New { float new_values[]; };  // [
 layout(set = 0, binding = 2) readonly buffer Sources { uint sources[]; };   // [M] old index (expand.comp)
 layout(set = 0, binding = 3) readonly buffer Kinds { uint kinds[]; };       // [M] KIND_*
 layout(set = 0, binding = 4) readonly buffer NewCount { uint new_count[]; };  // [1] M
+WORK_COUNTERS(5)
 layout(push_constant) uniform Push { uint per; uint zero_new; } pc;
 
 void main() {
@@ -23,4 +25,6 @@ void main() {
     if (j >= new_count[0]) return;
     bool fresh = kinds[j] != KIND_KEPT && pc.zero_new != 0u;
     new_values[e] = fresh ? 0.0 : old_values[sources[j] * pc.per + (e - j * pc.per)];
+    // Work (work.glsl): integer only; kind, source and value read, value written.
+    count_work(0u, 16u);
 }

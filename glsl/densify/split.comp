@@ -5,6 +5,7 @@
 // scales / split_shrink (2DGS's densify_and_split with N = 2).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "surfel.glsl"
 #include "densify.glsl"
 layout(local_size_x_id = 0) in;
@@ -19,6 +20,7 @@ layout(set = 0, binding = 4) buffer NewLogScales { vec2 new_log_scales[]; };    
 layout(set = 0, binding = 5) readonly buffer Sources { uint sources[]; };   // [M] old index (expand.comp)
 layout(set = 0, binding = 6) readonly buffer Kinds { uint kinds[]; };       // [M] KIND_*
 layout(set = 0, binding = 7) readonly buffer NewCount { uint new_count[]; };  // [1] M
+WORK_COUNTERS(8)
 layout(push_constant) uniform Push { uint seed; float split_shrink; } pc;
 
 uint pcg_hash(uint v) {
@@ -44,4 +46,7 @@ void main() {
     vec3 moved = mean + rot * vec3(s.x * ab.x, s.y * ab.y, 0.0);
     for (uint k = 0u; k < 3u; ++k) new_means[3u * j + k] = moved[k];
     new_log_scales[j] = old_log_scales[parent] - log(pc.split_shrink);
+    // Work (work.glsl): Box-Muller, the rotation and the offset mean (~70);
+    // kind, source, quaternion, scales and mean read, mean and scales written.
+    count_work(70u, 8u + 16u + 8u + 12u + 12u + 8u);
 }

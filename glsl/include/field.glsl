@@ -106,6 +106,22 @@ uint act_a1() { return feature_width() / 4u; }
 uint act_z1(uint h) { return (feature_width() + (1u + h) * pc.width) / 4u; }
 uint act_theta() { return (feature_width() + 5u * pc.width) / 4u; }
 
+// Work per surfel of the field's kernels (work.glsl). Planes: per level
+// and plane, the bilinear sample's weights (12) and per channel four
+// weighted corners and the product into the feature (9); the corners'
+// floats are what is read. MLP: a multiply-add (2) per weight, a bias
+// and a ReLU (2) per output, for the trunk and the four heads.
+uint field_planes_flops() { return pc.levels * 6u * (12u + 9u * pc.channels); }
+uint field_planes_bytes() { return pc.levels * 6u * 16u * pc.channels; }
+uint field_mlp_flops() {
+    uint w = pc.width, flops = 2u * w * feature_width() + 2u * w;
+    for (uint h = 0u; h < 4u; ++h) flops += 2u * w * w + 2u * w + 2u * HEAD_OUT[h] * w + HEAD_OUT[h];
+    return flops;
+}
+// A surfel's geometry (mean, quaternion, log-scales, logit): 40 bytes.
+const uint FIELD_GEOMETRY_BYTES = 40u;
+uint field_activation_bytes() { return (act_theta() + 1u) * 16u; }
+
 // Normalised coordinates: xyz by the box, t from [0, 1] to [-1, 1].
 vec4 field_coords(vec3 mean) {
     vec3 xyz = 2.0 * (mean - pc.aabb_min.xyz) / (pc.aabb_max.xyz - pc.aabb_min.xyz) - 1.0;

@@ -13,10 +13,12 @@
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
+#include "work.glsl"
 layout(local_size_x_id = 0) in;
 
 layout(set = 0, binding = 0) readonly buffer Src { float src[]; };    // [planes, H, W] planar
 layout(set = 0, binding = 1) writeonly buffer Dst { float dst[]; };   // [planes, H, W] planar, overwritten
+WORK_COUNTERS(2)
 #include "loss_push.glsl"
 
 const float TAPS[11] = float[11](
@@ -52,4 +54,7 @@ void main() {
             dst[base + uint(first + int(i)) * stride] = s;
         }
     }
+    // Work (work.glsl), edges counted as inner strips: 11 multiply-adds per
+    // output; the strip and its 10-pixel apron read, the strip written.
+    count_work(22u * STRIP, 4u * (2u * STRIP + 10u));
 }

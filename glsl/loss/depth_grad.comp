@@ -5,6 +5,7 @@
 // median-depth plane, or Σw·z and alpha of the expected depth Σw·z / alpha.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "surfel.glsl"
 #include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
@@ -14,6 +15,7 @@ layout(set = 0, binding = 0) readonly buffer Maps { float maps[]; };        // [
 layout(set = 0, binding = 1) readonly buffer DPoints { float dpoints[]; };  // [DPOINTS_PLANES, H, W]
 // [10, H, W] dL/d(raster plane): += into CH_MEDIAN_DEPTH, or CH_DEPTH and CH_ALPHA
 layout(set = 0, binding = 2) buffer VMaps { float v_maps[]; };
+WORK_COUNTERS(3)
 #include "loss_push.glsl"
 
 vec3 stored(uint plane0, int x, int y, uint n) {
@@ -26,6 +28,9 @@ void main() {
     uint p = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
     uint n = pixel_count();
     if (p >= n) return;
+    // Work (work.glsl): the four stored vec3 read and combined, the ray, the
+    // dot and the chain rule; the planes read and the gradients updated.
+    count_work(30u, 72u);
     int x = int(p % pc.width), y = int(p / pc.width);
     // dx(x') = P(x'+1) - P(x'-1): P(x) enters dx(x-1) with + and dx(x+1) with -.
     vec3 v_point = stored(DPOINTS_DX, x - 1, y, n) - stored(DPOINTS_DX, x + 1, y, n)

@@ -12,6 +12,7 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
+#include "work.glsl"
 #include "surfel.glsl"
 #include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
@@ -24,6 +25,7 @@ layout(set = 0, binding = 1) readonly buffer Target { float target[]; };  // [4,
 layout(set = 0, binding = 2) writeonly buffer VMaps { float v_maps[]; };
 layout(set = 0, binding = 3) writeonly buffer DPoints { float dpoints[]; };  // [DPOINTS_PLANES, H, W]
 layout(set = 0, binding = 4) buffer Loss { float loss[]; };  // [slot::COUNT], += slots 1..3 (LOSS_*)
+WORK_COUNTERS(5)
 #include "loss_push.glsl"
 
 float depth_at(uint p, uint n) {
@@ -82,6 +84,11 @@ void main() {
         v_maps[CH_DISTORTION * n + p] = pc.distortion_weight * inv;
         distortion = maps[CH_DISTORTION * n + p] * inv;
     }
+    // Work (work.glsl): four points from depth, two differences, the cross
+    // product, its normalisation, the loss and the back-propagated
+    // differences (~90); the planes and target read (8 floats plus 4 of
+    // depth each for 4 neighbours), 12 gradients written.
+    if (p < n) count_work(90u, 4u * (8u + 16u + 12u));
     vec3 sums = subgroupAdd(vec3(normal_loss, mask_loss, distortion));
     if (subgroupElect()) {
         atomicAdd(loss[LOSS_NORMAL], sums.x);

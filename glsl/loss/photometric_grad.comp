@@ -7,6 +7,7 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
+#include "work.glsl"
 #include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
 
@@ -18,6 +19,7 @@ layout(set = 0, binding = 2) readonly buffer Blurred { float blurred[]; };
 // [10, H, W] dL/d(raster plane): overwrites planes 0..2 (RGB); geometry.comp writes the rest
 layout(set = 0, binding = 3) writeonly buffer VMaps { float v_maps[]; };
 layout(set = 0, binding = 4) buffer Loss { float loss[]; };  // [slot::COUNT], += loss[LOSS_PHOTOMETRIC]
+WORK_COUNTERS(5)
 #include "loss_push.glsl"
 
 void main() {
@@ -35,6 +37,10 @@ void main() {
                               + y * blurred[at + SSIM_D_XY * n];
         }
     }
+    // Work (work.glsl): per channel the L1 term and its gradient plus the
+    // SSIM chain (14); the colour, target and 3 blurred partials read, the
+    // cotangent written.
+    if (p < n) count_work(42u, 72u);
     float sum = subgroupAdd(mine);
     if (subgroupElect() && sum != 0.0) atomicAdd(loss[LOSS_PHOTOMETRIC], sum);
 }

@@ -9,6 +9,7 @@
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_EXT_shader_atomic_float : require
 #include "common.glsl"
+#include "work.glsl"
 #include "loss_layout.glsl"
 layout(local_size_x_id = 0) in;
 
@@ -16,6 +17,7 @@ layout(local_size_x_id = 0) in;
 layout(set = 0, binding = 0) readonly buffer Stats { float stats[]; };  // [3 * SSIM_STATS, H, W] window means
 layout(set = 0, binding = 1) writeonly buffer Partials { float partials[]; };  // [3 * SSIM_PARTIALS, H, W]
 layout(set = 0, binding = 2) buffer Loss { float loss[]; };  // [slot::COUNT], += loss[LOSS_PHOTOMETRIC]
+WORK_COUNTERS(3)
 #include "loss_push.glsl"
 
 const float C1 = 0.0001;
@@ -44,6 +46,9 @@ void main() {
             partials[at + SSIM_D_XY * n] = v * (2.0 * a1 / (b1 * b2));
         }
     }
+    // Work (work.glsl): per channel the SSIM and its three partials (40);
+    // 5 statistics read, 3 partials written.
+    if (p < n) count_work(120u, 96u);
     float sum = subgroupAdd(mine);
     if (subgroupElect() && sum != 0.0) atomicAdd(loss[LOSS_PHOTOMETRIC], sum);
 }

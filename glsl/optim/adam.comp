@@ -8,6 +8,7 @@
 // zeroed.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 layout(local_size_x_id = 0) in;
 
 // One group's flat arrays, count = pc.count floats (count / per_item items, e.g. surfels).
@@ -17,6 +18,7 @@ layout(set = 0, binding = 2) buffer Moment1 { float m1[]; };      // [count] Ada
 layout(set = 0, binding = 3) buffer Moment2 { float m2[]; };      // [count] second moment
 // [items] 0: skip the item; read only when use_mask = 1 (else a 1-element dummy)
 layout(set = 0, binding = 4) readonly buffer Mask { uint mask[]; };
+WORK_COUNTERS(5)
 layout(push_constant) uniform Push {
     uint count;
     uint per_item;
@@ -33,6 +35,11 @@ layout(push_constant) uniform Push {
 
 void main() {
     uint i = linear_workgroup() * gl_WorkGroupSize.x + gl_LocalInvocationID.x;
+    // Work (work.glsl), masked floats counted too: the moments, the bias
+    // corrections, sqrt and the step (15); parameter, gradient and both
+    // moments read and written.
+    uint first = i - gl_LocalInvocationID.x;
+    count_group_work(min(gl_WorkGroupSize.x, pc.count - min(first, pc.count)), 15u, 32u);
     if (i >= pc.count) return;
     uint item = i / pc.per_item;
     if (pc.use_mask != 0u && mask[item] == 0u) return;

@@ -6,6 +6,7 @@
 // every (digit, block)'s first output position. No atomics.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint ITEMS = 4u;
 #include "radix.glsl"  // after the workgroup size, which it reads
@@ -16,6 +17,7 @@ layout(set = 0, binding = 1) writeonly buffer Hist { uint hist[]; };   // [RADIX
 // [blocks, RADIX, WG] each invocation's digit counts (invocation_count_at)
 layout(set = 0, binding = 2) writeonly buffer InvocationCounts { uint invocation_counts[]; };
 layout(set = 0, binding = 3) readonly buffer Meta { uint meta[]; };    // dispatch args, n at META_COUNT
+WORK_COUNTERS(4)
 layout(push_constant) uniform Push { uint shift; uint digit_mask; } pc;
 
 void main() {
@@ -42,4 +44,7 @@ void main() {
         }
         hist[d * blocks + block] = sum;
     }
+    // Work (work.glsl): integer only; the run's keys read, its counts and
+    // the block's totals written.
+    count_work(0u, 4u * (max(last, first) - first) + 4u * RADIX + 4u * RADIX / gl_WorkGroupSize.x);
 }

@@ -7,6 +7,7 @@
 // of each element's digit. One barrier per block, no atomics.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint ITEMS = 4u;
 #include "radix.glsl"  // after the workgroup size, which it reads
@@ -21,6 +22,7 @@ layout(set = 0, binding = 4) readonly buffer Offsets { uint digit_offsets[]; };
 // [blocks, RADIX, WG] each invocation's digit counts (radix_histogram.comp)
 layout(set = 0, binding = 5) readonly buffer InvocationCounts { uint invocation_counts[]; };
 layout(set = 0, binding = 6) readonly buffer Meta { uint meta[]; };  // dispatch args, n at META_COUNT
+WORK_COUNTERS(7)
 layout(push_constant) uniform Push { uint shift; uint digit_mask; } pc;
 
 void main() {
@@ -51,4 +53,7 @@ void main() {
             values_out[dst] = value4[j];
         }
     }
+    // Work (work.glsl): integer only; the run's pairs read and written, the
+    // block's counts and offsets read.
+    count_work(0u, 16u * (max(last, first) - first) + 4u * RADIX + 4u * RADIX / gl_WorkGroupSize.x);
 }

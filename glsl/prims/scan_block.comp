@@ -5,6 +5,7 @@
 // element before writing it, so `data_out` may alias `data_in` (in-place scan).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "subgroup_scan.glsl"
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint ITEMS = 4u;
@@ -15,6 +16,7 @@ layout(set = 0, binding = 1) writeonly buffer Output { uint data_out[]; };  // [
 // [blocks] the level above's scanned block sums, added when use_offsets = 1 (else any buffer)
 layout(set = 0, binding = 2) readonly buffer Offsets { uint block_offsets[]; };
 layout(set = 0, binding = 3) readonly buffer Meta { uint meta[]; };  // scan meta: n at [level]
+WORK_COUNTERS(4)
 layout(push_constant) uniform Push { uint level; uint use_offsets; } pc;
 
 void main() {
@@ -37,4 +39,7 @@ void main() {
             prefix += x;
         }
     }
+    // Work (work.glsl): integer only; the block's elements read twice
+    // (cached: once counted) and written.
+    count_group_work(min(block_size, n - block * block_size), 0u, 8u);
 }

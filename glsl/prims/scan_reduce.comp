@@ -4,6 +4,7 @@
 // Invocation i owns elements [block_start + i*ITEMS, +ITEMS).
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "subgroup_scan.glsl"
 layout(local_size_x_id = 0) in;
 layout(constant_id = 1) const uint ITEMS = 4u;
@@ -12,6 +13,7 @@ layout(constant_id = 1) const uint ITEMS = 4u;
 layout(set = 0, binding = 0) readonly buffer Input { uint data_in[]; };     // [n]
 layout(set = 0, binding = 1) writeonly buffer Sums { uint block_sums[]; };  // [blocks] each block's total
 layout(set = 0, binding = 2) readonly buffer Meta { uint meta[]; };  // scan meta: n at [level]
+WORK_COUNTERS(3)
 layout(push_constant) uniform Push { uint level; } pc;
 
 void main() {
@@ -27,4 +29,6 @@ void main() {
     uint total;
     workgroup_exclusive_add(sum, total);
     if (gl_LocalInvocationID.x == 0u) block_sums[block] = total;
+    // Work (work.glsl): integer only; the block's elements read.
+    count_group_work(min(block_size, n - block * block_size), 0u, 4u);
 }

@@ -19,6 +19,7 @@
 #extension GL_EXT_control_flow_attributes : require
 #include "common.glsl"
 #include "surfel.glsl"
+#include "work.glsl"
 layout(local_size_x_id = 0) in;  // TILE * TILE / PIXELS
 
 // The forward's inputs and outputs (forward.comp has their shapes), the
@@ -32,7 +33,18 @@ layout(set = 0, binding = 4) readonly buffer Contributors { uint contributors[];
 layout(set = 0, binding = 5) readonly buffer Cotangents { float v_maps[]; };
 // [N, V_PROJECTED] per-surfel gradient records (VP_*, surfel.glsl), += by float atomics; host-zeroed
 layout(set = 0, binding = 6) buffer VProjected { float v_projected[]; };
+WORK_COUNTERS(7)
 #include "raster_push.glsl"
+
+// Work (work.glsl): per (pixel, record) the intersection, as the forward's
+// evaluation; per hit the replay step and every gradient. Per loaded record
+// its id and Projected; per pixel the forward's planes and contributors
+// and the cotangents; per atomic add, a float read and written.
+const uint FLOPS_INTERSECT = 41u;
+const uint FLOPS_BACKPROP = 125u;
+const uint BYTES_LOAD = 84u;
+const uint BYTES_PIXEL = 4u * (14u + 2u + 10u);
+uint atomic_bytes = 0u;
 
 // Pixels per invocation, picked by the host per device (a power of two <= TILE).
 layout(constant_id = 1) const uint PIXELS = 2u;
@@ -52,7 +64,10 @@ shared uint max_last;
 void add4(uint base, uint at, vec4 v, uint n) {
     vec4 sum = subgroupAdd(v);
     uint lane = gl_SubgroupInvocationID;
-    if (lane < n) atomicAdd(v_projected[base + at + lane], sum[lane]);
+    if (lane < n) {
+        atomicAdd(v_projected[base + at + lane], sum[lane]);
+        atomic_bytes += 8u;
+    }
 }
 
 // One pixel's forward results, cotangents and replay state.
@@ -198,6 +213,7 @@ void main() {
     atomicMax(max_last, last);
     barrier();
     uint entries = min(range.y - range.x, max_last);
+    uint evaluated = 0u, hit = 0u, loaded = 0u;
 
     for (uint batch_end = entries; batch_end > 0u;) {
         uint batch_start = batch_end > BATCH ? batch_end - BATCH : 0u;
@@ -206,6 +222,7 @@ void main() {
             uint id = surfel_from_entry[load];
             batch_ids[lid] = id;
             batch[lid] = projected[id];
+            ++loaded;
         }
         barrier();
         for (uint j = batch_end - batch_start; j-- > 0u;) {
@@ -216,7 +233,9 @@ void main() {
             FOR_PIXEL(q) {
                 hits[q] = intersect(s, entry, px[q]);
                 any_hit = any_hit || hits[q].hit;
+                hit += hits[q].hit ? 1u : 0u;
             }
+            evaluated += PIXELS;
             if (!subgroupAny(any_hit)) continue;
             Grad g = Grad(vec3(0.0), vec3(0.0), vec3(0.0), vec3(0.0), vec3(0.0), vec2(0.0), 0.0);
             FOR_PIXEL(q) backprop(s, entry, hits[q], px[q], g);
@@ -230,4 +249,6 @@ void main() {
         barrier();
         batch_end = batch_start;
     }
+    count_work(FLOPS_INTERSECT * evaluated + FLOPS_BACKPROP * hit,
+               8u + BYTES_PIXEL * PIXELS + BYTES_LOAD * loaded + atomic_bytes);
 }

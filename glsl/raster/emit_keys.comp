@@ -9,6 +9,7 @@
 // to the count and unfilled ones get the sentinel tile, which sorts last.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "surfel.glsl"
 layout(local_size_x_id = 0) in;
 
@@ -22,6 +23,7 @@ layout(set = 0, binding = 4) writeonly buffer TileKeys { uint tile_keys[]; };
 // [capacity] surfel id of each pair, the tile sort's values
 layout(set = 0, binding = 5) writeonly buffer EntrySurfels { uint surfel_from_entry[]; };
 layout(set = 0, binding = 6) buffer Counts { uint counts[]; };  // [3] COUNT_* (surfel.glsl); writes [0], [1]
+WORK_COUNTERS(7)
 layout(push_constant) uniform Push {
     uint count;
     uint capacity;  // pairs the key buffers hold
@@ -54,4 +56,7 @@ void main() {
         tile_keys[at] = pc.tiles_x * pc.tiles_y;
         surfel_from_entry[at] = id;
     }
+    // Work (work.glsl): the footprint's span per tile row (~30); count,
+    // offset, id and cover read (76 bytes), a key and an id per pair written.
+    count_work(30u * (cover.rect.w - cover.rect.y), 76u + 8u * (max(end, offset) - offset));
 }

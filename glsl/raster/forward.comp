@@ -10,6 +10,7 @@
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
 #include "surfel.glsl"
+#include "work.glsl"
 layout(local_size_x = 256) in;
 
 // N = surfels, H x W pixels, pairs = sorted (tile, surfel) pairs (at most the pair capacity).
@@ -24,7 +25,18 @@ layout(set = 0, binding = 3) writeonly buffer Maps { float maps[]; };
 // [2, H, W]: last, then median-depth contributor, as 1-based positions in the tile's list (0: none)
 layout(set = 0, binding = 4) writeonly buffer Contributors { uint contributors[]; };
 layout(set = 0, binding = 5) buffer Counts { uint counts[]; };  // [3] COUNT_* (surfel.glsl); max into [2]
+WORK_COUNTERS(6)
 #include "raster_push.glsl"
+
+// Work (work.glsl): per record a pixel evaluates (its rows, the cross
+// product, uv, both rho, the hit depth, alpha) and per record it blends
+// (transmittance, distortion moments, colour, normal, depth).
+const uint FLOPS_EVALUATE = 41u;
+const uint FLOPS_BLEND = 33u;
+// Per loaded record: its id and its Projected (80 bytes); per pixel written:
+// 14 planes and 2 contributors; per invocation: the tile's range.
+const uint BYTES_LOAD = 84u;
+const uint BYTES_PIXEL = 64u;
 
 const uint BATCH = 256u;
 shared Projected batch[BATCH];
@@ -48,10 +60,13 @@ void main() {
     vec3 color = vec3(0.0);
     vec3 normal = vec3(0.0);
     float depth = 0.0, median_depth = 0.0, distortion = 0.0, m1 = 0.0, m2 = 0.0, shift = 0.0;
-    uint entry = 0u, last = 0u, median = 0u;
+    uint entry = 0u, last = 0u, median = 0u, blended = 0u, loaded = 0u;
     for (uint start = range.x; start < range.y; start += BATCH) {
         uint load = start + gl_LocalInvocationID.x;
-        if (load < range.y) batch[gl_LocalInvocationID.x] = projected[surfel_from_entry[load]];
+        if (load < range.y) {
+            batch[gl_LocalInvocationID.x] = projected[surfel_from_entry[load]];
+            ++loaded;
+        }
         barrier();
         uint n = min(BATCH, range.y - start);
         for (uint j = 0u; j < n && !done; ++j) {
@@ -94,10 +109,13 @@ void main() {
             }
             t = test_t;
             last = entry;
+            ++blended;
         }
         barrier();
         if (pixels_done == BATCH) break;
     }
+    count_work(FLOPS_EVALUATE * entry + FLOPS_BLEND * blended,
+               8u + BYTES_LOAD * loaded + (inside ? BYTES_PIXEL : 0u));
     if (!inside) return;
     uint plane = pc.width * pc.height;
     uint at = pix.y * pc.width + pix.x;

@@ -12,6 +12,7 @@
 // densification's screen-size rule reads.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "surfel.glsl"
 #include "surfel_buffers.glsl"
 layout(local_size_x_id = 0) in;
@@ -27,6 +28,7 @@ layout(set = 0, binding = 7) writeonly buffer DepthKeys { uint depth_keys[]; };
 // [N] n, the depth sort's values (sorted in place into depth order)
 layout(set = 0, binding = 8) writeonly buffer SurfelIds { uint surfel_ids[]; };
 layout(set = 0, binding = 9) writeonly buffer Covers { TileCover covers[]; };  // [N], visible surfels only
+WORK_COUNTERS(10)
 #include "camera_push.glsl"
 
 vec3 surfel_color(uint n, vec3 mean) {
@@ -126,4 +128,9 @@ void main() {
     // Positive floats order as their bits; culled surfels sort last.
     depth_keys[n] = visible ? floatBitsToUint(s.normal_depth.w) : 0xffffffffu;
     surfel_ids[n] = n;
+    // Work (work.glsl): the rotation, the ray-splat transform, the screen
+    // box, the footprint's conic and the SH colour (~400 at degree 3); the
+    // geometry and SH (40 + 192 bytes) read, the record, cover, count, key
+    // and id (80 + 64 + 12 bytes) written by a visible surfel.
+    count_work(visible ? 400u : 60u, 232u + (visible ? 156u : 12u));
 }

@@ -7,6 +7,7 @@
 // NDC units (2DGS's signal), a visibility count and the max screen radius.
 #extension GL_GOOGLE_include_directive : require
 #include "common.glsl"
+#include "work.glsl"
 #include "surfel.glsl"
 #include "surfel_buffers.glsl"
 #include "densify.glsl"
@@ -27,6 +28,7 @@ layout(set = 0, binding = 11) buffer VColors { float v_colors[]; };  // [N, colo
 // [N, STATS_FLOATS] densification statistics (STATS_*, densify.glsl): += gradient norm and view
 // count, max= screen radius
 layout(set = 0, binding = 12) buffer Stats { float densify_stats[]; };
+WORK_COUNTERS(13)
 #include "camera_push.glsl"
 
 vec3 vp3(uint base, uint at) {
@@ -111,4 +113,9 @@ void main() {
     vec3 mean = vec3(means[3u * n], means[3u * n + 1u], means[3u * n + 2u]);
     vec3 v_mean = rt * v_c + color_backward(n, mean, v_color);
     for (uint c = 0u; c < 3u; ++c) v_means[3u * n + c] += v_mean[c];
+    // Work (work.glsl): the transform's and rotation's chain rules and the
+    // SH colour's backward (~450 at degree 3); the record, gradient record,
+    // geometry and SH read (80 + 72 + 40 + 192 bytes), the geometry's and
+    // SH's gradients and the densify statistics updated (2 x (40 + 192 + 12)).
+    count_work(450u, 384u + 488u);
 }

@@ -11,11 +11,12 @@ use gpu_allocator::MemoryLocation;
 use std::marker::PhantomData;
 use std::sync::Arc;
 
-/// A whole buffer bound to the kernel block named `prefix` + `block` (what
-/// `Recorder::run` binds; it checks the name against the kernel's SPIR-V).
+/// A buffer (whole, or a range of it) bound to the kernel block named `prefix` + `block`
+/// (what `Recorder::run` binds; it checks the name against the kernel's SPIR-V).
 #[derive(Clone, Copy, Debug)]
 pub struct Binding {
     pub(crate) buffer: vk::Buffer,
+    pub(crate) offset: u64,
     pub(crate) bytes: u64,
     pub(crate) prefix: &'static str,
     pub(crate) block: &'static str,
@@ -47,6 +48,11 @@ impl<T: Pod> Buffer<T> {
     /// A device buffer of `len` elements; contents undefined until written.
     pub fn new(ctx: &Context, name: &str, len: usize) -> Result<Self> {
         Self::with_location(ctx, name, len, MemoryLocation::GpuOnly)
+    }
+
+    /// A buffer the host maps (uploads and downloads need no recorder).
+    pub(crate) fn mapped_new(ctx: &Context, name: &str, len: usize) -> Result<Self> {
+        Self::with_location(ctx, name, len, MemoryLocation::GpuToCpu)
     }
 
     pub fn from_slice(ctx: &Context, name: &str, data: &[T]) -> Result<Self> {
@@ -166,9 +172,20 @@ impl<T: Pod> Buffer<T> {
 
     /// This buffer as the kernel's storage or uniform block `block` (its
     /// GLSL block name).
+    /// `bytes` of it from byte `offset` (the recorder's per-dispatch work slots).
+    pub(crate) fn bind_range(&self, block: &'static str, offset: u64, bytes: u64) -> Binding {
+        assert!(offset + bytes <= self.bytes, "range past {}", self.name);
+        Binding {
+            offset,
+            bytes,
+            ..self.bind(block)
+        }
+    }
+
     pub fn bind(&self, block: &'static str) -> Binding {
         Binding {
             buffer: self.raw,
+            offset: 0,
             bytes: self.bytes,
             prefix: "",
             block,

@@ -321,6 +321,8 @@ pub(crate) struct Shared {
     pub pipeline_cache: vk::PipelineCache,
     pub info: DeviceInfo,
     pub timeout: Duration,
+    /// Whether recorders give counting kernels work counters (`count_work`).
+    pub count_work: std::sync::atomic::AtomicBool,
     /// Validation errors not yet reported; the debug messenger appends here.
     validation_log: *mut Mutex<Vec<String>>,
 }
@@ -392,9 +394,18 @@ impl Context {
                 pipeline_cache: opened.pipeline_cache,
                 info: opened.info,
                 timeout: options.timeout,
+                count_work: Default::default(),
                 validation_log,
             }),
         })
+    }
+
+    /// From the next frame on, kernels that count their work (glsl/include/work.glsl)
+    /// tally FLOPs and bytes per dispatch into `ScopeTime::work` (for `profile`).
+    pub fn count_work(&self, on: bool) {
+        self.shared
+            .count_work
+            .store(on, std::sync::atomic::Ordering::Relaxed);
     }
 
     pub fn info(&self) -> &DeviceInfo {

@@ -14,6 +14,6 @@ pub use error::{GpuError, Result};
 pub use pipeline::{
     check_layout, kernel, reflect, Kernel, Pipeline, ShaderStruct, Specialization, KERNELS,
 };
-pub use profiler::{chrome_trace, json_string, Profile, ScopeStats};
-pub use recorder::{split_groups, Grid, Recorder, ScopeTime};
+pub use profiler::{chrome_trace, json_string, Limits, Profile, ScopeStats};
+pub use recorder::{split_groups, Grid, Recorder, ScopeTime, Work};
 pub use reflect::{reflect_spirv, Access, BindingKind, BufferBinding, Reflected};

@@ -1,5 +1,5 @@
 //! Aggregates the per-scope GPU times of many frames into a table and JSON.
-use super::recorder::ScopeTime;
+use super::recorder::{ScopeTime, Work};
 
 #[derive(Clone, Debug, Default)]
 pub struct ScopeStats {
@@ -8,6 +8,17 @@ pub struct ScopeStats {
     pub path: String,
     pub depth: u32,
     pub samples_ns: Vec<f64>,
+    /// What the scope's counting kernels tallied over all samples.
+    pub work: Option<Work>,
+}
+
+/// The device's measured limits that counted work is set against.
+#[derive(Clone, Copy, Debug)]
+pub struct Limits {
+    /// Independent FMA chains (crate::bench::fma_peak_gflops).
+    pub gflops: f64,
+    /// A streaming copy, bytes read plus written (crate::bench::copy_bandwidth_gbs).
+    pub gbytes_per_s: f64,
 }
 
 impl ScopeStats {
@@ -41,14 +52,23 @@ impl Profile {
             stack.truncate(t.depth as usize);
             stack.push(&t.name);
             let path = stack.join("/");
-            match self.scopes.iter_mut().find(|s| s.path == path) {
-                Some(s) => s.samples_ns.push(t.ns),
-                None => self.scopes.push(ScopeStats {
-                    name: t.name.clone(),
-                    path,
-                    depth: t.depth,
-                    samples_ns: vec![t.ns],
-                }),
+            let s = match self.scopes.iter_mut().position(|s| s.path == path) {
+                Some(i) => &mut self.scopes[i],
+                None => {
+                    self.scopes.push(ScopeStats {
+                        name: t.name.clone(),
+                        path,
+                        depth: t.depth,
+                        ..ScopeStats::default()
+                    });
+                    self.scopes.last_mut().unwrap()
+                }
+            };
+            s.samples_ns.push(t.ns);
+            if let Some(w) = t.work {
+                let sum = s.work.get_or_insert_with(Work::default);
+                sum.flops += w.flops;
+                sum.bytes += w.bytes;
             }
         }
     }
@@ -69,15 +89,21 @@ impl Profile {
         self.per_frame_ns(s) / frame.max(1e-9)
     }
 
-    pub fn table(&self) -> String {
+    /// Times per pass; with `limits`, also each call's counted work and its
+    /// rates as shares of the measured FMA peak and copy bandwidth.
+    pub fn table(&self, limits: Option<Limits>) -> String {
         let mut out = format!(
-            "{:<28} {:>7} {:>11} {:>11} {:>11} {:>7}\n",
+            "{:<28} {:>7} {:>11} {:>11} {:>11} {:>7}",
             "pass", "calls", "mean ms", "min ms", "max ms", "share"
         );
+        if limits.is_some() {
+            out += &format!(" {:>10} {:>9} {:>6} {:>6}", "MFLOP", "MB", "peak", "bw");
+        }
+        out += "\n";
         for s in &self.scopes {
             let name = format!("{}{}", "  ".repeat(s.depth as usize), s.name);
             out += &format!(
-                "{:<28} {:>7} {:>11.4} {:>11.4} {:>11.4} {:>6.1}%\n",
+                "{:<28} {:>7} {:>11.4} {:>11.4} {:>11.4} {:>6.1}%",
                 name,
                 s.samples_ns.len(),
                 s.mean_ns() / 1e6,
@@ -85,6 +111,20 @@ impl Profile {
                 s.max_ns() / 1e6,
                 100.0 * self.share(s)
             );
+            if let (Some(limits), Some(w)) = (limits, s.work) {
+                let calls = s.samples_ns.len().max(1) as f64;
+                let ns: f64 = s.samples_ns.iter().sum::<f64>().max(1e-9);
+                out += &format!(
+                    " {:>10.2} {:>9.2} {:>5.1}% {:>5.1}%",
+                    w.flops / calls / 1e6,
+                    w.bytes / calls / 1e6,
+                    100.0 * w.flops / ns / limits.gflops,
+                    100.0 * w.bytes / ns / limits.gbytes_per_s
+                );
+            } else if limits.is_some() {
+                out += &format!(" {:>10} {:>9} {:>6} {:>6}", "-", "-", "-", "-");
+            }
+            out += "\n";
         }
         out
     }
@@ -94,8 +134,16 @@ impl Profile {
             .scopes
             .iter()
             .map(|s| {
+                let calls = s.samples_ns.len().max(1) as f64;
+                let work = s.work.map_or(String::new(), |w| {
+                    format!(
+                        ",\"flops_per_call\":{},\"bytes_per_call\":{}",
+                        w.flops / calls,
+                        w.bytes / calls
+                    )
+                });
                 format!(
-                    "{{\"name\":{},\"depth\":{},\"calls\":{},\"mean_ms\":{},\"min_ms\":{},\"max_ms\":{}}}",
+                    "{{\"name\":{},\"depth\":{},\"calls\":{},\"mean_ms\":{},\"min_ms\":{},\"max_ms\":{}{work}}}",
                     json_string(&s.name),
                     s.depth,
                     s.samples_ns.len(),

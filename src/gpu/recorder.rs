@@ -9,6 +9,13 @@
 //! write and read theirs. A command that reads what an earlier one wrote, or
 //! writes what an earlier one read or wrote, since the last barrier gets one
 //! (a global memory barrier) before it.
+//!
+//! Work counters: a kernel whose last binding is the block `Work`
+//! (glsl/include/work.glsl) is bound to it by the recorder, not the caller.
+//! With the context's `count_work` on, each such dispatch gets its own
+//! zeroed slot, where the kernel adds the FLOPs and global-memory bytes it
+//! did; `ScopeTime::work` sums a scope's dispatches. Otherwise every dispatch
+//! shares one slot marked off, which the kernels read and leave alone.
 use super::buffer::{Binding, Buffer};
 use super::context::{Context, Shared};
 use super::error::{GpuError, Result, VkContext};
@@ -21,6 +28,15 @@ use std::sync::Arc;
 
 /// Timestamp queries per frame: two per scope.
 const MAX_QUERIES: u32 = 1024;
+/// Counting dispatches per frame (the rest go uncounted).
+const MAX_COUNTED: u32 = 1024;
+/// Bytes per work slot: 5 u32 (glsl/include/work.glsl), padded to the
+/// largest storage-buffer offset alignment Vulkan allows.
+const WORK_SLOT_BYTES: u64 = 256;
+/// The block name of a counting kernel's last binding.
+const WORK_BLOCK: &str = "Work";
+/// work.glsl's mark of a slot that is not counting.
+const WORK_OFF: u32 = u32::MAX;
 
 /// How many workgroups a pass gets.
 #[derive(Clone, Copy)]
@@ -39,6 +55,30 @@ pub struct ScopeTime {
     pub ns: f64,
     /// Start, relative to the frame's first timestamp.
     pub start_ns: f64,
+    /// What its counting kernels tallied (none: counting off, or no such kernel).
+    pub work: Option<Work>,
+}
+
+/// Floating-point operations and bytes of global memory (buffer loads and
+/// stores) that kernels count of their own work.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Work {
+    pub flops: f64,
+    pub bytes: f64,
+}
+
+/// One counting dispatch per slot of `slots`, and where it fell among the
+/// frame's timestamps.
+/// Both buffers are host-mapped and made on first use (a recorder that
+/// never meets a counting kernel, such as a staging copy's, has none).
+#[derive(Default)]
+struct WorkCounters {
+    slots: Option<Buffer<u32>>,
+    /// Timestamps written before each counted dispatch of this frame.
+    dispatched_after: Vec<u32>,
+    /// The slot marked off, bound when counting is off or the slots ran out.
+    off: Option<Buffer<u32>>,
+    on: bool,
 }
 
 /// Splits a group count over x and y (mirrors `split_groups` in common.glsl).
@@ -104,7 +144,7 @@ fn descriptor_infos<P: ShaderStruct>(
                 vk::DescriptorType::STORAGE_BUFFER,
                 vec![vk::DescriptorBufferInfo::default()
                     .buffer(b.buffer)
-                    .offset(0)
+                    .offset(b.offset)
                     .range(b.bytes)],
             ),
             BindingKind::Uniform { count, block_bytes } => {
@@ -136,6 +176,7 @@ pub struct Recorder {
     dropped_scopes: u32,
     in_flight: bool,
     hazards: Hazards,
+    work: WorkCounters,
 }
 
 /// The buffers read and written since the last barrier.
@@ -201,6 +242,7 @@ impl Recorder {
             dropped_scopes: 0,
             in_flight: false,
             hazards: Hazards::default(),
+            work: WorkCounters::default(),
         };
         rec.cmd = unsafe {
             device.allocate_command_buffers(
@@ -248,7 +290,67 @@ impl Recorder {
         self.dropped_scopes = 0;
         self.hazards.clear();
         self.hazards.host_dirty = false;
+        self.work.dispatched_after.clear();
+        self.work.on = self
+            .shared
+            .count_work
+            .load(std::sync::atomic::Ordering::Relaxed);
+        if self.work.on {
+            if self.work.slots.is_none() {
+                let len = (MAX_COUNTED as u64 * WORK_SLOT_BYTES / 4) as usize;
+                self.work.slots = Some(Buffer::mapped_new(&self.context(), "work counters", len)?);
+            }
+            let slots = self.work.slots.as_ref().unwrap().raw();
+            unsafe {
+                self.device()
+                    .cmd_fill_buffer(self.cmd, slots, 0, vk::WHOLE_SIZE, 0)
+            };
+            self.barrier(false);
+            self.hazards.host_dirty = true;
+        }
         Ok(())
+    }
+
+    fn context(&self) -> Context {
+        Context {
+            shared: self.shared.clone(),
+        }
+    }
+
+    /// The caller's buffers, plus the `Work` binding when the kernel counts
+    /// its work, and how many of them the hazard tracking sees.
+    fn with_work_binding<P: ShaderStruct>(
+        &mut self,
+        pipeline: &Pipeline<P>,
+        buffers: &[Binding],
+    ) -> Result<(Vec<Binding>, usize)> {
+        let counts_work = pipeline
+            .bindings
+            .last()
+            .is_some_and(|b| b.block == WORK_BLOCK);
+        let mut all = buffers.to_vec();
+        if counts_work && buffers.len() + 1 == pipeline.bindings.len() {
+            all.push(self.work_binding()?);
+        }
+        Ok((all, buffers.len()))
+    }
+
+    /// The `Work` binding of a counting kernel's dispatch: its own slot when
+    /// counting, else the slot marked off. The slots stay out of the hazard
+    /// tracking: dispatches only add to their own.
+    fn work_binding(&mut self) -> Result<Binding> {
+        let counted = self.work.dispatched_after.len() as u32;
+        if let (true, Some(slots)) = (self.work.on && counted < MAX_COUNTED, &self.work.slots) {
+            self.work.dispatched_after.push(self.next_query);
+            let offset = counted as u64 * WORK_SLOT_BYTES;
+            return Ok(slots.bind_range(WORK_BLOCK, offset, WORK_SLOT_BYTES));
+        }
+        if self.work.off.is_none() {
+            let off = Buffer::mapped_new(&self.context(), "work counters (off)", 4)?;
+            off.upload(&[WORK_OFF; 4])?;
+            self.work.off = Some(off);
+        }
+        Ok(self.work.off.as_ref().unwrap().bind(WORK_BLOCK))
     }
 
     /// Records a barrier first when `accesses` conflict with earlier commands.
@@ -290,8 +392,10 @@ impl Recorder {
         push: &P,
         grid: Grid,
     ) -> Result<()> {
+        let (buffers, tracked) = self.with_work_binding(pipeline, buffers)?;
+        let buffers = &buffers[..];
         check_bindings(pipeline, buffers)?;
-        let mut accesses: Vec<_> = buffers
+        let mut accesses: Vec<_> = buffers[..tracked]
             .iter()
             .zip(&pipeline.bindings)
             .map(|(b, declared)| (b.buffer, declared.access))
@@ -533,6 +637,7 @@ impl Recorder {
         if self.next_query == 0 {
             return Ok(Vec::new());
         }
+        let slots = self.read_work_slots()?;
         let mut ticks = vec![0u64; self.next_query as usize];
         unsafe {
             self.device().get_query_pool_results(
@@ -565,14 +670,56 @@ impl Recorder {
                 .count() as u32;
             let t0 = ticks[*start as usize] & mask;
             let t1 = ticks[*end as usize] & mask;
+            // A dispatch after `after` timestamps lies inside the scope
+            // whose start is one of them and whose end is not.
+            let inside = slots
+                .iter()
+                .filter(|(after, _)| *start < *after && *end >= *after);
+            let work = inside.fold(None, |sum: Option<Work>, (_, w)| {
+                let s = sum.unwrap_or_default();
+                Some(Work {
+                    flops: s.flops + w.flops,
+                    bytes: s.bytes + w.bytes,
+                })
+            });
             out.push(ScopeTime {
                 name: name.clone(),
                 depth,
                 ns: t1.wrapping_sub(t0) as f64 * period,
                 start_ns: t0.wrapping_sub(first) as f64 * period,
+                work,
             });
         }
         Ok(out)
+    }
+
+    /// Each counted dispatch's work, with the timestamps written before it.
+    fn read_work_slots(&self) -> Result<Vec<(u32, Work)>> {
+        let counted = self.work.dispatched_after.len();
+        if counted == 0 {
+            return Ok(Vec::new());
+        }
+        let per_slot = (WORK_SLOT_BYTES / 4) as usize;
+        let slots = self
+            .work
+            .slots
+            .as_ref()
+            .expect("counted dispatches have slots");
+        let words = slots.download_prefix(counted * per_slot)?;
+        let wide = |lo: u32, hi: u32| ((hi as u64) << 32 | lo as u64) as f64;
+        Ok(self
+            .work
+            .dispatched_after
+            .iter()
+            .zip(words.chunks(per_slot))
+            .map(|(&after, w)| {
+                let work = Work {
+                    flops: wide(w[1], w[2]),
+                    bytes: wide(w[3], w[4]),
+                };
+                (after, work)
+            })
+            .collect())
     }
 }
 

@@ -4,11 +4,12 @@
 //! opacity resets off and one densification at the last measured step, so
 //! every step but that one sees the same surfels).
 use super::{options, JobError};
+use crate::bench;
 use crate::camera::Camera;
 use crate::data;
 use crate::fsutil::write_file;
 use crate::fsutil::FileError;
-use crate::gpu::{chrome_trace, json_string, Context, Profile, ScopeTime};
+use crate::gpu::{chrome_trace, json_string, Context, Limits, Profile, ScopeTime};
 use crate::run::{self, SavedRun};
 use crate::train::{Session, SessionData, Start, TrainConfig};
 use std::path::PathBuf;
@@ -30,6 +31,8 @@ pub struct ProfileRun {
 
 pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), JobError> {
     let (mut session, cameras) = prepare(ctx, p)?;
+    // Kernels tally their FLOPs and bytes (glsl/include/work.glsl) in every step.
+    ctx.count_work(true);
     let mut profile = Profile::default();
     let mut frames = Vec::new();
     let mut host_ms = Vec::new();
@@ -45,6 +48,11 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), JobError> {
             frames.push(session.last_times().to_vec());
         }
     }
+    ctx.count_work(false);
+    let limits = Limits {
+        gflops: bench::fma_peak_gflops(ctx)?,
+        gbytes_per_s: bench::copy_bandwidth_gbs(ctx)?,
+    };
     let mean_host = host_ms.iter().sum::<f64>() / host_ms.len().max(1) as f64;
     let barriers = barriers as f64 / p.steps.max(1) as f64;
     report(
@@ -54,7 +62,7 @@ pub fn profile(ctx: &Context, p: &ProfileRun) -> Result<(), JobError> {
         &cameras,
         &profile,
         &frames,
-        (mean_host, barriers),
+        (mean_host, barriers, limits),
     )
 }
 
@@ -104,7 +112,7 @@ fn report(
     cameras: &[Camera],
     profile: &Profile,
     frames: &[Vec<ScopeTime>],
-    (mean_host, barriers): (f64, f64),
+    (mean_host, barriers, limits): (f64, f64, Limits),
 ) -> Result<(), JobError> {
     let cam = &cameras[0];
     let stage_name = if session.has_field() {
@@ -123,13 +131,17 @@ fn report(
         session.surfel_count(),
         session.last_pairs()
     );
-    print!("{}", profile.table());
+    print!("{}", profile.table(Some(limits)));
+    println!(
+        "per call: MFLOP and MB the kernels counted; peak, bw: their rates as shares of {:.1} GFLOP/s (FMA chains) and {:.1} GB/s (a streaming copy), measured here",
+        limits.gflops, limits.gbytes_per_s
+    );
     println!("host time per step (submit to results, incl. GPU): {mean_host:.1} ms");
     println!("barriers per step (placed from the passes' declared accesses): {barriers:.1}");
     if let Some(out) = &p.out {
         std::fs::create_dir_all(out).map_err(FileError::at(out))?;
         let json = format!(
-            "{{\"device\": {}, \"stage\": {}, \"steps\": {}, \"width\": {}, \"height\": {}, \"surfels\": {}, \"pairs\": {}, \"host_ms_mean\": {mean_host:.3}, \"barriers_per_step\": {barriers:.2}, \"gpu\": {}}}\n",
+            "{{\"device\": {}, \"stage\": {}, \"steps\": {}, \"width\": {}, \"height\": {}, \"surfels\": {}, \"pairs\": {}, \"host_ms_mean\": {mean_host:.3}, \"barriers_per_step\": {barriers:.2}, \"fma_peak_gflops\": {:.3}, \"copy_bandwidth_gbs\": {:.3}, \"gpu\": {}}}\n",
             json_string(&ctx.info().name),
             json_string(stage_name),
             p.steps,
@@ -137,6 +149,8 @@ fn report(
             cam.height,
             session.surfel_count(),
             session.last_pairs(),
+            limits.gflops,
+            limits.gbytes_per_s,
             profile.to_json()
         );
         write_file(&out.join("profile.json"), json.as_bytes())?;
