@@ -2,7 +2,7 @@
 //! forward and forward+backward GPU times from timestamp queries, surfel-tile
 //! pairs per second, and the per-pass breakdown. `cargo bench --bench raster`
 //! (ST2DGS_BENCH_SURFELS=a,b,... picks other surfel counts;
-//! ST2DGS_BENCH_BACKWARD_PIXELS=2,16 times the backward at each of those
+//! ST2DGS_BENCH_PIXELS=2,16 times forward and backward at each of those
 //! pixels per invocation in the same run, default the device's choice).
 use glam::DVec3;
 use st2dgs_vk::camera::Camera;
@@ -64,7 +64,7 @@ fn main() -> Result<()> {
         .ok()
         .and_then(|v| v.split(',').map(|x| x.trim().parse().ok()).collect())
         .unwrap_or(vec![100_000, 300_000]);
-    let pixel_counts: Vec<u32> = std::env::var("ST2DGS_BENCH_BACKWARD_PIXELS")
+    let pixel_counts: Vec<u32> = std::env::var("ST2DGS_BENCH_PIXELS")
         .ok()
         .and_then(|v| v.split(',').map(|x| x.trim().parse().ok()).collect())
         .unwrap_or(vec![0]);
@@ -77,7 +77,7 @@ fn main() -> Result<()> {
         for &px in &pixel_counts {
             let mut raster = match px {
                 0 => Rasterizer::new(&ctx)?,
-                px => Rasterizer::with_backward_pixels(&ctx, px)?,
+                px => Rasterizer::with_pixels(&ctx, px)?,
             };
             raster.render(&mut rec, &surfels.set(), &camera, &settings)?; // sizes the pair buffers
             let mut forward = Vec::new();

@@ -269,10 +269,10 @@ fn check_gradients(what: &str, gpu: &Surfels, offset: &Surfels, reference: &Para
 fn gpu_matches_reference_on_random_scenes() {
     let ctx = common::context();
     let mut raster = Rasterizer::new(&ctx).unwrap();
-    // The backward's pixels per invocation the device does not pick (GPUs 2, CPU drivers 16).
+    // The pixels per invocation the device does not pick (GPUs 2, CPU drivers 16).
     let other_pixels = if ctx.info().is_gpu() { 16 } else { 2 };
-    let mut other = Rasterizer::with_backward_pixels(&ctx, other_pixels).unwrap();
-    assert!(Rasterizer::with_backward_pixels(&ctx, 3).is_err());
+    let mut other = Rasterizer::with_pixels(&ctx, other_pixels).unwrap();
+    assert!(Rasterizer::with_pixels(&ctx, 3).is_err());
     let mut rng = Pcg32::new(11);
     let cases = [
         (21, 300, [0.5, -3.2, 1.0], 64, 48, ColorModel::Sh),
@@ -383,8 +383,13 @@ fn gpu_matches_reference_on_random_scenes() {
             &offset,
             &stats_offset,
         );
-        let what_other = format!("{what}, {other_pixels} pixels per backward invocation");
+        let what_other = format!("{what}, {other_pixels} pixels per invocation");
         check_gradients(&what_other, &by_other.grads, &offset, &grads.params);
+        // Each pixel blends in the same order whatever pixels an invocation holds.
+        assert!(
+            by_other.maps == got.maps && by_other.contributors == got.contributors,
+            "{what_other}: the forward differs"
+        );
         for i in 0..surfels.len() {
             let s = &got.stats[3 * i..3 * i + 3];
             let base = &stats_offset[3 * i..3 * i + 3];

@@ -281,35 +281,36 @@ pub struct ForwardRecord {
 }
 
 impl Rasterizer {
-    /// A rasterizer whose backward runs the device's best pixels per
-    /// invocation: CPU drivers run each shared-memory load, subgroup sum and
-    /// atomic one lane at a time, so a whole 16-pixel tile column per
+    /// A rasterizer whose forward and backward run the device's best pixels
+    /// per invocation: CPU drivers run each shared-memory load, subgroup sum
+    /// and atomic one lane at a time, so a whole 16-pixel tile column per
     /// invocation amortises them best there; GPUs keep two (128 invocations
     /// per tile).
     pub fn new(ctx: &Context) -> gpu::Result<Self> {
-        Self::with_backward_pixels(ctx, if ctx.info().is_gpu() { 2 } else { 16 })
+        Self::with_pixels(ctx, if ctx.info().is_gpu() { 2 } else { 16 })
     }
 
-    /// A rasterizer whose backward gives each invocation `pixels` pixels of a
-    /// tile column (1, 2, 4, 8 or 16); the gradients agree to float rounding
-    /// (the sums run in another order).
-    pub fn with_backward_pixels(ctx: &Context, pixels: u32) -> gpu::Result<Self> {
+    /// A rasterizer whose forward and backward give each invocation `pixels`
+    /// pixels of a tile column (1, 2, 4, 8 or 16); the forward's planes are
+    /// the same, the gradients agree to float rounding (the sums run in
+    /// another order).
+    pub fn with_pixels(ctx: &Context, pixels: u32) -> gpu::Result<Self> {
         if !(pixels.is_power_of_two() && pixels <= TILE) {
             return Err(gpu::GpuError::Unsupported {
-                kernel: "raster/backward".into(),
+                kernel: "raster/forward, raster/backward".into(),
                 problem: format!("{pixels} pixels per invocation: a power of two up to {TILE}"),
             });
         }
         let spec = Specialization::workgroup(WORKGROUP);
-        let backward_spec = Specialization::workgroup(TILE * TILE / pixels).with(1, pixels);
+        let per_tile = Specialization::workgroup(TILE * TILE / pixels).with(1, pixels);
         Ok(Self {
             ctx: ctx.clone(),
             preprocess: Pipeline::new(ctx, "raster/preprocess", &spec)?,
             gather: Pipeline::new(ctx, "raster/gather_touched", &spec)?,
             emit: Pipeline::new(ctx, "raster/emit_keys", &spec)?,
             ranges: Pipeline::new(ctx, "raster/tile_ranges", &spec)?,
-            forward: Pipeline::new(ctx, "raster/forward", &spec)?,
-            backward: Pipeline::new(ctx, "raster/backward", &backward_spec)?,
+            forward: Pipeline::new(ctx, "raster/forward", &per_tile)?,
+            backward: Pipeline::new(ctx, "raster/backward", &per_tile)?,
             preprocess_backward: Pipeline::new(ctx, "raster/preprocess_backward", &spec)?,
             counts: Buffer::new(ctx, "raster pair counts", 3)?,
             surfels: None,
