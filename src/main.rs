@@ -50,8 +50,10 @@ enum Command {
     #[command(after_long_help = config_keys_help())]
     Train(TrainArgs),
     /// Time training steps on the GPU: per-pass times (mean, min, max, share
-    /// of the step) from timestamp queries, host time, surfel and pair counts;
-    /// with --out also profile.json and a Chrome trace (trace.json).
+    /// of the step) from timestamp queries, the FLOPs and bytes each pass's
+    /// kernels counted with their shares of the FMA peak and copy bandwidth
+    /// measured on the device, host time, surfel and pair counts; with --out
+    /// also profile.json and a Chrome trace (trace.json).
     /// Opacity resets are off; one densification runs at the last step.
     Profile(ProfileArgs),
     /// Per-timestamp meshes of a trained run: depth and colour rendered from
