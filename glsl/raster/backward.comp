@@ -46,13 +46,7 @@ const uint BYTES_LOAD = 84u;
 const uint BYTES_PIXEL = 4u * (14u + 2u + 10u);
 uint atomic_bytes = 0u;
 
-// Pixels per invocation, picked by the host per device (a power of two <= TILE).
-layout(constant_id = 1) const uint PIXELS = 2u;
-const uint BATCH = TILE * TILE / PIXELS;  // one record per invocation
-// Loops over an invocation's pixels run to TILE and skip q >= PIXELS: a
-// constant trip count unrolls at build time, so no driver runs them as loops
-// (lavapipe's loop budget counts every iteration).
-#define FOR_PIXEL(q) [[unroll]] for (uint q = 0u; q < TILE; ++q) if (q < PIXELS)
+// PIXELS, BATCH and FOR_PIXEL: raster_push.glsl.
 shared Projected batch[BATCH];
 shared uint batch_ids[BATCH];
 shared uint max_last;

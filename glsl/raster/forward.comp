@@ -41,12 +41,7 @@ const uint FLOPS_BLEND = 33u;
 const uint BYTES_LOAD = 84u;
 const uint BYTES_PIXEL = 64u;
 
-// Pixels per invocation, picked by the host per device (a power of two <= TILE).
-layout(constant_id = 1) const uint PIXELS = 1u;
-const uint BATCH = TILE * TILE / PIXELS;  // one record per invocation
-// Loops over an invocation's pixels run to TILE and skip q >= PIXELS (a
-// constant trip count, unrolled at build time: backward.comp).
-#define FOR_PIXEL(q) [[unroll]] for (uint q = 0u; q < TILE; ++q) if (q < PIXELS)
+// PIXELS, BATCH and FOR_PIXEL: raster_push.glsl.
 shared Projected batch[BATCH];
 shared uint pixels_done;
 

@@ -170,8 +170,6 @@ impl<T: Pod> Buffer<T> {
         self.bytes
     }
 
-    /// This buffer as the kernel's storage or uniform block `block` (its
-    /// GLSL block name).
     /// `bytes` of it from byte `offset` (the recorder's per-dispatch work slots).
     pub(crate) fn bind_range(&self, block: &'static str, offset: u64, bytes: u64) -> Binding {
         assert!(offset + bytes <= self.bytes, "range past {}", self.name);
@@ -182,6 +180,8 @@ impl<T: Pod> Buffer<T> {
         }
     }
 
+    /// This buffer as the kernel's storage or uniform block `block` (its
+    /// GLSL block name).
     pub fn bind(&self, block: &'static str) -> Binding {
         Binding {
             buffer: self.raw,

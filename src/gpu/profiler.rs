@@ -66,9 +66,7 @@ impl Profile {
             };
             s.samples_ns.push(t.ns);
             if let Some(w) = t.work {
-                let sum = s.work.get_or_insert_with(Work::default);
-                sum.flops += w.flops;
-                sum.bytes += w.bytes;
+                *s.work.get_or_insert_with(Work::default) += w;
             }
         }
     }

@@ -67,6 +67,13 @@ pub struct Work {
     pub bytes: f64,
 }
 
+impl std::ops::AddAssign for Work {
+    fn add_assign(&mut self, other: Work) {
+        self.flops += other.flops;
+        self.bytes += other.bytes;
+    }
+}
+
 /// One counting dispatch per slot of `slots`, and where it fell among the
 /// frame's timestamps.
 /// Both buffers are host-mapped and made on first use (a recorder that
@@ -675,12 +682,10 @@ impl Recorder {
             let inside = slots
                 .iter()
                 .filter(|(after, _)| *start < *after && *end >= *after);
-            let work = inside.fold(None, |sum: Option<Work>, (_, w)| {
-                let s = sum.unwrap_or_default();
-                Some(Work {
-                    flops: s.flops + w.flops,
-                    bytes: s.bytes + w.bytes,
-                })
+            let work = inside.fold(None, |sum: Option<Work>, &(_, w)| {
+                let mut sum = sum.unwrap_or_default();
+                sum += w;
+                Some(sum)
             });
             out.push(ScopeTime {
                 name: name.clone(),
